@@ -1,0 +1,37 @@
+"""A2C(lambda): actor-critic with accumulating eligibility traces (paper eq. 5-8).
+
+The eq. 12 weight of deterministic selection multiplies the actor gradient as it enters the
+trace (the project's reading; docs/algorithms.md). Traces restart at zero at each training
+episode (the scheme zeroes them).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+
+from airsled.agents.a2c import td_error
+from airsled.agents.policy import add_grad_log_pi, add_scaled
+
+
+@nb.njit(cache=True, nogil=True)
+def a2c_lambda_update(
+    theta, w, z_theta, z_w, phi, phi_next, reward, action, probs, actor_weight,
+    alpha, gamma, lambda_w, lambda_theta,
+):
+    """One A2C(lambda) step; returns delta.
+
+    z_w <- gamma lambda_w z_w + grad v(S)                     (eq. 5)
+    z_theta <- gamma lambda_theta z_theta + grad ln pi(A|S)   (eq. 6, weighted per eq. 12)
+    Delta w = alpha delta z_w,  Delta theta = alpha delta z_theta  (eq. 7, 8)
+    """
+    delta = td_error(w, phi, phi_next, reward, gamma)
+    z_w *= gamma * lambda_w
+    add_scaled(z_w, phi, 1.0)
+    z_theta *= gamma * lambda_theta
+    add_grad_log_pi(z_theta, phi, probs, action, actor_weight)
+    add_scaled(w, z_w, alpha * delta)
+    n_actions = theta.shape[0]
+    scale = alpha * delta
+    for b in range(n_actions):
+        add_scaled(theta[b], z_theta[b], scale)
+    return delta

@@ -1,0 +1,29 @@
+"""Off-PAC with trace decays 0 on exploration steps (paper §3.2; Degris et al. 2012).
+
+The behaviour policy b of an exploration step is uniform over the six actions of the active half
+(b = 1/6) or, for a forced safety action, b = 1. With lambda = 0 Off-PAC's updates become
+one-step and importance-weighted by rho = pi(A|S) / b(A|S):
+    delta = R + gamma v(S') - v(S)
+    w <- w + alpha_OP rho delta grad v(S)
+    theta <- theta + alpha_OP rho delta grad ln pi(A|S)
+The critic is the importance-weighted TD(0) step; Degris et al.'s GTD(lambda) gradient-correction
+term is left out (the paper asks for no extra parameters; docs/algorithms.md).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+
+from airsled.agents.a2c import td_error
+from airsled.agents.policy import add_grad_log_pi, add_scaled
+
+
+@nb.njit(cache=True, nogil=True)
+def offpac_update(theta, w, phi, phi_next, reward, action, probs, behaviour_prob, alpha_op,
+                  gamma):
+    """One Off-PAC step on an exploration transition; returns (delta, rho)."""
+    rho = probs[action] / behaviour_prob
+    delta = td_error(w, phi, phi_next, reward, gamma)
+    add_scaled(w, phi, alpha_op * rho * delta)
+    add_grad_log_pi(theta, phi, probs, action, alpha_op * rho * delta)
+    return delta, rho

@@ -1,0 +1,109 @@
+"""The linear softmax actor, the linear critic, and the two action-selection modes.
+
+Actor: preferences h(s, b) = theta[b] . phi(s), pi(b|s) = softmax(h) (paper §2.1). With the
+state-action features x(s, a) = one-hot(a) (x) phi(s), eq. 3 becomes
+    grad ln pi(a|s) = (e_a - pi(.|s)) (x) phi(s),
+so ``theta[b] += c * (1[b = a] - pi(b|s)) * phi`` applies ``c * grad ln pi(a|s)``.
+Critic: v(s) = w . phi(s), grad v = phi(s).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+
+
+@nb.njit(cache=True, nogil=True)
+def value(w, phi):
+    """v(s, w) = w . phi(s)."""
+    acc = 0.0
+    for i in range(phi.shape[0]):
+        acc += w[i] * phi[i]
+    return acc
+
+
+@nb.njit(cache=True, nogil=True)
+def softmax_policy(theta, phi, probs):
+    """pi(.|s) into ``probs``: softmax of the linear preferences (max-shifted for stability)."""
+    n_actions, n_feat = theta.shape
+    hmax = -math.inf
+    for b in range(n_actions):
+        h = 0.0
+        for i in range(n_feat):
+            h += theta[b, i] * phi[i]
+        probs[b] = h
+        if h > hmax:
+            hmax = h
+    total = 0.0
+    for b in range(n_actions):
+        e = math.exp(probs[b] - hmax)
+        probs[b] = e
+        total += e
+    for b in range(n_actions):
+        probs[b] /= total
+
+
+@nb.njit(cache=True, nogil=True)
+def add_grad_log_pi(theta, phi, probs, action, scale):
+    """theta += scale * grad ln pi(action|s)   (eq. 3 with one-hot state-action features)."""
+    n_actions, n_feat = theta.shape
+    for b in range(n_actions):
+        coef = scale * ((1.0 if b == action else 0.0) - probs[b])
+        if coef != 0.0:
+            for i in range(n_feat):
+                theta[b, i] += coef * phi[i]
+
+
+@nb.njit(cache=True, nogil=True)
+def add_scaled(target, vec, scale):
+    for i in range(vec.shape[0]):
+        target[i] += scale * vec[i]
+
+
+@nb.njit(cache=True, nogil=True)
+def greedy(probs):
+    """The most probable action; ties go to the lowest index (numpy.argmax's rule)."""
+    best = 0
+    for b in range(1, probs.shape[0]):
+        if probs[b] > probs[best]:
+            best = b
+    return best
+
+
+@nb.njit(cache=True, nogil=True)
+def sample(probs, rng):
+    """Draw from pi by inverting its CDF with one uniform."""
+    u = rng.random()
+    acc = 0.0
+    last = probs.shape[0] - 1
+    for b in range(last):
+        acc += probs[b]
+        if u < acc:
+            return b
+    return last
+
+
+@nb.njit(cache=True, nogil=True)
+def select_action(probs, deterministic, epsilon, mixture_ratio, rng):
+    """Choose an action and return (action, actor weight) per paper §4.2.
+
+    stochastic: A ~ pi, weight 1.
+    deterministic epsilon-greedy: with probability 1 - epsilon the greedy action, else uniform over
+    all actions; the actor update is weighted by pi(A|S) / pi_b(A|S) (eq. 12) with pi_b = 1 for a
+    greedy pick and 1/n for a random pick as the paper states it, or, with ``mixture_ratio``, the
+    exact epsilon-greedy probability (1 - epsilon) 1[A = greedy] + epsilon / n.
+    """
+    n = probs.shape[0]
+    if deterministic == 0:
+        return sample(probs, rng), 1.0
+    g = greedy(probs)
+    if rng.random() < epsilon:
+        a = min(int(rng.random() * n), n - 1)
+        pib = 1.0 / n
+    else:
+        a = g
+        pib = 1.0
+    if mixture_ratio == 1:
+        pib = epsilon / n + ((1.0 - epsilon) if a == g else 0.0)
+    return a, probs[a] / pib

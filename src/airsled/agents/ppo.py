@@ -1,0 +1,42 @@
+"""PPO's clipped objective applied at every step (paper eq. 9, Algorithm 1).
+
+The paper updates at every step and does not say how many optimisation passes an update makes.
+The project's reading (docs/algorithms.md): at each step, with advantage delta (eq. 4, from the
+critic before its update) and pi_old = pi(.|S) frozen, run ``epochs`` gradient-ascent passes on
+    L(theta) = w_b * min(r delta, clip(r, 1 - eps, 1 + eps) delta),  r = pi(A|S) / pi_old(A|S)
+with grad L = w_b delta r grad ln pi(A|S) while the ratio is inside the clip range, and zero
+(the pass stops) once the clip binds. w_b is the eq. 12 weight of deterministic selection.
+The first pass has r = 1 and equals the A2C actor step; later passes are where the clip acts,
+so ``epochs >= 2`` is enforced in AgentParams. The critic takes one TD(0) step (eq. 1).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+
+from airsled.agents.a2c import td_error
+from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
+
+
+@nb.njit(cache=True, nogil=True)
+def ppo_update(
+    theta, w, phi, phi_next, reward, action, probs_old, actor_weight, alpha, gamma,
+    clip_epsilon, epochs, probs_scratch,
+):
+    """One PPO step; returns (delta, passes applied, clipped) — clipped is 1 if the clip stopped
+    the passes before ``epochs``."""
+    delta = td_error(w, phi, phi_next, reward, gamma)
+    add_scaled(w, phi, alpha * delta)
+    pi_old = probs_old[action]
+    probs_scratch[:] = probs_old
+    applied = 0
+    for _ in range(epochs):
+        ratio = probs_scratch[action] / pi_old
+        if (delta > 0.0 and ratio > 1.0 + clip_epsilon) or (
+            delta < 0.0 and ratio < 1.0 - clip_epsilon
+        ):
+            return delta, applied, 1
+        add_grad_log_pi(theta, phi, probs_scratch, action, alpha * actor_weight * delta * ratio)
+        applied += 1
+        softmax_policy(theta, phi, probs_scratch)
+    return delta, applied, 0

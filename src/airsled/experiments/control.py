@@ -1,0 +1,107 @@
+"""The paper's control test (§5, Fig. 6) on the learned policies of a run directory.
+
+Each run's final actor is run greedily, without learning, for 400 steps (20 s) from rest at
+x = 0.2 m and x = 1.0 m (target ± 0.4 m) on the run's own rig model. A variant's reported
+policy is its best seed: the one with the highest combined control-test reward (the paper shows
+"the random seed of best performance" without naming the criterion; docs/algorithms.md).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from airsled.config import RunConfig, atomic_write_text
+from airsled.experiments import rundir
+from airsled.experiments.runner import RunSpec, grid
+from airsled.metrics import settling_time, variant_label
+from airsled.params import RigProfile
+from airsled.scheme import run_control_test
+
+CONTROL_STARTS = (0.2, 1.0)  # m, paper §5 (Fig. 6: ± 0.4 m from the target)
+CONTROL_STEPS = 400  # 20 s at 20 Hz, paper §5
+CONTROL_SEED = 0  # the rig-noise stream of every control test
+
+
+def control_test_policy(theta: Any, profile: RigProfile, order: int = 3,
+                        steps: int = CONTROL_STEPS) -> dict[str, Any]:
+    """Both starts of the control test for one actor; rewards, combined, settling times."""
+    result: dict[str, Any] = {}
+    combined = 0.0
+    for x0 in CONTROL_STARTS:
+        total, traj = run_control_test(theta, profile, x0=x0, steps=steps, seed=CONTROL_SEED,
+                                       order=order)
+        xs = traj[:, 5]
+        result[f"x0={x0:.1f}"] = {
+            "reward": total,
+            "settling_time": settling_time(xs, profile.target, profile.dt),
+            "x": xs.tolist(),
+        }
+        combined += total
+    result["combined"] = combined
+    return result
+
+
+def control_test_runs(config: RunConfig, weights: dict[RunSpec, dict[str, Any]],
+                      steps: int = CONTROL_STEPS) -> dict[tuple[str, str], dict[str, Any]]:
+    """Per (algo, variant): every seed's control test and the best seed's."""
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for spec, w in weights.items():
+        res = control_test_policy(w["theta"], config.rig, config.agent.fourier_order, steps)
+        entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
+        entry["seeds"][spec.seed] = res
+    for entry in out.values():
+        best = max(entry["seeds"], key=lambda s: entry["seeds"][s]["combined"])
+        entry["best_seed"] = best
+        entry["best"] = entry["seeds"][best]
+    return out
+
+
+def format_control_table(results: dict[tuple[str, str], dict[str, Any]]) -> str:
+    lines = [f"{'Algorithm':<18} {'best seed':>9} {'x0=0.2':>9} {'x0=1.0':>9} {'combined':>9} "
+             f"{'settle 0.2':>10} {'settle 1.0':>10}"]
+    for (algo, variant), entry in results.items():
+        b = entry["best"]
+
+        def st(key: str, b: dict = b) -> str:
+            t = b[key]["settling_time"]
+            return "–" if t is None else f"{t:.2f} s"
+
+        lines.append(
+            f"{variant_label(algo, variant):<18} {entry['best_seed']:>9} "
+            f"{b['x0=0.2']['reward']:>9.2f} {b['x0=1.0']['reward']:>9.2f} {b['combined']:>9.2f} "
+            f"{st('x0=0.2'):>10} {st('x0=1.0'):>10}"
+        )
+    return "\n".join(lines)
+
+
+def control_test_dir(run_dir: Path, steps: int = CONTROL_STEPS) -> dict[str, Any]:
+    """Run the control test on a run directory; writes control_test.json and the figure."""
+    from airsled.experiments.figures import plot_control_test
+
+    config = rundir.read_config(run_dir)
+    weights = {spec: rundir.load_weights(run_dir, spec) for spec in grid(config)}
+    results = control_test_runs(config, weights, steps)
+    doc = {
+        f"{a}/{v}": {
+            "best_seed": e["best_seed"],
+            "seeds": {
+                str(s): {k: (r[k] if k == "combined" else
+                             {kk: vv for kk, vv in r[k].items() if kk != "x"})
+                         for k in r}
+                for s, r in e["seeds"].items()
+            },
+        }
+        for (a, v), e in results.items()
+    }
+    atomic_write_text(run_dir / "control_test.json", json.dumps(doc, indent=1))
+    panels = {
+        key: {start: {"x": e["best"][start]["x"], "reward": e["best"][start]["reward"],
+                      "settling_time": e["best"][start]["settling_time"]}
+              for start in ("x0=0.2", "x0=1.0")}
+        for key, e in results.items()
+    }
+    fig = plot_control_test(panels, run_dir / "figures" / "control_test.png",
+                            target=config.rig.target, dt=config.rig.dt)
+    return {"results": results, "table": format_control_table(results), "figure": fig}

@@ -1,0 +1,164 @@
+"""The run directory that ``airsled train`` writes and ``airsled report`` reads.
+
+    DIR/config.toml          everything needed to rerun it (flags, every parameter, version)
+    DIR/episodes.parquet     one row per run × episode (tidy)
+    DIR/metrics.json         per variant: test-episode curves, max avg. reward, TTBM, σ<4, CIs
+    DIR/weights/ALGO-VARIANT-seedN.npz   learned theta (actor) and w (critic) of each run
+    DIR/figures/*.png        Fig. 5-like learning curves (mean ± std; std with the σ = 4 line)
+    DIR/checkpoints/*.ckpt   per-run checkpoints (resume)
+    DIR/trajectories.parquet per-step records, with --trajectories
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from airsled import __version__
+from airsled.config import RunConfig, atomic_write_bytes, atomic_write_text, load_config
+from airsled.experiments.runner import RunSpec
+from airsled.scheme import TRAJECTORY_COLUMNS, Run
+
+EPISODE_COLUMNS = (
+    "algo", "variant", "selection", "model", "seed", "episode", "kind", "return", "steps",
+    "safety_overrides", "ppo_clips", "start_x", "start_v", "end_x", "end_v",
+)
+
+
+class RunDirError(RuntimeError):
+    """A run directory is missing, incomplete or malformed."""
+
+
+def episodes_table(config: RunConfig, runs: dict[RunSpec, Run]) -> pa.Table:
+    cols: dict[str, list[Any]] = {c: [] for c in EPISODE_COLUMNS}
+    for spec, run in runs.items():
+        for rec in run.records:
+            row = rec.row()
+            row.update(algo=spec.algo, variant=spec.variant, selection=config.selection,
+                       model=config.rig.model, seed=spec.seed)
+            for c in EPISODE_COLUMNS:
+                cols[c].append(row[c])
+    schema = pa.schema([
+        ("algo", pa.string()), ("variant", pa.string()), ("selection", pa.string()),
+        ("model", pa.string()), ("seed", pa.int64()), ("episode", pa.int64()),
+        ("kind", pa.string()), ("return", pa.float64()), ("steps", pa.int64()),
+        ("safety_overrides", pa.int64()), ("ppo_clips", pa.int64()), ("start_x", pa.float64()),
+        ("start_v", pa.float64()), ("end_x", pa.float64()), ("end_v", pa.float64()),
+    ])
+    return pa.table(cols, schema=schema)
+
+
+def trajectories_table(runs: dict[RunSpec, Run]) -> pa.Table:
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("algo", "variant", "seed", "episode",
+                                                          "step", *TRAJECTORY_COLUMNS)}
+    for spec, run in runs.items():
+        for rec in run.records:
+            if rec.trajectory is None:
+                continue
+            n = rec.trajectory.shape[0]
+            parts["algo"].append(np.full(n, spec.algo))
+            parts["variant"].append(np.full(n, spec.variant))
+            parts["seed"].append(np.full(n, spec.seed))
+            parts["episode"].append(np.full(n, rec.episode))
+            parts["step"].append(np.arange(n))
+            for j, c in enumerate(TRAJECTORY_COLUMNS):
+                parts[c].append(rec.trajectory[:, j])
+    return pa.table({k: (np.concatenate(v) if v else np.array([])) for k, v in parts.items()})
+
+
+def _parquet_bytes(table: pa.Table) -> bytes:
+    sink = io.BytesIO()
+    pq.write_table(table, sink)
+    return sink.getvalue()
+
+
+def test_returns_by_variant(table: pa.Table) -> dict[tuple[str, str], np.ndarray]:
+    """(algo, variant) -> returns of the test episodes, shape (n_seeds, n_tests), seeds sorted."""
+    d = table.to_pydict()
+    acc: dict[tuple[str, str], dict[int, list[tuple[int, float]]]] = {}
+    for a, v, s, e, k, r in zip(d["algo"], d["variant"], d["seed"], d["episode"], d["kind"],
+                                d["return"], strict=True):
+        if k == "test":
+            acc.setdefault((a, v), {}).setdefault(s, []).append((e, r))
+    out = {}
+    for key, by_seed in acc.items():
+        rows = [[r for _, r in sorted(by_seed[s])] for s in sorted(by_seed)]
+        n = min(len(r) for r in rows)
+        out[key] = np.array([r[:n] for r in rows], dtype=float)
+    return out
+
+
+def compute_metrics(table: pa.Table) -> dict[str, Any]:
+    from airsled import metrics
+
+    returns = test_returns_by_variant(table)
+    return {"airsled_version": __version__, "variants": metrics.summarise(returns)}
+
+
+def draw_figures(out: Path, metrics_doc: dict[str, Any], title: str = "") -> list[Path]:
+    from airsled.experiments.figures import plot_learning_curves
+
+    fig_dir = out / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    return [plot_learning_curves(metrics_doc["variants"], fig_dir / "learning_curves.png",
+                                 title=title or None)]
+
+
+def write_results(out: Path, config: RunConfig, runs: dict[RunSpec, Run],
+                  trajectories: bool = False, title: str = "") -> dict[str, Any]:
+    """Write every result file of a finished grid into ``out`` (each file atomically)."""
+    table = episodes_table(config, runs)
+    atomic_write_bytes(out / "episodes.parquet", _parquet_bytes(table))
+    if trajectories:
+        atomic_write_bytes(out / "trajectories.parquet", _parquet_bytes(trajectories_table(runs)))
+    wdir = out / "weights"
+    wdir.mkdir(exist_ok=True)
+    for spec, run in runs.items():
+        buf = io.BytesIO()
+        np.savez(buf, **run.weights())
+        atomic_write_bytes(wdir / f"{spec.label}.npz", buf.getvalue())
+    doc = compute_metrics(table)
+    atomic_write_text(out / "metrics.json", json.dumps(doc, indent=1))
+    draw_figures(out, doc, title)
+    return doc
+
+
+def read_episodes(out: Path) -> pa.Table:
+    path = out / "episodes.parquet"
+    if not path.exists():
+        hint = (" (the run did not finish: resume it with airsled train --resume "
+                f"{out})") if (out / "checkpoints").exists() else ""
+        raise RunDirError(f"{out}: no episodes.parquet{hint}")
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:
+        raise RunDirError(f"{path}: unreadable Parquet ({exc})") from None
+    missing = [c for c in EPISODE_COLUMNS if c not in table.column_names]
+    if missing:
+        raise RunDirError(f"{path}: missing columns {', '.join(missing)}")
+    return table
+
+
+def read_config(out: Path) -> RunConfig:
+    if not (out / "config.toml").exists():
+        raise RunDirError(f"{out}: not a run directory (no config.toml)")
+    return load_config(out / "config.toml")
+
+
+def load_weights(out: Path, spec: RunSpec) -> dict[str, np.ndarray]:
+    path = out / "weights" / f"{spec.label}.npz"
+    if not path.exists():
+        raise RunDirError(f"{path}: no weights for {spec.label}")
+    with np.load(path) as npz:
+        return {k: npz[k] for k in npz.files}
+
+
+def remove_tree(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)

@@ -1,0 +1,260 @@
+"""Compiled physics of the air sled: eq. 10-11, the thrust curve and noise, and the sensor chain.
+
+All functions take a :class:`~airsled.params.RigKernelParams` ``p`` and, where randomness is
+involved, a ``numpy.random.Generator`` whose stream they advance in place, so the same stream
+serves a Python-driven loop and the fully compiled loop bit for bit.
+
+The rig state is one float64 array of length :data:`STATE_SIZE`; its slots are named below.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+# Slots of the rig state vector ---------------------------------------------------------
+X = 0  # true position (m)
+V = 1  # true velocity (m/s)
+PENDING = 2  # action chosen last step, applied this step (latency_steps = 1)
+X_MEAS = 3  # position as the host measures it (m)
+V_MEAS = 4  # velocity as the host computes it (m/s)
+SENSOR_V = 5  # the IR sensor's held output voltage (V)
+SENSOR_PHASE = 6  # time since the sensor last refreshed its output (s)
+ADC_PHASE = 7  # time since the Nano last sampled the ADC (s)
+PAIR_SUM = 8  # sum of the samples of the pair being averaged (m)
+PAIR_COUNT = 9  # samples in that pair so far
+PAIRS_SEEN = 10  # pair averages produced since placement
+PAIR_RING = 11  # newest pair averages, ring of MAX_HOST_AVERAGE (m)
+MAX_HOST_AVERAGE = 8
+STATE_SIZE = PAIR_RING + MAX_HOST_AVERAGE
+
+_EPS_TIME = 1e-12
+
+
+def new_state() -> np.ndarray:
+    return np.zeros(STATE_SIZE, dtype=np.float64)
+
+
+@nb.njit(cache=True, nogil=True)
+def motor_value(p, action):
+    """Motor command (0 ... motor_max) of a discrete action index."""
+    return action * p.motor_max / (p.n_actions - 1)
+
+
+@nb.njit(cache=True, nogil=True)
+def mean_thrust(p, motor):
+    """a(m) = a_max (1 - exp(-m / tau)), m/s^2 (SPEC §1 default for Fig. 2)."""
+    return p.thrust_a_max * (1.0 - math.exp(-motor / p.thrust_tau))
+
+
+@nb.njit(cache=True, nogil=True)
+def triangular_zero_mean(rng, std, c):
+    """One draw of scipy.stats.triang(c) scaled to ``std`` and shifted to mean 0 (inverse CDF)."""
+    scale = std * math.sqrt(18.0 / (1.0 - c + c * c))
+    loc = -scale * (1.0 + c) / 3.0
+    u = rng.random()
+    if u < c:
+        return loc + scale * math.sqrt(c * u)
+    return loc + scale * (1.0 - math.sqrt((1.0 - c) * (1.0 - u)))
+
+
+@nb.njit(cache=True, nogil=True)
+def thrust(p, motor, duration, rng):
+    """Propeller acceleration over one interval (m/s^2): mean curve plus the force noise.
+
+    The paper measured force at ``thrust_sample_rate`` and, for a step, averaged the samples
+    falling in it (50 for 0.05 s), each drawn from a triangular distribution. A stopped
+    propeller (motor 0) makes no force and so no noise.
+    """
+    a = mean_thrust(p, motor)
+    if motor <= 0.0 or p.thrust_noise == 2 or p.thrust_noise_std == 0.0:
+        return a
+    n = max(1, int(round(duration * p.thrust_sample_rate)))
+    if p.thrust_noise == 0:  # triangular: mean of n samples
+        acc = 0.0
+        for _ in range(n):
+            acc += triangular_zero_mean(rng, p.thrust_noise_std, p.thrust_noise_mode)
+        force_noise = acc / n
+    else:  # gaussian: the distribution the mean of n samples converges to
+        force_noise = rng.standard_normal() * p.thrust_noise_std / math.sqrt(n)
+    return a + force_noise / p.mass
+
+
+@nb.njit(cache=True, nogil=True)
+def wire_weight(p, x):
+    """How deep x is into an end zone: +1 at the bottom end, -1 at the top end, 0 in between."""
+    if x < p.wire_zone:
+        return (p.wire_zone - x) / p.wire_zone
+    top = p.track_length - p.wire_zone
+    if x > top:
+        return -(x - top) / p.wire_zone
+    return 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def wire_accel(p, x, rng):
+    """Hanging wires push toward the centre near either end, with extra variance (paper §4.1)."""
+    wgt = wire_weight(p, x)
+    if wgt == 0.0:
+        return 0.0
+    return wgt * p.wire_accel + abs(wgt) * p.wire_accel_std * rng.standard_normal()
+
+
+@nb.njit(cache=True, nogil=True)
+def kinematics(x, v, a, h):
+    """Eq. 10-11 over an interval h with constant acceleration a."""
+    return x + 0.5 * a * h * h + v * h, v + a * h
+
+
+@nb.njit(cache=True, nogil=True)
+def hold_in_track(p, x, v):
+    """The padded ends: x is held in [0, L] and the velocity into an end becomes 0 (SPEC §1)."""
+    if x < 0.0:
+        x = 0.0
+        if v < 0.0:
+            v = 0.0
+    elif x > p.track_length:
+        x = p.track_length
+        if v > 0.0:
+            v = 0.0
+    return x, v
+
+
+@nb.njit(cache=True, nogil=True)
+def sensor_voltage(p, x):
+    """Noise-free IR sensor output V(d) = k / d + V0 at d = x + offset (SPEC §6)."""
+    return p.sensor_k / (x + p.sensor_offset) + p.sensor_v0
+
+
+@nb.njit(cache=True, nogil=True)
+def adc_code(p, volts):
+    """10-bit conversion against the reference, clipped to the converter's range."""
+    code = int(math.floor(volts / p.adc_vref * p.adc_levels))
+    if code < 0:
+        return 0
+    if code > p.adc_levels - 1:
+        return p.adc_levels - 1
+    return code
+
+
+@nb.njit(cache=True, nogil=True)
+def code_to_position(p, code):
+    """The firmware's calibration: ADC code -> position on the track (m).
+
+    Uses the centre of the code's voltage bin and inverts V(d). Codes at or below V0 (no
+    reflection, out of range) map to the far end of the sensor curve's validity, the top of the
+    track plus the sensor offset margin.
+    """
+    volts = (code + 0.5) * p.adc_vref / p.adc_levels
+    far = p.track_length + p.sensor_offset
+    if volts - p.sensor_v0 <= p.sensor_k / (far + p.sensor_offset):
+        return far
+    return p.sensor_k / (volts - p.sensor_v0) - p.sensor_offset
+
+
+@nb.njit(cache=True, nogil=True)
+def place(state, p, x, v):
+    """Put the sled at (x, v) with every sensor buffer settled there (simulation only)."""
+    state[:] = 0.0
+    state[X] = x
+    state[V] = v
+    state[X_MEAS] = x
+    state[V_MEAS] = v
+    state[SENSOR_V] = sensor_voltage(p, x)
+    for i in range(MAX_HOST_AVERAGE):
+        state[PAIR_RING + i] = x
+    state[PAIRS_SEEN] = MAX_HOST_AVERAGE
+
+
+@nb.njit(cache=True, nogil=True)
+def _push_sample(state, p, position):
+    state[PAIR_SUM] += position
+    state[PAIR_COUNT] += 1.0
+    if state[PAIR_COUNT] >= p.pair_average:
+        slot = int(state[PAIRS_SEEN]) % MAX_HOST_AVERAGE
+        state[PAIR_RING + slot] = state[PAIR_SUM] / state[PAIR_COUNT]
+        state[PAIRS_SEEN] += 1.0
+        state[PAIR_SUM] = 0.0
+        state[PAIR_COUNT] = 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _host_average(state, p):
+    """The host reads the newest ``host_average`` pair averages and averages them (paper §4.1)."""
+    seen = int(state[PAIRS_SEEN])
+    acc = 0.0
+    for k in range(p.host_average):
+        acc += state[PAIR_RING + (seen - 1 - k) % MAX_HOST_AVERAGE]
+    return acc / p.host_average
+
+
+@nb.njit(cache=True, nogil=True)
+def sensor_events(state, p, x0, v0, a, rng):
+    """Run the sensor chain over one step, given the step's constant acceleration.
+
+    The sensor refreshes its output every ``sensor_period`` (with output noise); the Nano samples
+    the ADC every ``adc_period``, converts to position and averages pairs. Positions inside the
+    step follow eq. 10 from (x0, v0).
+    """
+    t = 0.0
+    while True:
+        to_sensor = p.sensor_period - state[SENSOR_PHASE]
+        to_adc = p.adc_period - state[ADC_PHASE]
+        h = min(to_sensor, to_adc)
+        if t + h > p.dt + _EPS_TIME:
+            remaining = p.dt - t
+            state[SENSOR_PHASE] += remaining
+            state[ADC_PHASE] += remaining
+            return
+        t += h
+        state[SENSOR_PHASE] += h
+        state[ADC_PHASE] += h
+        if state[SENSOR_PHASE] >= p.sensor_period - _EPS_TIME:
+            state[SENSOR_PHASE] = 0.0
+            xs, vs = kinematics(x0, v0, a, t)
+            xs, vs = hold_in_track(p, xs, vs)
+            state[SENSOR_V] = sensor_voltage(p, xs) + p.sensor_noise_std * rng.standard_normal()
+        if state[ADC_PHASE] >= p.adc_period - _EPS_TIME:
+            state[ADC_PHASE] = 0.0
+            _push_sample(state, p, code_to_position(p, adc_code(p, state[SENSOR_V])))
+
+
+@nb.njit(cache=True, nogil=True)
+def step(state, p, action, rng):
+    """Advance the rig one control period with ``action``; return the measured (x', v').
+
+    ideal: eq. 10-11 with the noisy thrust; the measurement is the true state.
+    realistic: one step of actuation latency, the wires' force near the ends, and the sensor
+    chain (IR sensor, ADC, the Nano's pair averages, the host's average of the newest two);
+    velocity is the change of measured position over the step.
+    """
+    applied = action
+    if p.realistic == 1 and p.latency_steps == 1:
+        applied = int(state[PENDING])
+        state[PENDING] = action
+    x, v = state[X], state[V]
+    a = thrust(p, motor_value(p, applied), p.dt, rng) - p.gravity
+    if p.realistic == 1:
+        a += wire_accel(p, x, rng)
+    x2, v2 = kinematics(x, v, a, p.dt)
+    x2, v2 = hold_in_track(p, x2, v2)
+    state[X] = x2
+    state[V] = v2
+    if p.realistic == 1:
+        sensor_events(state, p, x, v, a, rng)
+        xm = _host_average(state, p)
+        state[V_MEAS] = (xm - state[X_MEAS]) / p.dt
+        state[X_MEAS] = xm
+    else:
+        state[X_MEAS] = x2
+        state[V_MEAS] = v2
+    return state[X_MEAS], state[V_MEAS]
+
+
+@nb.njit(cache=True, nogil=True)
+def reward(p, x_next):
+    """r = -(x' - x*)^2 (paper §3.1)."""
+    d = x_next - p.target
+    return -d * d
