@@ -49,15 +49,54 @@ def mean_thrust(p, motor):
     return p.thrust_a_max * (1.0 - math.exp(-motor / p.thrust_tau))
 
 
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_TWO53 = 9007199254740992.0
+
+
 @nb.njit(cache=True, nogil=True)
-def triangular_zero_mean(rng, std, c):
-    """One draw of scipy.stats.triang(c) scaled to ``std`` and shifted to mean 0 (inverse CDF)."""
+def splitmix64(state):
+    """SplitMix64 (Steele et al. 2014): returns (new state, 64 random bits)."""
+    state = state + _GOLDEN
+    z = state
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    return state, z ^ (z >> np.uint64(31))
+
+
+@nb.njit(cache=True, nogil=True)
+def triangular_from_uniform(u, std, c):
+    """scipy.stats.triang(c) scaled to standard deviation ``std`` and shifted to mean 0, by
+    inverting its CDF at ``u`` in [0, 1)."""
     scale = std * math.sqrt(18.0 / (1.0 - c + c * c))
     loc = -scale * (1.0 + c) / 3.0
-    u = rng.random()
     if u < c:
         return loc + scale * math.sqrt(c * u)
     return loc + scale * (1.0 - math.sqrt((1.0 - c) * (1.0 - u)))
+
+
+@nb.njit(cache=True, nogil=True)
+def triangular_zero_mean(rng, std, c):
+    """One zero-mean triangular draw from the Generator ``rng``."""
+    return triangular_from_uniform(rng.random(), std, c)
+
+
+@nb.njit(cache=True, nogil=True)
+def mean_triangular(rng, n, std, c):
+    """Mean of ``n`` zero-mean triangular samples.
+
+    One draw of ``rng`` seeds a SplitMix64 stream for the ``n`` samples of the step (one
+    Generator call instead of n keeps the 50-sample default at ~100 ns; the samples are still
+    i.i.d. uniforms to 53 bits, and the Generator's state alone fixes them).
+    """
+    state = np.uint64(rng.random() * _TWO53)
+    acc = 0.0
+    for _ in range(n):
+        state, bits = splitmix64(state)
+        u = (bits >> np.uint64(11)) * (1.0 / _TWO53)
+        acc += triangular_from_uniform(u, std, c)
+    return acc / n
 
 
 @nb.njit(cache=True, nogil=True)
@@ -73,10 +112,7 @@ def thrust(p, motor, duration, rng):
         return a
     n = max(1, int(round(duration * p.thrust_sample_rate)))
     if p.thrust_noise == 0:  # triangular: mean of n samples
-        acc = 0.0
-        for _ in range(n):
-            acc += triangular_zero_mean(rng, p.thrust_noise_std, p.thrust_noise_mode)
-        force_noise = acc / n
+        force_noise = mean_triangular(rng, n, p.thrust_noise_std, p.thrust_noise_mode)
     else:  # gaussian: the distribution the mean of n samples converges to
         force_noise = rng.standard_normal() * p.thrust_noise_std / math.sqrt(n)
     return a + force_noise / p.mass
