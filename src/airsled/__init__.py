@@ -14,3 +14,8 @@ except PackageNotFoundError:  # running from a source tree without installation
 from airsled.params import AgentParams, RigProfile, SchemeParams  # noqa: E402
 
 __all__ = ["AgentParams", "RigProfile", "SchemeParams", "__version__"]
+
+from airsled.env import AirSledEnv, register_envs  # noqa: E402
+
+register_envs()  # gymnasium >= 1.0 no longer reads the "gymnasium.envs" entry point
+__all__ += ["AirSledEnv", "register_envs"]

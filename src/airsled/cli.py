@@ -11,7 +11,6 @@ import os
 import shlex
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -44,28 +43,42 @@ def fail(message: str) -> None:
 def _check_new_dir(path: Path, overwrite: bool) -> None:
     if path.exists():
         if not overwrite:
-            fail(f"{path} already exists; choose another --out, continue it with "
-                 f"'airsled train --resume {path}', or pass --overwrite to replace it")
+            fail(
+                f"{path} already exists; choose another --out, continue it with "
+                f"'airsled train --resume {path}', or pass --overwrite to replace it"
+            )
         if not (path / "config.toml").exists():
             fail(f"{path} exists and is not an airsled run directory; refusing to replace it")
-    parent = path.absolute().parent
-    probe = parent
+    probe = path.absolute().parent
     while not probe.exists():
         probe = probe.parent
-    if not os.access(probe, os.W_OK):
+    if not probe.is_dir() or not os.access(probe, os.W_OK):
         fail(f"cannot write into {probe}; choose a writable --out")
 
 
 def _progress() -> Progress:
     return Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TimeElapsedColumn(), console=err, transient=False, disable=not err.is_terminal,
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=False,
+        disable=not err.is_terminal,
     )
 
 
-def run_grid_with_progress(config: Any, out_dir: Path | None, *, jobs: int, resume: bool,
-                           checkpoint_every: int, rig: Any = None, trajectories: bool = False,
-                           description: str = "") -> dict:
+def run_grid_with_progress(
+    config: Any,
+    out_dir: Path | None,
+    *,
+    jobs: int,
+    resume: bool,
+    checkpoint_every: int,
+    rig: Any = None,
+    trajectories: bool = False,
+    description: str = "",
+) -> dict:
     """Execute a grid with two progress bars (runs, episodes); returns the finished runs."""
     from airsled.experiments.runner import execute, grid
 
@@ -80,18 +93,33 @@ def run_grid_with_progress(config: Any, out_dir: Path | None, *, jobs: int, resu
             if rec.episode == n_ep - 1:
                 progress.advance(runs_task)
 
-        runs = execute(config, out_dir, jobs=jobs, checkpoint_every=checkpoint_every,
-                       resume=resume, rig=rig, record_trajectories=trajectories,
-                       on_episode=on_episode)
+        runs = execute(
+            config,
+            out_dir,
+            jobs=jobs,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+            rig=rig,
+            record_trajectories=trajectories,
+            on_episode=on_episode,
+        )
         progress.update(runs_task, completed=len(specs))
         progress.update(ep_task, completed=len(specs) * n_ep)
     return runs
 
 
-def _build_config(config_file: Path | None, algo: list[str] | None, variant: list[str] | None,
-                  selection: str | None, seeds: str | None, episodes: int | None,
-                  model: str | None, alpha: float | None, loop: str | None,
-                  rig_profile: Path | None) -> Any:
+def _build_config(
+    config_file: Path | None,
+    algo: list[str] | None,
+    variant: list[str] | None,
+    selection: str | None,
+    seeds: str | None,
+    episodes: int | None,
+    model: str | None,
+    alpha: float | None,
+    loop: str | None,
+    rig_profile: Path | None,
+) -> Any:
     import dataclasses
 
     from airsled.config import (
@@ -148,31 +176,49 @@ def _open_rig(spec: str | None, profile: Any) -> Any:
 @app.command()
 def train(
     out_dir: Annotated[Path | None, typer.Option("--out", help="New run directory.")] = None,
-    algo: Annotated[list[str] | None, typer.Option(
-        "--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")] = None,
-    variant: Annotated[list[str] | None, typer.Option(
-        "--variant", help="base, offpac, er or all (repeatable).")] = None,
-    selection: Annotated[str | None, typer.Option(
-        help="stochastic (sample pi) or deterministic (epsilon-greedy, eq. 12).")] = None,
+    algo: Annotated[
+        list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
+    ] = None,
+    variant: Annotated[
+        list[str] | None, typer.Option("--variant", help="base, offpac, er or all (repeatable).")
+    ] = None,
+    selection: Annotated[
+        str | None,
+        typer.Option(help="stochastic (sample pi) or deterministic (epsilon-greedy, eq. 12)."),
+    ] = None,
     seeds: Annotated[str | None, typer.Option(help="Seeds, e.g. 0-9 or 0,3,7.")] = None,
     episodes: Annotated[int | None, typer.Option(help="Episodes per run (paper: 101).")] = None,
     model: Annotated[str | None, typer.Option(help="Rig model: ideal or realistic.")] = None,
     alpha: Annotated[float | None, typer.Option(help="Common learning rate α.")] = None,
-    config_file: Annotated[Path | None, typer.Option(
-        "--config", help="TOML file: the flags' keys plus [agent], [scheme], [rig].")] = None,
-    rig_profile: Annotated[Path | None, typer.Option(
-        "--rig-profile", help="Rig profile TOML (airsled calibrate writes one).")] = None,
-    rig: Annotated[str | None, typer.Option(
-        help="sim (default) or serial:PORT for a physical rig / virtual rig.")] = None,
+    config_file: Annotated[
+        Path | None,
+        typer.Option("--config", help="TOML file: the flags' keys plus [agent], [scheme], [rig]."),
+    ] = None,
+    rig_profile: Annotated[
+        Path | None,
+        typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
+    ] = None,
+    rig: Annotated[
+        str | None,
+        typer.Option(help="sim (default) or serial:PORT for a physical rig / virtual rig."),
+    ] = None,
     jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
-    loop: Annotated[str | None, typer.Option(
-        help="compiled (default) or python (the step-by-step loop a physical rig uses).")] = None,
-    checkpoint_every: Annotated[int | None, typer.Option(
-        help="Checkpoint every N episodes (default: 1 on a physical rig, else only at the end).",
-    )] = None,
+    loop: Annotated[
+        str | None,
+        typer.Option(
+            help="compiled (default) or python (the step-by-step loop a physical rig uses)."
+        ),
+    ] = None,
+    checkpoint_every: Annotated[
+        int | None,
+        typer.Option(
+            help="Checkpoint every N episodes (default: 1 on a physical rig, else at the end).",
+        ),
+    ] = None,
     trajectories: Annotated[bool, typer.Option(help="Also record every step.")] = False,
-    resume: Annotated[Path | None, typer.Option(
-        help="Continue the run directory DIR from its checkpoints.")] = None,
+    resume: Annotated[
+        Path | None, typer.Option(help="Continue the run directory DIR from its checkpoints.")
+    ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
@@ -184,10 +230,21 @@ def train(
     if resume is not None:
         if out_dir is not None and out_dir != resume:
             fail("--resume DIR continues DIR; do not give a different --out")
-        given = [n for n, v in (("--algo", algo), ("--variant", variant), ("--seeds", seeds),
-                                ("--episodes", episodes), ("--model", model), ("--alpha", alpha),
-                                ("--config", config_file), ("--selection", selection),
-                                ("--rig-profile", rig_profile)) if v]
+        given = [
+            n
+            for n, v in (
+                ("--algo", algo),
+                ("--variant", variant),
+                ("--seeds", seeds),
+                ("--episodes", episodes),
+                ("--model", model),
+                ("--alpha", alpha),
+                ("--config", config_file),
+                ("--selection", selection),
+                ("--rig-profile", rig_profile),
+            )
+            if v
+        ]
         if given:
             fail(f"--resume takes its settings from {resume}/config.toml; drop {given[0]}")
         config = rundir.read_config(resume)
@@ -195,8 +252,9 @@ def train(
     else:
         if out_dir is None:
             fail("--out DIR is required (a new directory for the run's results)")
-        config = _build_config(config_file, algo, variant, selection, seeds, episodes, model,
-                               alpha, loop, rig_profile)
+        config = _build_config(
+            config_file, algo, variant, selection, seeds, episodes, model, alpha, loop, rig_profile
+        )
         _check_new_dir(out_dir, overwrite)
         target = out_dir
     if jobs < 0:
@@ -212,16 +270,29 @@ def train(
         if out_dir.exists():
             rundir.remove_tree(out_dir)
         out_dir.mkdir(parents=True)
-        save_config(config, out_dir / "config.toml", airsled_version=__version__,
-                    command=shlex.join(["airsled", *sys.argv[1:]]))
+        save_config(
+            config,
+            out_dir / "config.toml",
+            airsled_version=__version__,
+            command=shlex.join(["airsled", *sys.argv[1:]]),
+        )
     try:
-        runs = run_grid_with_progress(config, target, jobs=n_jobs, resume=resume is not None,
-                                      checkpoint_every=checkpoint_every, rig=physical,
-                                      trajectories=trajectories)
+        runs = run_grid_with_progress(
+            config,
+            target,
+            jobs=n_jobs,
+            resume=resume is not None,
+            checkpoint_every=checkpoint_every,
+            rig=physical,
+            trajectories=trajectories,
+        )
     except Interrupted as exc:
-        err.print(f"airsled: stopped: {exc}. Motor set safe; completed episodes are "
-                  f"checkpointed in {target}/checkpoints. Resume with: "
-                  f"airsled train --resume {target}", soft_wrap=True)
+        err.print(
+            f"airsled: stopped: {exc}. Motor set safe; completed episodes are "
+            f"checkpointed in {target}/checkpoints. Resume with: "
+            f"airsled train --resume {target}",
+            soft_wrap=True,
+        )
         raise typer.Exit(3) from None
     finally:
         if physical is not None:
@@ -286,9 +357,6 @@ def control_test(
 
 
 # ----------------------------------------------------------------------------- entry point
-_COMMANDS: list[Callable[[typer.Typer], None]] = []
-
-
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: user errors become one line and exit code 2."""
     from airsled.config import ConfigError
@@ -297,8 +365,6 @@ def main(argv: list[str] | None = None) -> None:
     from airsled.params import ParameterError
     from airsled.rig import RigError
 
-    for register in _COMMANDS:
-        register(app)
     try:
         app(args=argv, prog_name="airsled", standalone_mode=False)
     except (UserError, ConfigError, CheckpointError, RunDirError, ParameterError) as exc:
@@ -312,15 +378,11 @@ def main(argv: list[str] | None = None) -> None:
     except typer.Abort:
         err.print("airsled: aborted")
         sys.exit(130)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.UsageError):
+    except Exception as exc:
+        # click's (or typer's vendored click's) usage errors: bad option names, types, counts
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             err.print(f"airsled: error: {exc.format_message()}", soft_wrap=True, markup=False)
             sys.exit(2)
-        if isinstance(exc, click.exceptions.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
         raise
 
 

@@ -148,8 +148,9 @@ def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...
     return seeds
 
 
-def parse_choices(values: str | list[str] | tuple[str, ...], allowed: tuple[str, ...], name: str
-                  ) -> tuple[str, ...]:
+def parse_choices(
+    values: str | list[str] | tuple[str, ...], allowed: tuple[str, ...], name: str
+) -> tuple[str, ...]:
     """Repeatable choice flags: each value may be comma-separated; 'all' selects every one."""
     if isinstance(values, str):
         values = [values]
@@ -165,7 +166,9 @@ def parse_choices(values: str | list[str] | tuple[str, ...], allowed: tuple[str,
                 if item not in out:
                     out.append(item)
             else:
-                raise ConfigError(f"unknown {name} {item!r}; choose from {', '.join(allowed)} or all")
+                raise ConfigError(
+                    f"unknown {name} {item!r}; choose from {', '.join(allowed)} or all"
+                )
     if not out:
         raise ConfigError(f"no {name} given")
     return tuple(out)
@@ -212,8 +215,21 @@ def params_to_dict(obj: Any) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in fields(obj)}
 
 
-_TOP_KEYS = {"algo", "variant", "selection", "seeds", "episodes", "model", "alpha", "loop",
-             "agent", "scheme", "rig", "airsled_version", "command"}
+_TOP_KEYS = {
+    "algo",
+    "variant",
+    "selection",
+    "seeds",
+    "episodes",
+    "model",
+    "alpha",
+    "loop",
+    "agent",
+    "scheme",
+    "rig",
+    "airsled_version",
+    "command",
+}
 
 
 def config_from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
@@ -234,7 +250,9 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
             scheme = _replace(scheme, "scheme", n_episodes=_integer(data["episodes"], "episodes"))
         if "model" in data:
             if data["model"] not in MODELS:
-                raise ConfigError(f"unknown model {data['model']!r}; choose from {', '.join(MODELS)}")
+                raise ConfigError(
+                    f"unknown model {data['model']!r}; choose from {', '.join(MODELS)}"
+                )
             rig = _replace(rig, "rig", model=data["model"])
         kw: dict[str, Any] = {"agent": agent, "scheme": scheme, "rig": rig}
         if "algo" in data:

@@ -92,7 +92,9 @@ class RigProfile:
     )
 
     # Model selection ----------------------------------------------------------------
-    model: str = _p("ideal", "-", "issue #2", "ideal (paper's simulator) or realistic", choices=MODELS)
+    model: str = _p(
+        "ideal", "-", "issue #2", "ideal (paper's simulator) or realistic", choices=MODELS
+    )
 
     # Realistic model: the infrared sensor (SPEC §6) --------------------------------
     sensor_k: float = _p(
@@ -146,7 +148,9 @@ class RigProfile:
         if self.thrust_noise_std < 0 or self.sensor_noise_std < 0 or self.wire_accel_std < 0:
             raise ParameterError("noise standard deviations must be >= 0")
         if not 0.0 <= self.thrust_noise_mode <= 1.0:
-            raise ParameterError(f"thrust_noise_mode must be in [0, 1], got {self.thrust_noise_mode}")
+            raise ParameterError(
+                f"thrust_noise_mode must be in [0, 1], got {self.thrust_noise_mode}"
+            )
         if self.latency_steps not in (0, 1):
             raise ParameterError(f"latency_steps must be 0 or 1, got {self.latency_steps}")
         if self.pair_average < 1 or self.host_average < 1:
@@ -261,7 +265,9 @@ class AgentParams:
     gamma: float = _p(1.0, "-", "paper §2.1", "discount γ")
     clip_epsilon: float = _p(0.2, "-", "paper §2.1, Table 1", "PPO clip ε")
     ppo_epochs: int = _p(
-        4, "passes", "SPEC §2 open question; project reading (docs/algorithms.md)",
+        4,
+        "passes",
+        "SPEC §2 open question; project reading (docs/algorithms.md)",
         "optimisation passes of the clipped objective per step (>= 2, else PPO is A2C)",
     )
     epsilon: float = _p(0.1, "-", "paper §3.1, §4.2", "ε of deterministic ε-greedy selection")
@@ -311,9 +317,13 @@ class AgentParams:
 
     def kernel_params(self, algo: str, variant: str, selection: str) -> AgentKernelParams:
         if algo not in ALGORITHMS:
-            raise ParameterError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGORITHMS)}")
+            raise ParameterError(
+                f"unknown algorithm {algo!r}; choose one of {', '.join(ALGORITHMS)}"
+            )
         if variant not in VARIANTS:
-            raise ParameterError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+            raise ParameterError(
+                f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}"
+            )
         if selection not in SELECTIONS:
             raise ParameterError(
                 f"unknown selection {selection!r}; choose one of {', '.join(SELECTIONS)}"
@@ -371,7 +381,9 @@ class AgentKernelParams(NamedTuple):
 class SchemeParams:
     """Schedule, safety zone and replay sizes of Algorithm 1."""
 
-    n_episodes: int = _p(101, "episodes", "paper §3.3", "episodes per run (even: train, odd: explore)")
+    n_episodes: int = _p(
+        101, "episodes", "paper §3.3", "episodes per run (even: train, odd: explore)"
+    )
     train_steps: int = _p(400, "steps", "paper §3.3", "steps of a training episode (20 s)")
     explore_steps: int = _p(200, "steps", "paper §3.1", "steps of an exploration episode")
     test_every: int = _p(4, "episodes", "paper §3.3", "test episodes are 0, 4, 8, ...")
@@ -391,8 +403,15 @@ class SchemeParams:
 
     def __post_init__(self) -> None:
         _check_choices(self)
-        for name in ("n_episodes", "train_steps", "explore_steps", "test_every",
-                     "replay_episodes", "replay_draws", "explore_half_size"):
+        for name in (
+            "n_episodes",
+            "train_steps",
+            "explore_steps",
+            "test_every",
+            "replay_episodes",
+            "replay_draws",
+            "explore_half_size",
+        ):
             if getattr(self, name) < 1:
                 raise ParameterError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.test_every % 2:

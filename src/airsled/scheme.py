@@ -42,7 +42,14 @@ from airsled.params import (
 from airsled.rig import Rig, SimulatedRig
 from airsled.rig import kernels as rk
 
-__all__ = ["Run", "EpisodeRecord", "EpisodeAborted", "SchemeKernelParams", "run_control_test", "TRAJECTORY_COLUMNS"]
+__all__ = [
+    "Run",
+    "EpisodeRecord",
+    "EpisodeAborted",
+    "SchemeKernelParams",
+    "run_control_test",
+    "TRAJECTORY_COLUMNS",
+]
 
 A2C, A2C_LAMBDA, PPO = 0, 1, 2
 BASE, OFFPAC, ER = 0, 1, 2
@@ -64,8 +71,12 @@ class SchemeKernelParams(NamedTuple):
 
     @classmethod
     def from_params(cls, s: SchemeParams) -> SchemeKernelParams:
-        return cls(float(s.safety_distance), float(s.safety_velocity), int(s.explore_half_size),
-                   int(s.replay_draws))
+        return cls(
+            float(s.safety_distance),
+            float(s.safety_velocity),
+            int(s.explore_half_size),
+            int(s.replay_draws),
+        )
 
 
 # ------------------------------------------------------------------------ step kernels
@@ -78,8 +89,28 @@ def train_act(ap, rp, x, v, theta, phi, probs, rng):
 
 
 @nb.njit(cache=True, nogil=True)
-def train_learn(ap, rp, x, v, action, weight, x2, v2, terminal, theta, w, z_theta, z_w,
-                transitions, actions, meta, phi, phi_next, probs, probs_scratch):
+def train_learn(
+    ap,
+    rp,
+    x,
+    v,
+    action,
+    weight,
+    x2,
+    v2,
+    terminal,
+    theta,
+    w,
+    z_theta,
+    z_w,
+    transitions,
+    actions,
+    meta,
+    phi,
+    phi_next,
+    probs,
+    probs_scratch,
+):
     """Reward and the base algorithm's update; saves the quadruple for ER. Returns (R, clipped).
 
     ``terminal`` marks the last step of an episode when episode ends are treated as terminal
@@ -93,11 +124,38 @@ def train_learn(ap, rp, x, v, action, weight, x2, v2, terminal, theta, w, z_thet
     if ap.algo == A2C:
         a2c_update(theta, w, phi, phi_next, r, action, probs, weight, ap.alpha, ap.gamma)
     elif ap.algo == A2C_LAMBDA:
-        a2c_lambda_update(theta, w, z_theta, z_w, phi, phi_next, r, action, probs, weight,
-                          ap.alpha, ap.gamma, ap.lambda_w, ap.lambda_theta)
+        a2c_lambda_update(
+            theta,
+            w,
+            z_theta,
+            z_w,
+            phi,
+            phi_next,
+            r,
+            action,
+            probs,
+            weight,
+            ap.alpha,
+            ap.gamma,
+            ap.lambda_w,
+            ap.lambda_theta,
+        )
     else:
-        _, _, clipped = ppo_update(theta, w, phi, phi_next, r, action, probs, weight, ap.alpha,
-                                   ap.gamma, ap.clip_epsilon, ap.ppo_epochs, probs_scratch)
+        _, _, clipped = ppo_update(
+            theta,
+            w,
+            phi,
+            phi_next,
+            r,
+            action,
+            probs,
+            weight,
+            ap.alpha,
+            ap.gamma,
+            ap.clip_epsilon,
+            ap.ppo_epochs,
+            probs_scratch,
+        )
     if ap.variant == ER:
         replay_push(transitions, actions, meta, x, v, action, x2, v2, r)
     return r, clipped
@@ -122,25 +180,81 @@ def explore_act(sk, rp, x, v, half, rng):
 
 
 @nb.njit(cache=True, nogil=True)
-def explore_learn(ap, sk, rp, x, v, action, behaviour_prob, x2, v2, theta, w, transitions,
-                  actions, meta, phi, phi_next, probs, probs_scratch, rng):
+def explore_learn(
+    ap,
+    sk,
+    rp,
+    x,
+    v,
+    action,
+    behaviour_prob,
+    x2,
+    v2,
+    theta,
+    w,
+    transitions,
+    actions,
+    meta,
+    phi,
+    phi_next,
+    probs,
+    probs_scratch,
+    rng,
+):
     """Reward and the exploration-episode update of the variant (Off-PAC, ER or none)."""
     r = rk.reward(rp, x2)
     if ap.variant == OFFPAC:
         fourier(rp, ap.fourier_order, x, v, phi)
         fourier(rp, ap.fourier_order, x2, v2, phi_next)
         softmax_policy(theta, phi, probs)
-        offpac_update(theta, w, phi, phi_next, r, action, probs, behaviour_prob, ap.alpha_op,
-                      ap.gamma)
+        offpac_update(
+            theta, w, phi, phi_next, r, action, probs, behaviour_prob, ap.alpha_op, ap.gamma
+        )
     elif ap.variant == ER:
-        replay_update(theta, w, transitions, actions, meta, sk.replay_draws, ap.alpha_er, ap.gamma,
-                      ap.replay_critic, rp, ap.fourier_order, phi, phi_next, probs_scratch, rng)
+        replay_update(
+            theta,
+            w,
+            transitions,
+            actions,
+            meta,
+            sk.replay_draws,
+            ap.alpha_er,
+            ap.gamma,
+            ap.replay_critic,
+            rp,
+            ap.fourier_order,
+            phi,
+            phi_next,
+            probs_scratch,
+            rng,
+        )
     return r
 
 
 @nb.njit(cache=True, nogil=True)
-def episode_kernel(kind, half, n_steps, ap, sk, rp, rig_state, rig_rng, rng, theta, w, z_theta,
-                   z_w, transitions, actions, meta, phi, phi_next, probs, probs_scratch, traj):
+def episode_kernel(
+    kind,
+    half,
+    n_steps,
+    ap,
+    sk,
+    rp,
+    rig_state,
+    rig_rng,
+    rng,
+    theta,
+    w,
+    z_theta,
+    z_w,
+    transitions,
+    actions,
+    meta,
+    phi,
+    phi_next,
+    probs,
+    probs_scratch,
+    traj,
+):
     """A whole episode on the simulated rig, compiled. Returns (return, overrides, ppo clips)."""
     x = rig_state[rk.X_MEAS]
     v = rig_state[rk.V_MEAS]
@@ -157,14 +271,53 @@ def episode_kernel(kind, half, n_steps, ap, sk, rp, rig_state, rig_rng, rng, the
             a, weight = train_act(ap, rp, x, v, theta, phi, probs, rng)
             x2, v2 = rk.step(rig_state, rp, a, rig_rng)
             terminal = ap.terminal_at_end == 1 and t == n_steps - 1
-            r, c = train_learn(ap, rp, x, v, a, weight, x2, v2, terminal, theta, w, z_theta,
-                               z_w, transitions, actions, meta, phi, phi_next, probs, probs_scratch)
+            r, c = train_learn(
+                ap,
+                rp,
+                x,
+                v,
+                a,
+                weight,
+                x2,
+                v2,
+                terminal,
+                theta,
+                w,
+                z_theta,
+                z_w,
+                transitions,
+                actions,
+                meta,
+                phi,
+                phi_next,
+                probs,
+                probs_scratch,
+            )
             clips += c
         else:
             a, b, override = explore_act(sk, rp, x, v, half, rng)
             x2, v2 = rk.step(rig_state, rp, a, rig_rng)
-            r = explore_learn(ap, sk, rp, x, v, a, b, x2, v2, theta, w, transitions, actions,
-                              meta, phi, phi_next, probs, probs_scratch, rng)
+            r = explore_learn(
+                ap,
+                sk,
+                rp,
+                x,
+                v,
+                a,
+                b,
+                x2,
+                v2,
+                theta,
+                w,
+                transitions,
+                actions,
+                meta,
+                phi,
+                phi_next,
+                probs,
+                probs_scratch,
+                rng,
+            )
             overrides += override
         if record:
             traj[t, 0] = x
@@ -270,9 +423,11 @@ class Run:
         agent_seq, rig_seq = np.random.SeedSequence(seed).spawn(2)
         self.rng = np.random.Generator(np.random.PCG64(agent_seq))
         if rig is None:
-            rig = SimulatedRig(profile or RigProfile(),
-                               np.random.Generator(np.random.PCG64(rig_seq)),
-                               start_x=self.scheme.start_x)
+            rig = SimulatedRig(
+                profile or RigProfile(),
+                np.random.Generator(np.random.PCG64(rig_seq)),
+                start_x=self.scheme.start_x,
+            )
         self.rig = rig
         self.profile = rig.profile
         self.rp: RigKernelParams = self.profile.kernel_params()
@@ -325,20 +480,51 @@ class Run:
             rig: SimulatedRig = self.rig  # type: ignore[assignment]
             s = self.state
             ret, overrides, clips = episode_kernel(
-                kind, half, n_steps, self.ap, self.sk, self.rp, rig.state, rig.rng, self.rng,
-                s.theta, s.w, s.z_theta, s.z_w, s.transitions, s.actions, s.meta, s.phi,
-                s.phi_next, s.probs, s.probs_scratch, traj)
+                kind,
+                half,
+                n_steps,
+                self.ap,
+                self.sk,
+                self.rp,
+                rig.state,
+                rig.rng,
+                self.rng,
+                s.theta,
+                s.w,
+                s.z_theta,
+                s.z_w,
+                s.transitions,
+                s.actions,
+                s.meta,
+                s.phi,
+                s.phi_next,
+                s.probs,
+                s.probs_scratch,
+                traj,
+            )
         else:
             ret, overrides, clips = self._python_episode(kind, half, n_steps, traj)
         x1, v1 = self.rig.observe()
-        rec = EpisodeRecord(e, kind_name, float(ret), n_steps, int(overrides), int(clips),
-                            x0, v0, x1, v1, traj if self.record_trajectories else None)
+        rec = EpisodeRecord(
+            e,
+            kind_name,
+            float(ret),
+            n_steps,
+            int(overrides),
+            int(clips),
+            x0,
+            v0,
+            x1,
+            v1,
+            traj if self.record_trajectories else None,
+        )
         self.records.append(rec)
         self.episode += 1
         return rec
 
-    def _python_episode(self, kind: int, half: int, n_steps: int, traj: np.ndarray
-                        ) -> tuple[float, int, int]:
+    def _python_episode(
+        self, kind: int, half: int, n_steps: int, traj: np.ndarray
+    ) -> tuple[float, int, int]:
         """The same episode as :func:`episode_kernel`, one Python iteration per step."""
         ap, sk, rp, s, rng = self.ap, self.sk, self.rp, self.state, self.rng
         x, v = self.rig.observe()
@@ -355,17 +541,53 @@ class Run:
                 a, weight = train_act(ap, rp, x, v, s.theta, s.phi, s.probs, rng)
                 x2, v2 = self.rig.step(a)
                 terminal = ap.terminal_at_end == 1 and t == n_steps - 1
-                r, c = train_learn(ap, rp, x, v, a, weight, x2, v2, terminal, s.theta, s.w,
-                                   s.z_theta,
-                                   s.z_w, s.transitions, s.actions, s.meta, s.phi, s.phi_next,
-                                   s.probs, s.probs_scratch)
+                r, c = train_learn(
+                    ap,
+                    rp,
+                    x,
+                    v,
+                    a,
+                    weight,
+                    x2,
+                    v2,
+                    terminal,
+                    s.theta,
+                    s.w,
+                    s.z_theta,
+                    s.z_w,
+                    s.transitions,
+                    s.actions,
+                    s.meta,
+                    s.phi,
+                    s.phi_next,
+                    s.probs,
+                    s.probs_scratch,
+                )
                 clips += c
             else:
                 a, b, override = explore_act(sk, rp, x, v, half, rng)
                 x2, v2 = self.rig.step(a)
-                r = explore_learn(ap, sk, rp, x, v, a, b, x2, v2, s.theta, s.w, s.transitions,
-                                  s.actions, s.meta, s.phi, s.phi_next, s.probs,
-                                  s.probs_scratch, rng)
+                r = explore_learn(
+                    ap,
+                    sk,
+                    rp,
+                    x,
+                    v,
+                    a,
+                    b,
+                    x2,
+                    v2,
+                    s.theta,
+                    s.w,
+                    s.transitions,
+                    s.actions,
+                    s.meta,
+                    s.phi,
+                    s.phi_next,
+                    s.probs,
+                    s.probs_scratch,
+                    rng,
+                )
                 overrides += override
             if record:
                 traj[t] = (x, v, a, r, override, x2, v2)
@@ -403,8 +625,16 @@ class Run:
             self.rig.set_state(saved["rig"])
         self.records = [
             EpisodeRecord(
-                r["episode"], r["kind"], r["return"], r["steps"], r["safety_overrides"],
-                r["ppo_clips"], r["start_x"], r["start_v"], r["end_x"], r["end_v"],
+                r["episode"],
+                r["kind"],
+                r["return"],
+                r["steps"],
+                r["safety_overrides"],
+                r["ppo_clips"],
+                r["start_x"],
+                r["start_v"],
+                r["end_x"],
+                r["end_v"],
             )
             for r in saved["records"]
         ]

@@ -15,8 +15,20 @@ from airsled.agents.policy import add_grad_log_pi, add_scaled
 
 @nb.njit(cache=True, nogil=True)
 def a2c_lambda_update(
-    theta, w, z_theta, z_w, phi, phi_next, reward, action, probs, actor_weight,
-    alpha, gamma, lambda_w, lambda_theta,
+    theta,
+    w,
+    z_theta,
+    z_w,
+    phi,
+    phi_next,
+    reward,
+    action,
+    probs,
+    actor_weight,
+    alpha,
+    gamma,
+    lambda_w,
+    lambda_theta,
 ):
     """One A2C(lambda) step; returns delta.
 

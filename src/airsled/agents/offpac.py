@@ -19,8 +19,7 @@ from airsled.agents.policy import add_grad_log_pi, add_scaled
 
 
 @nb.njit(cache=True, nogil=True)
-def offpac_update(theta, w, phi, phi_next, reward, action, probs, behaviour_prob, alpha_op,
-                  gamma):
+def offpac_update(theta, w, phi, phi_next, reward, action, probs, behaviour_prob, alpha_op, gamma):
     """One Off-PAC step on an exploration transition; returns (delta, rho)."""
     rho = probs[action] / behaviour_prob
     delta = td_error(w, phi, phi_next, reward, gamma)

@@ -20,8 +20,19 @@ from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
 
 @nb.njit(cache=True, nogil=True)
 def ppo_update(
-    theta, w, phi, phi_next, reward, action, probs_old, actor_weight, alpha, gamma,
-    clip_epsilon, epochs, probs_scratch,
+    theta,
+    w,
+    phi,
+    phi_next,
+    reward,
+    action,
+    probs_old,
+    actor_weight,
+    alpha,
+    gamma,
+    clip_epsilon,
+    epochs,
+    probs_scratch,
 ):
     """One PPO step; returns (delta, passes applied, clipped) — clipped is 1 if the clip stopped
     the passes before ``epochs``."""

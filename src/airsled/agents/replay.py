@@ -46,8 +46,23 @@ def replay_push(transitions, actions, meta, x, v, action, x_next, v_next, reward
 
 
 @nb.njit(cache=True, nogil=True)
-def replay_update(theta, w, transitions, actions, meta, draws, alpha_er, gamma, critic, rp, order,
-                  phi, phi_next, probs, rng):
+def replay_update(
+    theta,
+    w,
+    transitions,
+    actions,
+    meta,
+    draws,
+    alpha_er,
+    gamma,
+    critic,
+    rp,
+    order,
+    phi,
+    phi_next,
+    probs,
+    rng,
+):
     """``draws`` replayed actor (and optionally critic) updates; returns the number applied."""
     count = meta[COUNT]
     if count == 0:

@@ -28,8 +28,9 @@ class AgentState:
     probs_scratch: np.ndarray  # scratch: pi during PPO passes / replay
 
     @classmethod
-    def zeros(cls, n_actions: int, order: int, replay_capacity: int, init: float = 0.0
-              ) -> AgentState:
+    def zeros(
+        cls, n_actions: int, order: int, replay_capacity: int, init: float = 0.0
+    ) -> AgentState:
         f = n_features(order)
         transitions, actions, meta = new_buffer(replay_capacity)
         return cls(
@@ -53,6 +54,8 @@ class AgentState:
         for name in PERSISTENT:
             target = getattr(self, name)
             if arrays[name].shape != target.shape:
-                raise ValueError(f"checkpoint array {name} has shape {arrays[name].shape}, "
-                                 f"expected {target.shape}")
+                raise ValueError(
+                    f"checkpoint array {name} has shape {arrays[name].shape}, "
+                    f"expected {target.shape}"
+                )
             target[...] = arrays[name]

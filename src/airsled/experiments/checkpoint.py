@@ -46,8 +46,9 @@ def _encode(state: dict[str, Any], meta: dict[str, Any]) -> bytes:
     return buf.getvalue()
 
 
-def save_checkpoint(path: str | os.PathLike[str], state: dict[str, Any],
-                    meta: dict[str, Any]) -> None:
+def save_checkpoint(
+    path: str | os.PathLike[str], state: dict[str, Any], meta: dict[str, Any]
+) -> None:
     """Write ``state`` (from :meth:`airsled.scheme.Run.get_state`) atomically with a checksum."""
     payload = _encode(state, meta)
     digest = hashlib.sha256(payload).hexdigest().encode()
@@ -64,9 +65,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[
     except OSError as exc:
         raise CheckpointError(f"{path}: cannot read checkpoint ({exc.strerror})") from None
     head = len(MAGIC)
-    if not blob.startswith(MAGIC) or len(blob) < head + 65 or blob[head + 64:head + 65] != b"\n":
+    if not blob.startswith(MAGIC) or len(blob) < head + 65 or blob[head + 64 : head + 65] != b"\n":
         raise CheckpointError(f"{path}: not an airsled checkpoint (bad header); it was left as is")
-    digest, payload = blob[head:head + 64], blob[head + 65:]
+    digest, payload = blob[head : head + 64], blob[head + 65 :]
     if hashlib.sha256(payload).hexdigest().encode() != digest:
         raise CheckpointError(
             f"{path}: checkpoint is corrupted (checksum mismatch); it was left as is — "

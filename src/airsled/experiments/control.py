@@ -24,14 +24,16 @@ CONTROL_STEPS = 400  # 20 s at 20 Hz, paper §5
 CONTROL_SEED = 0  # the rig-noise stream of every control test
 
 
-def control_test_policy(theta: Any, profile: RigProfile, order: int = 3,
-                        steps: int = CONTROL_STEPS) -> dict[str, Any]:
+def control_test_policy(
+    theta: Any, profile: RigProfile, order: int = 3, steps: int = CONTROL_STEPS
+) -> dict[str, Any]:
     """Both starts of the control test for one actor; rewards, combined, settling times."""
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
-        total, traj = run_control_test(theta, profile, x0=x0, steps=steps, seed=CONTROL_SEED,
-                                       order=order)
+        total, traj = run_control_test(
+            theta, profile, x0=x0, steps=steps, seed=CONTROL_SEED, order=order
+        )
         xs = traj[:, 5]
         result[f"x0={x0:.1f}"] = {
             "reward": total,
@@ -43,8 +45,9 @@ def control_test_policy(theta: Any, profile: RigProfile, order: int = 3,
     return result
 
 
-def control_test_runs(config: RunConfig, weights: dict[RunSpec, dict[str, Any]],
-                      steps: int = CONTROL_STEPS) -> dict[tuple[str, str], dict[str, Any]]:
+def control_test_runs(
+    config: RunConfig, weights: dict[RunSpec, dict[str, Any]], steps: int = CONTROL_STEPS
+) -> dict[tuple[str, str], dict[str, Any]]:
     """Per (algo, variant): every seed's control test and the best seed's."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
@@ -59,8 +62,10 @@ def control_test_runs(config: RunConfig, weights: dict[RunSpec, dict[str, Any]],
 
 
 def format_control_table(results: dict[tuple[str, str], dict[str, Any]]) -> str:
-    lines = [f"{'Algorithm':<18} {'best seed':>9} {'x0=0.2':>9} {'x0=1.0':>9} {'combined':>9} "
-             f"{'settle 0.2':>10} {'settle 1.0':>10}"]
+    lines = [
+        f"{'Algorithm':<18} {'best seed':>9} {'x0=0.2':>9} {'x0=1.0':>9} {'combined':>9} "
+        f"{'settle 0.2':>10} {'settle 1.0':>10}"
+    ]
     for (algo, variant), entry in results.items():
         b = entry["best"]
 
@@ -87,9 +92,14 @@ def control_test_dir(run_dir: Path, steps: int = CONTROL_STEPS) -> dict[str, Any
         f"{a}/{v}": {
             "best_seed": e["best_seed"],
             "seeds": {
-                str(s): {k: (r[k] if k == "combined" else
-                             {kk: vv for kk, vv in r[k].items() if kk != "x"})
-                         for k in r}
+                str(s): {
+                    k: (
+                        r[k]
+                        if k == "combined"
+                        else {kk: vv for kk, vv in r[k].items() if kk != "x"}
+                    )
+                    for k in r
+                }
                 for s, r in e["seeds"].items()
             },
         }
@@ -97,11 +107,17 @@ def control_test_dir(run_dir: Path, steps: int = CONTROL_STEPS) -> dict[str, Any
     }
     atomic_write_text(run_dir / "control_test.json", json.dumps(doc, indent=1))
     panels = {
-        key: {start: {"x": e["best"][start]["x"], "reward": e["best"][start]["reward"],
-                      "settling_time": e["best"][start]["settling_time"]}
-              for start in ("x0=0.2", "x0=1.0")}
+        key: {
+            start: {
+                "x": e["best"][start]["x"],
+                "reward": e["best"][start]["reward"],
+                "settling_time": e["best"][start]["settling_time"],
+            }
+            for start in ("x0=0.2", "x0=1.0")
+        }
         for key, e in results.items()
     }
-    fig = plot_control_test(panels, run_dir / "figures" / "control_test.png",
-                            target=config.rig.target, dt=config.rig.dt)
+    fig = plot_control_test(
+        panels, run_dir / "figures" / "control_test.png", target=config.rig.target, dt=config.rig.dt
+    )
     return {"results": results, "table": format_control_table(results), "figure": fig}

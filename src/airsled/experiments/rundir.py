@@ -1,12 +1,12 @@
 """The run directory that ``airsled train`` writes and ``airsled report`` reads.
 
-    DIR/config.toml          everything needed to rerun it (flags, every parameter, version)
-    DIR/episodes.parquet     one row per run × episode (tidy)
-    DIR/metrics.json         per variant: test-episode curves, max avg. reward, TTBM, σ<4, CIs
-    DIR/weights/ALGO-VARIANT-seedN.npz   learned theta (actor) and w (critic) of each run
-    DIR/figures/*.png        Fig. 5-like learning curves (mean ± std; std with the σ = 4 line)
-    DIR/checkpoints/*.ckpt   per-run checkpoints (resume)
-    DIR/trajectories.parquet per-step records, with --trajectories
+DIR/config.toml          everything needed to rerun it (flags, every parameter, version)
+DIR/episodes.parquet     one row per run × episode (tidy)
+DIR/metrics.json         per variant: test-episode curves, max avg. reward, TTBM, σ<4, CIs
+DIR/weights/ALGO-VARIANT-seedN.npz   learned theta (actor) and w (critic) of each run
+DIR/figures/*.png        Fig. 5-like learning curves (mean ± std; std with the σ = 4 line)
+DIR/checkpoints/*.ckpt   per-run checkpoints (resume)
+DIR/trajectories.parquet per-step records, with --trajectories
 """
 
 from __future__ import annotations
@@ -27,8 +27,21 @@ from airsled.experiments.runner import RunSpec
 from airsled.scheme import TRAJECTORY_COLUMNS, Run
 
 EPISODE_COLUMNS = (
-    "algo", "variant", "selection", "model", "seed", "episode", "kind", "return", "steps",
-    "safety_overrides", "ppo_clips", "start_x", "start_v", "end_x", "end_v",
+    "algo",
+    "variant",
+    "selection",
+    "model",
+    "seed",
+    "episode",
+    "kind",
+    "return",
+    "steps",
+    "safety_overrides",
+    "ppo_clips",
+    "start_x",
+    "start_v",
+    "end_x",
+    "end_v",
 )
 
 
@@ -41,23 +54,41 @@ def episodes_table(config: RunConfig, runs: dict[RunSpec, Run]) -> pa.Table:
     for spec, run in runs.items():
         for rec in run.records:
             row = rec.row()
-            row.update(algo=spec.algo, variant=spec.variant, selection=config.selection,
-                       model=config.rig.model, seed=spec.seed)
+            row.update(
+                algo=spec.algo,
+                variant=spec.variant,
+                selection=config.selection,
+                model=config.rig.model,
+                seed=spec.seed,
+            )
             for c in EPISODE_COLUMNS:
                 cols[c].append(row[c])
-    schema = pa.schema([
-        ("algo", pa.string()), ("variant", pa.string()), ("selection", pa.string()),
-        ("model", pa.string()), ("seed", pa.int64()), ("episode", pa.int64()),
-        ("kind", pa.string()), ("return", pa.float64()), ("steps", pa.int64()),
-        ("safety_overrides", pa.int64()), ("ppo_clips", pa.int64()), ("start_x", pa.float64()),
-        ("start_v", pa.float64()), ("end_x", pa.float64()), ("end_v", pa.float64()),
-    ])
+    schema = pa.schema(
+        [
+            ("algo", pa.string()),
+            ("variant", pa.string()),
+            ("selection", pa.string()),
+            ("model", pa.string()),
+            ("seed", pa.int64()),
+            ("episode", pa.int64()),
+            ("kind", pa.string()),
+            ("return", pa.float64()),
+            ("steps", pa.int64()),
+            ("safety_overrides", pa.int64()),
+            ("ppo_clips", pa.int64()),
+            ("start_x", pa.float64()),
+            ("start_v", pa.float64()),
+            ("end_x", pa.float64()),
+            ("end_v", pa.float64()),
+        ]
+    )
     return pa.table(cols, schema=schema)
 
 
 def trajectories_table(runs: dict[RunSpec, Run]) -> pa.Table:
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("algo", "variant", "seed", "episode",
-                                                          "step", *TRAJECTORY_COLUMNS)}
+    parts: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("algo", "variant", "seed", "episode", "step", *TRAJECTORY_COLUMNS)
+    }
     for spec, run in runs.items():
         for rec in run.records:
             if rec.trajectory is None:
@@ -83,8 +114,9 @@ def test_returns_by_variant(table: pa.Table) -> dict[tuple[str, str], np.ndarray
     """(algo, variant) -> returns of the test episodes, shape (n_seeds, n_tests), seeds sorted."""
     d = table.to_pydict()
     acc: dict[tuple[str, str], dict[int, list[tuple[int, float]]]] = {}
-    for a, v, s, e, k, r in zip(d["algo"], d["variant"], d["seed"], d["episode"], d["kind"],
-                                d["return"], strict=True):
+    for a, v, s, e, k, r in zip(
+        d["algo"], d["variant"], d["seed"], d["episode"], d["kind"], d["return"], strict=True
+    ):
         if k == "test":
             acc.setdefault((a, v), {}).setdefault(s, []).append((e, r))
     out = {}
@@ -107,12 +139,20 @@ def draw_figures(out: Path, metrics_doc: dict[str, Any], title: str = "") -> lis
 
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
-    return [plot_learning_curves(metrics_doc["variants"], fig_dir / "learning_curves.png",
-                                 title=title or None)]
+    return [
+        plot_learning_curves(
+            metrics_doc["variants"], fig_dir / "learning_curves.png", title=title or None
+        )
+    ]
 
 
-def write_results(out: Path, config: RunConfig, runs: dict[RunSpec, Run],
-                  trajectories: bool = False, title: str = "") -> dict[str, Any]:
+def write_results(
+    out: Path,
+    config: RunConfig,
+    runs: dict[RunSpec, Run],
+    trajectories: bool = False,
+    title: str = "",
+) -> dict[str, Any]:
     """Write every result file of a finished grid into ``out`` (each file atomically)."""
     table = episodes_table(config, runs)
     atomic_write_bytes(out / "episodes.parquet", _parquet_bytes(table))
@@ -133,8 +173,11 @@ def write_results(out: Path, config: RunConfig, runs: dict[RunSpec, Run],
 def read_episodes(out: Path) -> pa.Table:
     path = out / "episodes.parquet"
     if not path.exists():
-        hint = (" (the run did not finish: resume it with airsled train --resume "
-                f"{out})") if (out / "checkpoints").exists() else ""
+        hint = (
+            (f" (the run did not finish: resume it with airsled train --resume {out})")
+            if (out / "checkpoints").exists()
+            else ""
+        )
         raise RunDirError(f"{out}: no episodes.parquet{hint}")
     try:
         table = pq.read_table(path)

@@ -10,6 +10,7 @@ a checkpoint after every episode.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
@@ -46,11 +47,19 @@ def checkpoint_path(out: Path, spec: RunSpec) -> Path:
     return out / "checkpoints" / f"{spec.label}.ckpt"
 
 
-def make_run(config: RunConfig, spec: RunSpec, rig: Rig | None = None,
-             record_trajectories: bool = False) -> Run:
+def make_run(
+    config: RunConfig, spec: RunSpec, rig: Rig | None = None, record_trajectories: bool = False
+) -> Run:
     return Run(
-        spec.algo, spec.variant, config.selection, spec.seed,
-        agent=config.agent, scheme=config.scheme, profile=config.rig, rig=rig, loop=config.loop,
+        spec.algo,
+        spec.variant,
+        config.selection,
+        spec.seed,
+        agent=config.agent,
+        scheme=config.scheme,
+        profile=config.rig,
+        rig=rig,
+        loop=config.loop,
         record_trajectories=record_trajectories,
     )
 
@@ -102,8 +111,9 @@ def execute(
             if path.exists():
                 state, meta = load_checkpoint(path)
                 if meta.get("label") != spec.label:
-                    raise CheckpointError(f"{path}: belongs to run {meta.get('label')!r}, "
-                                          f"not {spec.label!r}")
+                    raise CheckpointError(
+                        f"{path}: belongs to run {meta.get('label')!r}, not {spec.label!r}"
+                    )
                 saved[spec] = state
 
     def one(spec: RunSpec) -> Run:
@@ -122,18 +132,18 @@ def execute(
                 raise Interrupted(stop.reason) from None
             if on_episode is not None:
                 on_episode(spec, rec)
-            if out is not None and (run.done or (checkpoint_every and
-                                                 run.episode % checkpoint_every == 0)):
+            if out is not None and (
+                run.done or (checkpoint_every and run.episode % checkpoint_every == 0)
+            ):
                 save_checkpoint(checkpoint_path(out, spec), run.get_state(), meta)
         return run
 
     def fault(reason: str) -> None:
         stop.set(reason)
         if rig is not None:
-            try:
+            # the rig may be gone already; then the device's own failsafe stops the motor
+            with contextlib.suppress(Exception):
                 rig.safe()
-            except Exception:  # the rig may be gone; the device failsafe takes over
-                pass
 
     try:
         if rig is not None or jobs <= 1:
