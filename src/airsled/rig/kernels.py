@@ -53,6 +53,8 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _TWO53 = 9007199254740992.0
+_TWO_M32 = 1.0 / 4294967296.0
+_LOW32 = np.uint64(0xFFFFFFFF)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -84,18 +86,25 @@ def triangular_zero_mean(rng, std, c):
 
 @nb.njit(cache=True, nogil=True)
 def mean_triangular(rng, n, std, c):
-    """Mean of ``n`` zero-mean triangular samples.
+    """Mean of ``n`` i.i.d. zero-mean triangular samples (scipy.stats.triang(c), std ``std``).
 
-    One draw of ``rng`` seeds a SplitMix64 stream for the ``n`` samples of the step (one
-    Generator call instead of n keeps the 50-sample default at ~100 ns; the samples are still
-    i.i.d. uniforms to 53 bits, and the Generator's state alone fixes them).
+    One draw of ``rng`` seeds a SplitMix64 stream for the step's ``n`` samples: one Generator
+    call instead of n, and the Generator's state alone still fixes every sample. Each 64-bit
+    output gives two 32-bit uniforms. The symmetric shape (c = 1/2, the default) is drawn exactly
+    as the sum of two uniforms, (u1 + u2 - 1) * sqrt(6) * std; other shapes invert the CDF.
     """
     state = np.uint64(rng.random() * _TWO53)
     acc = 0.0
+    symmetric = c == 0.5
+    half_width = std * math.sqrt(6.0)
     for _ in range(n):
         state, bits = splitmix64(state)
-        u = (bits >> np.uint64(11)) * (1.0 / _TWO53)
-        acc += triangular_from_uniform(u, std, c)
+        u1 = (bits >> np.uint64(32)) * _TWO_M32
+        u2 = (bits & _LOW32) * _TWO_M32
+        if symmetric:
+            acc += (u1 + u2 - 1.0) * half_width
+        else:
+            acc += triangular_from_uniform(u1 + u2 * _TWO_M32, std, c)
     return acc / n
 
 

@@ -1,0 +1,44 @@
+# Two commands do everything on a fresh machine:
+#   make reproduce   set up .venv and regenerate the paper's studies (REPORT.md in reproduction/)
+#   make test        set up .venv (with the test tools) and run lint, format check and the tests
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+# Stable-Baselines3 (a test-only dependency) pulls torch: the CPU build first, pinned, so that
+# pip never downloads a multi-GB CUDA build.
+TORCH  ?= torch==2.13.0
+
+.PHONY: venv venv-test test lint reproduce firmware firmware-test bench clean
+
+$(BIN)/activate:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+venv: $(BIN)/activate
+	$(BIN)/pip install --quiet -e .
+
+venv-test: $(BIN)/activate
+	$(BIN)/pip install --quiet $(TORCH)
+	$(BIN)/pip install --quiet -e '.[test,sb3]'
+
+lint: venv-test
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+test: lint
+	$(BIN)/python -m pytest -q
+
+reproduce: venv
+	$(BIN)/airsled reproduce --out reproduction
+
+firmware:
+	bash firmware/build.sh
+
+firmware-test:
+	$(MAKE) -C firmware/tests
+
+bench: venv
+	$(BIN)/python benchmarks/bench_core.py
+
+clean:
+	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache
