@@ -150,7 +150,7 @@ def test_learning_raises_the_test_return_well_above_the_untrained_start():
     Why 40 is safe and not tuned: the untrained first test episode sits near −95 (a sled that
     slides to the padded bottom end and stays, r ≈ −0.36 a step, for part of 400 steps), and the
     learned policies hold the sled within ~0.2 m of the target (≈ −15 … −35). Measured on seeds
-    0-9: every one of the 252 five-seed subsets clears 40 (smallest gain 52, median 69).
+    0-9: every one of the 252 five-seed subsets clears 40 (smallest gain 57, median 75).
     Stochastic selection is not used here: on this simulator it gets stuck at the padded top
     end (docs/algorithms.md)."""
     config = RunConfig(

@@ -1,6 +1,6 @@
 """airsled: autonomous pseudo-episodic actor-critic learning on an inclined air track.
 
-A reference implementation of Haughn & Lowe, "Autonomous Learning in a Pseudo-Episodic
+A reference implementation of Haughn et al., "Autonomous Learning in a Pseudo-Episodic
 Physical Environment", J Intell Robot Syst 104:32 (2022).
 """
 

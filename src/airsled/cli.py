@@ -25,7 +25,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     help="Autonomous pseudo-episodic actor-critic learning on an inclined air track "
-    "(Haughn & Lowe 2022).",
+    "(Haughn et al. 2022).",
 )
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False)
@@ -354,6 +354,40 @@ def control_test(
     result = control_test_dir(run_dir, steps=steps)
     out.print(result["table"])
     out.print(f"figure: {result['figure']}")
+
+
+# ----------------------------------------------------------------------------- params
+@app.command()
+def params(
+    markdown: Annotated[bool, typer.Option(help="Print Markdown tables (docs/parameters.md).")] = (
+        False
+    ),
+) -> None:
+    """List every parameter with its default, unit and source (paper section or SPEC default)."""
+    from airsled.params import AgentParams, RigProfile, SchemeParams, describe
+
+    sections = (
+        ("Rig profile `[rig]`", RigProfile),
+        ("Learner `[agent]`", AgentParams),
+        ("Scheme `[scheme]`", SchemeParams),
+    )
+    for title, cls in sections:
+        rows = describe(cls)
+        if markdown:
+            print(f"\n## {title}\n")
+            print("| name | default | unit | source | meaning |\n|---|---|---|---|---|")
+            for r in rows:
+                print(
+                    f"| `{r['name']}` | {r['default']!r} | {r['unit']} | {r['source']} | "
+                    f"{r['doc']} |"
+                )
+        else:
+            out.print(f"\n[bold]{title}[/bold]")
+            for r in rows:
+                out.print(
+                    f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['source']}",
+                    markup=False,
+                )
 
 
 # ----------------------------------------------------------------------------- entry point

@@ -29,7 +29,7 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
     """
     ## Description
 
-    A sled floats on an air track inclined 10°, pushed up-track by one propeller (Haughn & Lowe,
+    A sled floats on an air track inclined 10°, pushed up-track by one propeller (Haughn et al.,
     "Autonomous Learning in a Pseudo-Episodic Physical Environment", J Intell Robot Syst 104:32,
     2022, §3.3). Gravity pulls it down-track with G = 0.52 m/s²; the propeller's thrust T(m)
     depends on the motor value m. The goal is to hold the sled at the target x* = 0.6 m, the

@@ -5,7 +5,7 @@ Each field carries its unit and its source in ``metadata``; ``describe()`` print
 these numbers: kernels receive them through :func:`RigProfile.kernel_params` and
 :func:`AgentParams.kernel_params`.
 
-Sources are cited as ``paper §x`` (Haughn & Lowe 2022), ``SPEC §x`` (a default the project
+Sources are cited as ``paper §x`` (Haughn et al. 2022), ``SPEC §x`` (a default the project
 takes where the paper is silent), or ``datasheet`` (Sharp GP2Y0A02YK0F, ATmega328P).
 """
 
