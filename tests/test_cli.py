@@ -189,3 +189,12 @@ def test_console_script_is_installed():
         [sys.executable, "-m", "airsled.cli", "--help"], capture_output=True, text=True
     )
     assert proc.returncode == 0 and "train" in proc.stdout
+
+
+def test_calibrate_is_mounted_and_bad_input_exits_2_without_writing(tmp_path, capsys):
+    bad = tmp_path / "forces.csv"
+    bad.write_text("motor,force_n\n10,abc\n")
+    profile = tmp_path / "profile.toml"
+    code, _, err = run_cli(capsys, "calibrate", "thrust", str(bad), "--out", str(profile))
+    assert code == 2 and str(bad) in err
+    assert not profile.exists()

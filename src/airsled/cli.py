@@ -27,6 +27,20 @@ app = typer.Typer(
     help="Autonomous pseudo-episodic actor-critic learning on an inclined air track "
     "(Haughn et al. 2022).",
 )
+
+
+def _mount_subcommands() -> None:
+    if any(g.name == "calibrate" for g in app.registered_groups):
+        return
+    from airsled.calibration.cli import app as calibrate_app
+
+    app.add_typer(
+        calibrate_app,
+        name="calibrate",
+        help="Fit a rig profile to a real rig's own measurements (paper §3.3, Fig. 2).",
+    )
+
+
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False)
 
@@ -399,8 +413,12 @@ def main(argv: list[str] | None = None) -> None:
     from airsled.params import ParameterError
     from airsled.rig import RigError
 
+    _mount_subcommands()
     try:
-        app(args=argv, prog_name="airsled", standalone_mode=False)
+        # without standalone mode, click returns the code of a typer.Exit instead of raising
+        code = app(args=argv, prog_name="airsled", standalone_mode=False)
+        if isinstance(code, int) and code != 0:
+            sys.exit(code)
     except (UserError, ConfigError, CheckpointError, RunDirError, ParameterError) as exc:
         err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
         sys.exit(2)

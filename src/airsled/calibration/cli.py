@@ -1,0 +1,264 @@
+"""``airsled calibrate``: fit a rig profile to measurements from a real rig (paper §3.3, Fig. 2).
+
+The core CLI mounts :data:`app` as a sub-command::
+
+    from airsled.calibration.cli import app as calibrate_app
+    app.add_typer(calibrate_app, name="calibrate")
+
+Every problem with the input is one line on stderr, ``airsled: error: FILE:LINE: problem``, and exit
+status 2; nothing is written then (an existing ``--out`` file is left as it was).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
+from airsled.calibration.sensor import (
+    MIN_DISTANCES,
+    SENSOR_HEADER,
+    firmware_header,
+    fit_sensor,
+    read_sensor_readings,
+    sensor_table,
+)
+from airsled.calibration.thrust import (
+    FORCES_HEADER,
+    MIN_SAMPLES_PER_MOTOR,
+    fit_thrust,
+    plot_thrust,
+    read_forces,
+    thrust_table,
+)
+from airsled.config import ConfigError, atomic_write_text, load_profile, save_profile
+from airsled.params import RigProfile
+
+__all__ = ["app", "example_command", "sensor_command", "thrust_command"]
+
+HEADER_NAME = "airsled_calibration.h"
+
+app = typer.Typer(
+    name="calibrate",
+    help="Fit a rig profile to measurements from your rig (paper §3.3, Fig. 2; "
+    "docs/calibration.md).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _fail(message: str) -> typer.Exit:
+    # One plain line (no rich wrapping), so a log or a script can grep it.
+    print(f"airsled: error: {message}", file=sys.stderr)
+    return typer.Exit(code=2)
+
+
+def _readable(*paths: Path) -> None:
+    """Give written files the usual umask mode (atomic writes create 0600 temporaries)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    for path in paths:
+        path.chmod(0o666 & ~mask)
+
+
+def _base(path: Path | None) -> RigProfile:
+    return RigProfile() if path is None else load_profile(path)
+
+
+def _check_output(path: Path, what: str) -> None:
+    if path.is_dir():
+        raise ConfigError(f"{path}: {what} is a folder; give a file name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: the folder {path.parent} for the {what} does not exist")
+
+
+def _check_figure_type(path: Path) -> None:
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in kinds:
+        raise ConfigError(
+            f"{path}: cannot draw a figure of type {path.suffix or '(none)'!r}; "
+            f"use one of {', '.join('.' + k for k in sorted(kinds))}"
+        )
+
+
+def _provenance(command: str, data: Path, base: Path | None) -> str:
+    digest = hashlib.sha256(data.read_bytes()).hexdigest()[:12]
+    on = f"base profile {base}" if base else "default profile"
+    return f"airsled calibrate {command} {data.name} (sha256 {digest}) on the {on}"
+
+
+def _fmt(value: float, se: float, unit: str) -> str:
+    spread = f" ± {se:.2g}" if math.isfinite(se) else ""
+    return f"{value:.5g}{spread} {unit}"
+
+
+@app.command("thrust")
+def thrust_command(
+    forces: Annotated[
+        Path,
+        typer.Argument(
+            metavar="FORCES.csv",
+            help=f"force samples, header {FORCES_HEADER}; at least {MIN_SAMPLES_PER_MOTOR} "
+            "samples per motor value",
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="rig profile to write (TOML)")],
+    base_profile: Annotated[
+        Path | None,
+        typer.Option("--base-profile", help="profile whose other fields to keep (default: SPEC's)"),
+    ] = None,
+    figure: Annotated[
+        Path | None, typer.Option("--figure", help="write a Fig. 2-like plot (.png, .pdf, .svg)")
+    ] = None,
+    motor_scale: Annotated[
+        float,
+        typer.Option(
+            "--motor-scale",
+            help="profile motor value = file motor value × this (1: the file logs the learner's "
+            "0-motor_max command)",
+        ),
+    ] = 1.0,
+    mass: Annotated[
+        float | None,
+        typer.Option("--mass", help="sled mass in kg (default: the base profile's)"),
+    ] = None,
+) -> None:
+    """Fit the thrust curve a(m) = a_max (1 − exp(−m/τ)) and the triangular force noise."""
+    console = Console(highlight=False)
+    try:
+        _check_output(out, "profile")
+        if figure is not None:
+            _check_output(figure, "figure")
+            _check_figure_type(figure)
+        base = _base(base_profile)
+        samples = read_forces(forces, motor_scale=motor_scale)
+        cal = fit_thrust(samples, base, mass=mass)
+        source = _provenance("thrust", forces, base_profile)
+    except ConfigError as exc:  # CalibrationError is a ConfigError
+        raise _fail(str(exc)) from None
+
+    console.print(thrust_table(cal))
+    console.print(
+        "KS D: Kolmogorov-Smirnov distance to each fitted distribution, * the smaller (the "
+        "parameters were fitted to the same samples, so no p-values are claimed). "
+        f"step std: std of one step's mean of {cal.n_step} samples, raw std/(mass √{cal.n_step}). "
+        f"block/iid: measured std of {cal.n_step}-sample block means over raw std/√{cal.n_step} "
+        "(1 when samples are independent).",
+        markup=False,
+    )
+    rate = f"{cal.sample_rate:.1f} Hz measured" if cal.sample_rate else "no time_s: base rate"
+    lines = [
+        f"thrust_a_max       = {_fmt(cal.a_max, cal.a_max_se, 'm/s^2')}",
+        f"thrust_tau         = {_fmt(cal.tau, cal.tau_se, 'motor units')}",
+        f"  curve rms        = {cal.curve_rms:.3g} m/s^2",
+        f"thrust_noise_std   = {cal.noise_std:.5g} N (mean raw std, motor values "
+        f"{', '.join(f'{m:g}' for m in cal.noise_motors)})",
+        f"thrust_noise_mode  = {cal.noise_mode:.3f} (mean triangular c, same motor values)",
+        f"thrust_sample_rate = {cal.profile.thrust_sample_rate:g} Hz ({rate}); "
+        f"a step averages {cal.n_step} samples",
+        f"mass               = {cal.mass:g} kg",
+    ]
+    for line in lines + [f"note: {n}" for n in cal.notes]:
+        console.print(line, markup=False)
+
+    try:
+        if figure is not None:
+            plot_thrust(
+                cal, figure, title=f"Thrust calibration of {forces.name} (cf. paper Fig. 2)"
+            )
+            console.print(
+                f"wrote {figure} (band: ±1 std of one step's thrust, the mean of {cal.n_step} "
+                "samples)",
+                markup=False,
+            )
+        save_profile(cal.profile, out, source=source)
+        _readable(out, *([figure] if figure is not None else []))
+    except OSError as exc:
+        raise _fail(f"{exc.filename or out}: cannot write ({exc.strerror})") from None
+    console.print(f"wrote {out}", markup=False)
+
+
+@app.command("sensor")
+def sensor_command(
+    readings: Annotated[
+        Path,
+        typer.Argument(
+            metavar="READINGS.csv",
+            help=f"sensor readings, header {SENSOR_HEADER}; at least {MIN_DISTANCES} distances",
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="rig profile to write (TOML)")],
+    base_profile: Annotated[
+        Path | None,
+        typer.Option("--base-profile", help="profile whose other fields to keep (default: SPEC's)"),
+    ] = None,
+    header: Annotated[
+        Path | None,
+        typer.Option(
+            "--header", help=f"C header for the firmware (default: {HEADER_NAME} next to --out)"
+        ),
+    ] = None,
+) -> None:
+    """Fit the IR sensor curve V(d) = k/d + V0; write the profile and the firmware's C header."""
+    console = Console(highlight=False)
+    header = header if header is not None else out.parent / HEADER_NAME
+    try:
+        _check_output(out, "profile")
+        _check_output(header, "header")
+        base = _base(base_profile)
+        data = read_sensor_readings(readings, base)
+        cal = fit_sensor(data, base)
+        source = _provenance("sensor", readings, base_profile)
+    except ConfigError as exc:
+        raise _fail(str(exc)) from None
+
+    console.print(sensor_table(cal))
+    lines = [
+        f"sensor_k         = {cal.k:.5g} V*m",
+        f"sensor_v0        = {cal.v0:.5g} V",
+        f"sensor_offset    = {cal.offset:.4g} m "
+        f"({'fitted' if cal.offset_fitted else 'kept from the base profile'})",
+        "sensor_noise_std = "
+        + (
+            f"{cal.noise_std:.3g} V (pooled within-distance std)"
+            if cal.noise_std is not None
+            else f"{cal.profile.sensor_noise_std:g} V (kept)"
+        ),
+        f"  fit rms        = {cal.rms_volts * 1000:.2f} mV; largest place error "
+        f"{cal.max_place_error * 1000:.1f} mm",
+    ]
+    for line in lines + [f"note: {n}" for n in cal.notes]:
+        console.print(line, markup=False)
+    try:
+        atomic_write_text(header, firmware_header(cal, source=source))
+        save_profile(cal.profile, out, source=source)
+        _readable(header, out)
+    except OSError as exc:
+        raise _fail(f"{exc.filename or out}: cannot write ({exc.strerror})") from None
+    console.print(f"wrote {header}", markup=False)
+    console.print(f"wrote {out}", markup=False)
+
+
+@app.command("example")
+def example_command(
+    out_dir: Annotated[Path, typer.Argument(help="folder to copy the synthetic examples into")],
+) -> None:
+    """Copy the shipped SYNTHETIC example files (drawn from the default profile) to try it out."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name in (EXAMPLE_FORCES, EXAMPLE_SENSOR):
+            shutil.copyfile(example_path(name), out_dir / name)
+            print(f"wrote {out_dir / name} (synthetic)")
+    except OSError as exc:
+        raise _fail(f"{exc.filename or out_dir}: cannot write ({exc.strerror})") from None
