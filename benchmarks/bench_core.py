@@ -63,8 +63,9 @@ def compile_seconds() -> float:
     )
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                             text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -74,11 +75,14 @@ def main() -> None:
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args()
     repeats = 2 if args.quick else 5
-    res: dict = {"machine": f"{platform.processor() or platform.machine()}, "
-                            f"{os.cpu_count()} cores, Python {platform.python_version()}"}
+    res: dict = {
+        "machine": f"{platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores, Python {platform.python_version()}"
+    }
     res["compile_s"] = compile_seconds()
-    res["steps_per_s"] = {f"{a}/{v}": steps_per_second(a, v, repeats)
-                          for a in ALGORITHMS for v in VARIANTS}
+    res["steps_per_s"] = {
+        f"{a}/{v}": steps_per_second(a, v, repeats) for a in ALGORITHMS for v in VARIANTS
+    }
     res["grid_s"] = {jobs: grid_seconds(jobs, repeats) for jobs in (1, 2)}
     print(f"machine: {res['machine']}")
     print(f"one-time compile (empty numba cache, all kernels): {res['compile_s']:.1f} s")
