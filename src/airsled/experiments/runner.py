@@ -136,6 +136,8 @@ def execute(
                 run.done or (checkpoint_every and run.episode % checkpoint_every == 0)
             ):
                 save_checkpoint(checkpoint_path(out, spec), run.get_state(), meta)
+                if hasattr(rig, "rearm"):
+                    rig.rearm()  # the checkpoint's pause is not a control-loop over-run
         return run
 
     def fault(reason: str) -> None:

@@ -1,0 +1,172 @@
+"""Speed of the host's control loop on a rig (issue #4): compute per step, period jitter and
+over-runs at real time (20 Hz), over the virtual rig. Figures go to docs/performance.md.
+
+    python benchmarks/bench_hardware_loop.py                 # 2,000 steps at 20 Hz (~100 s)
+    python benchmarks/bench_hardware_loop.py --steps 200     # a quick look
+    python benchmarks/bench_hardware_loop.py --realtime-priority 20   # SCHED_FIFO (Linux)
+
+The virtual rig runs in its own process (as the Nano is its own hardware), at --speed 1. The
+host runs the real scheme (Algorithm 1, PPO with experience replay, deterministic selection:
+the heaviest per-step compute of the nine variants, 10 replayed updates per exploration step)
+through :class:`airsled.hardware.SerialRig`, driven step by step from Python as on the rig.
+
+Targets: host compute per step p99 <= 1 ms, |jitter| p99 <= 2 ms, no over-run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from airsled.hardware import SerialRig, plot_timing
+from airsled.params import AgentParams, SchemeParams
+from airsled.scheme import EpisodeAborted, Run
+
+TARGETS = {"compute_p99_s": 1e-3, "abs_jitter_p99_s": 2e-3, "overruns": 0}
+
+
+def warm_kernels(algo: str, variant: str, selection: str) -> None:
+    """Load the compiled kernels once, so compilation is not timed as a step."""
+    Run(
+        algo,
+        variant,
+        selection,
+        scheme=SchemeParams(n_episodes=3, train_steps=20, explore_steps=20),
+        loop="python",
+    ).run()
+
+
+def start_virtual_rig(speed: float, seed: int) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "airsled.hardware.virtual_rig",
+            "--speed",
+            str(speed),
+            "--seed",
+            str(seed),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert proc.stdout is not None
+    path = proc.stdout.readline().strip()
+    if not path.startswith("/dev/"):
+        proc.kill()
+        raise SystemExit(f"the virtual rig did not start (printed {path!r})")
+    return proc, path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=2000, help="control steps to time")
+    parser.add_argument("--speed", type=float, default=1.0, help="virtual rig speed (1 = 20 Hz)")
+    parser.add_argument("--algo", default="ppo")
+    parser.add_argument("--variant", default="er")
+    parser.add_argument("--selection", default="deterministic")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, default=None, help="write the summary here")
+    parser.add_argument("--figure", type=Path, default=None, help="draw the timing figure here")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=None,
+        help="run the host loop (and the virtual rig) under SCHED_FIFO at this priority",
+    )
+    args = parser.parse_args(argv)
+
+    warm_kernels(args.algo, args.variant, args.selection)
+    proc, path = start_virtual_rig(args.speed, args.seed)
+    if args.realtime_priority is not None:  # the device is its own hardware: not starved either
+        os.sched_setscheduler(proc.pid, os.SCHED_FIFO, os.sched_param(args.realtime_priority))
+    try:
+        rig = SerialRig(path, realtime_priority=args.realtime_priority)
+        try:
+            agent = AgentParams()
+            run = Run(
+                args.algo,
+                args.variant,
+                args.selection,
+                seed=args.seed,
+                agent=agent.replace(alpha=agent.alpha_rig),
+                rig=rig,
+                loop="python",
+            )
+            run.should_stop = lambda: len(rig.timing) >= args.steps
+            start = time.perf_counter()
+            with contextlib.suppress(EpisodeAborted):  # should_stop ends it mid-episode
+                run.run()
+            wall = time.perf_counter() - start
+            realtime = rig.realtime  # close() restores normal scheduling
+        finally:
+            rig.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+    summary = rig.timing.summary()
+    summary.update(
+        wall_s=wall,
+        algo=args.algo,
+        variant=args.variant,
+        selection=args.selection,
+        speed=args.speed,
+        realtime=realtime,
+        episodes_completed=len(run.records),
+        link=rig.info()["link"],
+        python=platform.python_version(),
+        machine=f"{platform.machine()}, {os.cpu_count()} CPUs, "
+        f"{platform.system()} {platform.release()}",
+    )
+    ms = 1e3
+    sched = f"SCHED_FIFO {args.realtime_priority}" if realtime else "normal scheduling"
+    print(
+        f"{summary['steps']} steps of {args.algo}/{args.variant}/{args.selection} at "
+        f"{1 / rig.period:g} Hz over the virtual rig, {sched} ({wall:.1f} s)"
+    )
+    print(
+        f"  host compute per step  p50 {summary['compute_p50_s'] * ms:.3f} ms   "
+        f"p99 {summary['compute_p99_s'] * ms:.3f} ms   max {summary['compute_max_s'] * ms:.3f} ms"
+    )
+    print(
+        f"  |period jitter|        p50 {summary['abs_jitter_p50_s'] * ms:.3f} ms   "
+        f"p99 {summary['abs_jitter_p99_s'] * ms:.3f} ms   "
+        f"max {summary['abs_jitter_max_s'] * ms:.3f} ms"
+    )
+    print(
+        f"  period mean {summary['period_mean_s'] * ms:.3f} ms, min "
+        f"{summary['period_min_s'] * ms:.3f}, max {summary['period_max_s'] * ms:.3f}"
+    )
+    print(
+        f"  over-runs {summary['overruns']}, steps without a valid reading "
+        f"{summary['missing_steps']}, readings lost on the line {summary['link']['readings_lost']}"
+    )
+    missed = [k for k, limit in TARGETS.items() if not summary[k] <= limit]
+    print(
+        "  targets (compute p99 <= 1 ms, jitter p99 <= 2 ms, 0 over-runs): "
+        + ("met" if not missed else f"MISSED {', '.join(missed)}")
+    )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2))
+    if args.figure:
+        plot_timing(
+            rig.timing,
+            args.figure,
+            title=f"Host loop over the virtual rig, {args.algo} {args.variant}",
+        )
+    return 1 if (args.check and missed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,716 @@
+"""The virtual rig: a pseudo-terminal that behaves like the flashed Nano, byte for byte.
+
+``airsled virtual-rig`` (or ``python -m airsled.hardware.virtual_rig``) opens a pseudo-terminal,
+prints its device path, and answers on it like the Nano running ``firmware/airsled``: the same
+banner, frames, sampling, pair averages, failsafe and status (docs/protocol.md), with the
+simulator's ``realistic`` model behind it. Any program can open the path with pyserial, as it
+would ``/dev/ttyUSB0``; ``airsled train --rig serial:/dev/pts/N`` runs the scheme on it.
+
+Like the Nano, it resets when the port is opened (the DTR reset): a boot delay (the bootloader,
+0.7 s by default), then the HELLO banner. Closing the port does not stop it: the sled goes on
+moving and the failsafe cuts the motor.
+
+Physics: the compiled kernels of :mod:`airsled.rig.kernels` (thrust with its noise, the wires'
+push near the ends, eq. 10-11, the padded ends, the IR sensor's curve, refresh period and noise,
+the 10-bit ADC), advanced in ticks of one ADC sampling period (10 ms): :func:`rig_tick`
+composes them, nothing is re-implemented. A motor command takes effect ``latency_steps`` x dt
+after it arrives (the realistic model's actuation latency). The wires' random push is drawn
+per tick, the thrust noise averages the force samples of each tick (10 at 1 kHz).
+
+Speed: at ``--speed K`` the rig's physical time runs K times faster than the wall clock. The
+device's clock (its timestamps) counts wall-clock microseconds and it advertises its periods
+divided by K (sample 10/K ms, control 50/K ms, failsafe 250/K ms), so a host that follows the
+advertised period (:class:`~airsled.hardware.serial_rig.SerialRig` does) steps K times faster
+and sees the same physics per step. Fault times are given in the rig's physical seconds, so a
+fault scenario happens at the same step at any speed.
+
+Faults (:class:`Faults`): bytes dropped or corrupted on the line (both directions), sensor
+dropouts (the sensor output reads 0 V: the ADC code is 0, out of range), a disconnect after N
+seconds (the pseudo-terminal closes, as a USB unplug), a reboot after N seconds (reset, boot
+delay, banner again, all firmware state lost; the sled keeps moving).
+
+Linux only (pseudo-terminal hang-up semantics are used to see the port being opened).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import os
+import select
+import sys
+import threading
+import time
+import tty
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import numba as nb
+import numpy as np
+import typer
+
+from airsled.config import load_profile
+from airsled.hardware.device import NANO, DeviceConfig
+from airsled.hardware.protocol import (
+    FrameDecoder,
+    Hello,
+    HelloRequest,
+    Motor,
+    Ping,
+    Pong,
+    ProtocolError,
+    Reading,
+    Status,
+    parse_message,
+    position_to_um,
+)
+from airsled.params import RigProfile
+from airsled.rig import kernels
+
+__all__ = ["Faults", "VirtualRig", "rig_tick", "run_virtual_rig", "virtual_rig_command", "main"]
+
+_U32 = 0xFFFFFFFF
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults the virtual rig injects. Times are the rig's physical seconds after the host
+    first opens the port (at ``--speed K`` they pass K times faster than wall-clock seconds)."""
+
+    byte_drop: float = 0.0
+    """Probability that a byte on the line is lost (each direction)."""
+    byte_corrupt: float = 0.0
+    """Probability that a byte on the line has one bit flipped (each direction)."""
+    dropout_prob: float = 0.0
+    """Probability, at each ADC sample, that a sensor dropout of ``dropout_for`` s begins."""
+    dropout_after: float | None = None
+    """One sensor dropout of ``dropout_for`` s begins this long after connection."""
+    dropout_for: float = 0.5
+    """Length of each sensor dropout (s)."""
+    disconnect_after: float | None = None
+    """The line goes dead (the pseudo-terminal closes) this long after connection."""
+    reboot_after: float | None = None
+    """The device resets this long after connection (once)."""
+
+    def __post_init__(self) -> None:
+        for name in ("byte_drop", "byte_corrupt", "dropout_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(
+                    f"{name} must be a probability in [0, 1], got {getattr(self, name)}"
+                )
+        for name in ("dropout_after", "disconnect_after", "reboot_after"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ValueError(f"{name} must be >= 0 seconds, got {value}")
+        if self.dropout_for <= 0:
+            raise ValueError(f"dropout_for must be > 0 seconds, got {self.dropout_for}")
+
+    @property
+    def on_line(self) -> bool:
+        return self.byte_drop > 0 or self.byte_corrupt > 0
+
+
+@nb.njit(cache=True, nogil=True)
+def rig_tick(state, p, motor, h, rng):
+    """Advance the sled ``h`` seconds under ``motor``; return the ADC code sampled at the end.
+
+    The kernels of :mod:`airsled.rig.kernels`, composed over one sampling tick: the propeller's
+    noisy thrust over the tick and the wires' push, eq. 10-11 with the padded ends, the IR
+    sensor refreshing its output (with noise) every ``sensor_period`` at the sled's position of
+    that instant, and the ADC converting the sensor's held output. Uses the slots X, V,
+    SENSOR_V and SENSOR_PHASE of a kernels state vector.
+    """
+    x = state[kernels.X]
+    v = state[kernels.V]
+    a = kernels.thrust(p, motor, h, rng) - p.gravity + kernels.wire_accel(p, x, rng)
+    to_refresh = p.sensor_period - state[kernels.SENSOR_PHASE]
+    while to_refresh <= h + 1e-12:
+        xs, vs = kernels.kinematics(x, v, a, to_refresh)
+        xs, vs = kernels.hold_in_track(p, xs, vs)
+        state[kernels.SENSOR_V] = (
+            kernels.sensor_voltage(p, xs) + p.sensor_noise_std * rng.standard_normal()
+        )
+        to_refresh += p.sensor_period
+    state[kernels.SENSOR_PHASE] = p.sensor_period - (to_refresh - h)
+    x2, v2 = kernels.kinematics(x, v, a, h)
+    x2, v2 = kernels.hold_in_track(p, x2, v2)
+    state[kernels.X] = x2
+    state[kernels.V] = v2
+    return kernels.adc_code(p, state[kernels.SENSOR_V])
+
+
+class _Firmware:
+    """The sketch's state (firmware/airsled/airsled.ino), reset at every boot."""
+
+    def __init__(self, boot_wall: float) -> None:
+        self.boot_wall = boot_wall
+        self.decoder = FrameDecoder()
+        self.invalid_frames = 0
+        self.rx_errors_reported = 0
+        self.motor = 0
+        self.failsafe = True  # no command yet: held at 0, not counted as a trip
+        self.failsafe_trips = 0
+        self.last_command = boot_wall
+        self.last_status = boot_wall
+        self.seq = 0
+        self.samples_in_pair = 0
+        self.first_position = 0.0
+        self.first_code = 0
+        self.first_out_of_range = False
+        self.sensor_out_of_range = False
+
+    def time_us(self, wall: float) -> int:
+        return int((wall - self.boot_wall) * 1e6) & _U32
+
+    def rx_errors(self) -> int:
+        return (min(self.decoder.crc_errors, 0xFFFF) + self.invalid_frames) & 0xFFFF
+
+
+class VirtualRig:
+    """A virtual Nano on a pseudo-terminal; see the module docstring.
+
+    Parameters
+    ----------
+    profile:
+        The physics; default ``RigProfile(model="realistic")``. Its sensor and ADC constants
+        are also the firmware's calibration (they match ``config.h``; a test checks it). Its
+        ``model`` field is not read: the virtual rig always runs the realistic chain.
+    speed:
+        Physical time per wall-clock time (K of ``--speed K``).
+    seed:
+        Seeds the physics noise and the faults (None: fresh entropy).
+    faults:
+        What to inject (:class:`Faults`).
+    start_x:
+        Where the sled rests at start (m).
+    boot_delay:
+        The bootloader's run time after a reset, in the rig's physical seconds (Nano: 0.5-1 s).
+    device:
+        The firmware constants to emulate (default: the shipped firmware).
+    symlink:
+        Also make this path a symbolic link to the device (like socat's ``link=``).
+    """
+
+    def __init__(
+        self,
+        profile: RigProfile | None = None,
+        *,
+        speed: float = 1.0,
+        seed: int | None = None,
+        faults: Faults | None = None,
+        start_x: float = 0.0,
+        boot_delay: float = 0.7,
+        device: DeviceConfig = NANO,
+        symlink: str | os.PathLike[str] | None = None,
+    ) -> None:
+        if not speed > 0:
+            raise ValueError(f"speed must be > 0, got {speed}")
+        if boot_delay < 0:
+            raise ValueError(f"boot_delay must be >= 0, got {boot_delay}")
+        self.profile = profile or RigProfile(model="realistic")
+        if not 0.0 <= start_x <= self.profile.track_length:
+            raise ValueError(f"start_x must be on the track [0, {self.profile.track_length}]")
+        self.p = self.profile.kernel_params()
+        self.speed = float(speed)
+        self.faults = faults or Faults()
+        self.device = device
+        self.hello = device.hello(speed=self.speed)
+        # The schedule runs on the periods as advertised (rounded to whole us), so what the
+        # host measures and what the device claims agree exactly.
+        self.tick_wall = self.hello.sample_period_us * 1e-6
+        self.tick_rig = self.profile.adc_period
+        self.rate = self.tick_rig / self.tick_wall  # effective speed
+        self.boot_delay_wall = boot_delay / self.speed
+        self.failsafe_wall = self.hello.failsafe_timeout_us * 1e-6
+        self.status_wall = device.status_period_us * 1e-6 / self.speed
+        self.latency_rig = self.profile.latency_steps * self.profile.dt
+
+        seeds = np.random.SeedSequence(seed).spawn(2)
+        self.rng = np.random.default_rng(seeds[0])
+        self.fault_rng = np.random.default_rng(seeds[1])
+        self.state = kernels.new_state()
+        kernels.place(self.state, self.p, float(start_x), 0.0)
+        rig_tick(kernels.new_state(), self.p, 0.0, self.tick_rig, np.random.default_rng(0))
+
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self.path = os.ttyname(slave)
+        """The device path a host opens (``/dev/pts/N``)."""
+        os.close(slave)  # the host's open() is then seen as the hang-up clearing
+        os.set_blocking(master, False)
+        self._fd: int | None = master
+        self._poller = select.poll()
+        self._poller.register(master, select.POLLIN)
+        self.symlink = Path(symlink) if symlink is not None else None
+        if self.symlink is not None:
+            if self.symlink.is_symlink():
+                self.symlink.unlink()
+            self.symlink.symlink_to(self.path)
+
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._fw: _Firmware | None = None
+        self._boot_at: float | None = None
+        self._port_open = False
+        self._rig_time = 0.0
+        self._last_tick_wall = 0.0
+        self._motor_queue: collections.deque[tuple[float, float]] = collections.deque()
+        self.motor_applied = 0.0
+        """The motor value the propeller runs at now (after the latency)."""
+        self._connected_at: float | None = None
+        self._dropout_until = -math.inf
+        self._fired: set[str] = set()
+        self.boots = 0
+        """Boots (resets) so far."""
+        self.stats = collections.Counter()
+        """Bytes in/out, bytes lost to faults, to a closed port or a full buffer; late ticks."""
+        self.stopped_because: str | None = None
+
+    # -- public --------------------------------------------------------------------------
+    def true_state(self) -> tuple[float, float]:
+        """The model's exact (x, v), which a physical rig cannot know."""
+        return float(self.state[kernels.X]), float(self.state[kernels.V])
+
+    @property
+    def failsafe(self) -> bool:
+        """The emulated firmware holds the motor at 0 (or is not running)."""
+        return self._fw is None or self._fw.failsafe
+
+    @property
+    def commanded_motor(self) -> int:
+        """The motor value the emulated firmware applies now (0 while it is not running)."""
+        return 0 if self._fw is None else self._fw.motor
+
+    @property
+    def rx_errors(self) -> int:
+        """The emulated firmware's count of bad frames received since its boot."""
+        return 0 if self._fw is None else self._fw.rx_errors()
+
+    @property
+    def running(self) -> bool:
+        """The emulated sketch runs (booted, not in the bootloader)."""
+        return self._fw is not None
+
+    def start(self) -> VirtualRig:
+        """Run in a background thread (for tests and notebooks)."""
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self.run, name="airsled-virtual-rig", daemon=True
+            )
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """End :meth:`run` and close the pseudo-terminal."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._close_fd()
+
+    def __enter__(self) -> VirtualRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def run(self, duration: float | None = None) -> str:
+        """Serve the device until stopped, a disconnect fault, or ``duration`` wall seconds.
+
+        Returns why it stopped: ``"stopped"``, ``"disconnect"`` or ``"duration"``.
+        """
+        start = time.perf_counter()
+        end = math.inf if duration is None else start + duration
+        self._last_tick_wall = start
+        next_tick = start + self.tick_wall
+        reason = "stopped"
+        try:
+            while not self._stop.is_set():
+                now = time.perf_counter()
+                if now >= end:
+                    reason = "duration"
+                    break
+                self._watch_port(now)
+                if self._port_open:
+                    self._read_input(now)
+                if self._boot_at is not None and now >= self._boot_at:
+                    self._boot(self._boot_at)
+                if now - next_tick > 0.25:  # the process stalled: do not replay the backlog
+                    skipped = int((now - next_tick) / self.tick_wall)
+                    self.stats["late_ticks"] += skipped
+                    next_tick += skipped * self.tick_wall
+                while now >= next_tick:
+                    self._tick(next_tick)
+                    next_tick += self.tick_wall
+                self._firmware_periodic(now)
+                if self._check_faults():
+                    reason = "disconnect"
+                    break
+                self._idle(min(next_tick, self._next_firmware_event(), end))
+        finally:
+            self.stopped_because = reason
+            self._close_fd()
+        return reason
+
+    # -- the port ------------------------------------------------------------------------
+    def _watch_port(self, now: float) -> None:
+        assert self._fd is not None
+        events = dict(self._poller.poll(0)).get(self._fd, 0)
+        open_now = not events & select.POLLHUP
+        if open_now and not self._port_open:
+            self._port_open = True
+            if self._connected_at is None:
+                self._connected_at = self._rig_time_at(now)
+            self._reset(now)  # opening the port pulses DTR: the Nano resets
+        elif not open_now and self._port_open:
+            self._port_open = False
+
+    def _idle(self, until: float) -> None:
+        timeout = max(0.0, until - time.perf_counter())
+        if not self._port_open or self._fd is None:
+            # a closed pty reports hang-up at once: sleep instead, checking for the host
+            time.sleep(min(timeout, 0.005))
+            return
+        self._poller.poll(timeout * 1e3)
+
+    def _read_input(self, now: float) -> None:
+        assert self._fd is not None
+        try:
+            data = os.read(self._fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:  # EIO: the host closed the port between the poll and the read
+            self._port_open = False
+            return
+        if not data:
+            return
+        self.stats["bytes_in"] += len(data)
+        data = self._line_faults(data, "in")
+        fw = self._fw
+        if fw is None:  # in the bootloader: the sketch does not see these bytes
+            return
+        for frame in fw.decoder.feed(data):
+            try:
+                msg = parse_message(frame)
+            except ProtocolError:
+                fw.invalid_frames += 1
+                continue
+            if isinstance(msg, Motor):
+                self._command_motor(msg.value, now)
+                fw.last_command = now
+                if fw.failsafe:
+                    fw.failsafe = False
+                    self._send_status(now)
+            elif isinstance(msg, Ping):
+                self._send(Pong(msg.nonce, fw.time_us(now)).encode())
+            elif isinstance(msg, HelloRequest):
+                self._send(self.device.hello(Hello.REQUESTED, self.speed).encode())
+            else:  # device-to-host types sent to the device
+                fw.invalid_frames += 1
+
+    def _line_faults(self, data: bytes, direction: str) -> bytes:
+        f = self.faults
+        if not f.on_line:
+            return data
+        buf = np.frombuffer(data, dtype=np.uint8).copy()
+        n = buf.size
+        if f.byte_corrupt > 0:
+            hit = self.fault_rng.random(n) < f.byte_corrupt
+            if hit.any():
+                bits = self.fault_rng.integers(0, 8, size=int(hit.sum()))
+                buf[hit] ^= (1 << bits).astype(np.uint8)
+                self.stats[f"bytes_corrupted_{direction}"] += int(hit.sum())
+        if f.byte_drop > 0:
+            keep = self.fault_rng.random(n) >= f.byte_drop
+            self.stats[f"bytes_dropped_{direction}"] += int(n - keep.sum())
+            buf = buf[keep]
+        return buf.tobytes()
+
+    def _send(self, frame: bytes) -> None:
+        if not self._port_open or self._fd is None:
+            self.stats["bytes_lost_port_closed"] += len(frame)
+            return
+        data = self._line_faults(frame, "out")
+        try:
+            written = os.write(self._fd, data)
+        except BlockingIOError:  # the host does not read: the USB bridge drops
+            written = 0
+        except OSError:
+            self._port_open = False
+            written = 0
+        self.stats["bytes_out"] += written
+        if written < len(data):
+            self.stats["bytes_lost_buffer_full"] += len(data) - written
+
+    def _close_fd(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)
+        if self.symlink is not None and self.symlink.is_symlink():
+            self.symlink.unlink()
+
+    # -- time and physics ------------------------------------------------------------------
+    def _rig_time_at(self, wall: float) -> float:
+        return self._rig_time + (wall - self._last_tick_wall) * self.rate
+
+    def _command_motor(self, value: float, wall: float) -> None:
+        if self._fw is not None:
+            self._fw.motor = int(value)
+        self._motor_queue.append((self._rig_time_at(wall) + self.latency_rig, float(value)))
+
+    def _tick(self, wall: float) -> None:
+        t0 = self._rig_time
+        queue = self._motor_queue
+        while queue and queue[0][0] <= t0 + 1e-12:
+            self.motor_applied = queue.popleft()[1]
+        if self.faults.dropout_prob > 0 and self.fault_rng.random() < self.faults.dropout_prob:
+            self._dropout_until = max(self._dropout_until, t0 + self.faults.dropout_for)
+        code = rig_tick(self.state, self.p, self.motor_applied, self.tick_rig, self.rng)
+        if t0 < self._dropout_until:
+            code = 0  # sensor output lost: the ADC input reads 0 V
+        self._rig_time = t0 + self.tick_rig
+        self._last_tick_wall = wall
+        if self._fw is not None:
+            self._sample(int(code), wall)
+
+    def _check_faults(self) -> bool:
+        """Fire the timed faults that are due; True when the line must go dead."""
+        if self._connected_at is None:
+            return False
+        f = self.faults
+        since = self._rig_time - self._connected_at
+        if (
+            f.dropout_after is not None
+            and "dropout" not in self._fired
+            and since >= f.dropout_after
+        ):
+            self._fired.add("dropout")
+            self._dropout_until = max(self._dropout_until, self._rig_time + f.dropout_for)
+        if f.reboot_after is not None and "reboot" not in self._fired and since >= f.reboot_after:
+            self._fired.add("reboot")
+            self._reset(time.perf_counter())
+        if f.disconnect_after is not None and since >= f.disconnect_after:
+            self._fired.add("disconnect")
+            return True
+        return False
+
+    # -- the firmware ------------------------------------------------------------------------
+    def _reset(self, wall: float) -> None:
+        """RESET low: pins float (the motor board sees no PWM, motor off), then the bootloader."""
+        self._fw = None
+        self._boot_at = wall + self.boot_delay_wall
+        self._motor_queue.clear()
+        self._motor_queue.append((self._rig_time_at(wall), 0.0))
+
+    def _boot(self, wall: float) -> None:
+        self._boot_at = None
+        self._fw = _Firmware(wall)
+        self.boots += 1
+        self._send(self.device.hello(Hello.BOOT, self.speed).encode())
+        self._send_status(wall)
+
+    def _send_status(self, wall: float) -> None:
+        fw = self._fw
+        assert fw is not None
+        flags = 0
+        if fw.failsafe:
+            flags |= Status.FAILSAFE
+        if fw.sensor_out_of_range:
+            flags |= Status.SENSOR_RANGE
+        rx = fw.rx_errors()
+        if rx != fw.rx_errors_reported:
+            flags |= Status.RX_ERROR
+        fw.rx_errors_reported = rx
+        fw.last_status = wall
+        status = Status(flags, fw.motor, fw.failsafe_trips & 0xFFFF, rx, fw.time_us(wall))
+        self._send(status.encode())
+
+    def _sample(self, code: int, wall: float) -> None:
+        """``sample_sensor`` of the sketch: calibration, range check, pair average, READING."""
+        fw = self._fw
+        assert fw is not None
+        position = float(kernels.code_to_position(self.p, code))
+        out_of_range = not (self.device.range_min_m <= position <= self.device.range_max_m)
+        fw.sensor_out_of_range = out_of_range
+        if fw.samples_in_pair == 0:
+            fw.first_position, fw.first_code = position, code
+            fw.first_out_of_range = out_of_range
+            fw.samples_in_pair = 1
+            return
+        fw.samples_in_pair = 0
+        reading = Reading(
+            seq=fw.seq,
+            time_us=fw.time_us(wall),
+            position_um=position_to_um((fw.first_position + position) * 0.5),
+            code_a=fw.first_code,
+            code_b=code,
+            flags=Reading.OUT_OF_RANGE if (fw.first_out_of_range or out_of_range) else 0,
+        )
+        fw.seq = (fw.seq + 1) & 0xFFFF
+        self._send(reading.encode())
+
+    def _firmware_periodic(self, now: float) -> None:
+        fw = self._fw
+        if fw is None:
+            return
+        if not fw.failsafe and now - fw.last_command >= self.failsafe_wall:
+            fw.motor = 0
+            self._motor_queue.append((self._rig_time_at(now) + self.latency_rig, 0.0))
+            fw.failsafe = True
+            fw.failsafe_trips += 1
+            self._send_status(now)
+        if now - fw.last_status >= self.status_wall:
+            self._send_status(now)
+
+    def _next_firmware_event(self) -> float:
+        if self._boot_at is not None:
+            return self._boot_at
+        fw = self._fw
+        if fw is None:
+            return math.inf
+        due = fw.last_status + self.status_wall
+        if not fw.failsafe:
+            due = min(due, fw.last_command + self.failsafe_wall)
+        return due
+
+
+# --------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------
+def run_virtual_rig(
+    profile: RigProfile | None = None,
+    *,
+    speed: float = 1.0,
+    seed: int | None = None,
+    faults: Faults | None = None,
+    start_x: float = 0.0,
+    boot_delay: float = 0.7,
+    symlink: str | None = None,
+    duration: float | None = None,
+    on_ready: Callable[[VirtualRig], None] | None = None,
+) -> str:
+    """Open a virtual rig and serve it in this thread until Ctrl-C, a disconnect fault or
+    ``duration`` wall seconds. ``on_ready`` gets the rig once its device path exists (default:
+    print the path on stdout, flushed). Returns why it stopped."""
+    rig = VirtualRig(
+        profile,
+        speed=speed,
+        seed=seed,
+        faults=faults,
+        start_x=start_x,
+        boot_delay=boot_delay,
+        symlink=symlink,
+    )
+    if on_ready is None:
+        print(rig.path, flush=True)
+    else:
+        on_ready(rig)
+    try:
+        return rig.run(duration)
+    except KeyboardInterrupt:
+        return "interrupted"
+    finally:
+        rig.stop()
+
+
+def _opt(help_text: str) -> Any:
+    return typer.Option(help=help_text)
+
+
+def virtual_rig_command(
+    speed: Annotated[
+        float,
+        _opt(
+            "Physical time per wall-clock time (K): the device runs "
+            "K times faster and advertises its periods divided by K."
+        ),
+    ] = 1.0,
+    seed: Annotated[int | None, _opt("Seed of the physics noise and the faults.")] = None,
+    start_x: Annotated[float, _opt("Where the sled rests at start (m).")] = 0.0,
+    boot_delay: Annotated[float, _opt("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
+    byte_drop: Annotated[float, _opt("Probability that a byte on the line is lost.")] = 0.0,
+    byte_corrupt: Annotated[float, _opt("Probability that a byte has a bit flipped.")] = 0.0,
+    dropout_prob: Annotated[
+        float, _opt("Chance, per ADC sample, that a sensor dropout begins.")
+    ] = 0.0,
+    dropout_after: Annotated[
+        float | None, _opt("A sensor dropout begins this long after the host connects (s).")
+    ] = None,
+    dropout_for: Annotated[float, _opt("Length of each sensor dropout (s).")] = 0.5,
+    disconnect_after: Annotated[
+        float | None, _opt("The line goes dead this long after the host connects (s).")
+    ] = None,
+    reboot_after: Annotated[
+        float | None, _opt("The device resets this long after the host connects (s).")
+    ] = None,
+    link: Annotated[str | None, _opt("Also create this symlink to the device path.")] = None,
+    duration: Annotated[float | None, _opt("Stop after this many wall-clock seconds.")] = None,
+    rig_profile: Annotated[
+        Path | None, _opt("Rig profile TOML (airsled calibrate writes one); its realistic model.")
+    ] = None,
+) -> None:
+    """Emulate the rig's Arduino Nano on a pseudo-terminal, the realistic model behind it.
+
+    Prints the device path first, on its own line: open it like any serial port.
+
+    Example: airsled train --rig serial:/dev/pts/N
+
+    Fault times are the rig's physical seconds after the host first opens the port.
+    """
+    try:
+        faults = Faults(
+            byte_drop=byte_drop,
+            byte_corrupt=byte_corrupt,
+            dropout_prob=dropout_prob,
+            dropout_after=dropout_after,
+            dropout_for=dropout_for,
+            disconnect_after=disconnect_after,
+            reboot_after=reboot_after,
+        )
+        if not speed > 0 or boot_delay < 0:
+            raise ValueError("speed must be > 0 and boot-delay >= 0")
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+
+    def ready(rig: VirtualRig) -> None:
+        print(rig.path, flush=True)
+        extra = f", link {link}" if link else ""
+        print(
+            f"virtual airsled rig: speed {speed:g}x, control period "
+            f"{rig.hello.control_period_us / 1000:g} ms{extra}; Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    profile = None
+    if rig_profile is not None:
+        profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
+    reason = run_virtual_rig(
+        profile,
+        speed=speed,
+        seed=seed,
+        faults=faults,
+        start_x=start_x,
+        boot_delay=boot_delay,
+        symlink=link,
+        duration=duration,
+        on_ready=ready,
+    )
+    print(f"virtual airsled rig stopped: {reason}", file=sys.stderr, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """python -m airsled.hardware.virtual_rig [OPTIONS]: the same command as airsled
+    virtual-rig (see :func:`virtual_rig_command`)."""
+    app = typer.Typer(add_completion=False)
+    app.command()(virtual_rig_command)
+    app(
+        args=None if argv is None else list(argv),
+        prog_name="python -m airsled.hardware.virtual_rig",
+    )
+
+
+if __name__ == "__main__":
+    main()
