@@ -33,7 +33,9 @@ def _mount_subcommands() -> None:
     if any(g.name == "calibrate" for g in app.registered_groups):
         return
     from airsled.calibration.cli import app as calibrate_app
+    from airsled.hardware.virtual_rig import virtual_rig_command
 
+    app.command("virtual-rig")(virtual_rig_command)
     app.add_typer(
         calibrate_app,
         name="calibrate",
@@ -301,21 +303,51 @@ def train(
             trajectories=trajectories,
         )
     except Interrupted as exc:
+        resume_rig = f" --rig {rig}" if physical is not None else ""
         err.print(
             f"airsled: stopped: {exc}. Motor set safe; completed episodes are "
             f"checkpointed in {target}/checkpoints. Resume with: "
-            f"airsled train --resume {target}",
+            f"airsled train --resume {target}{resume_rig}",
             soft_wrap=True,
         )
         raise typer.Exit(3) from None
     finally:
         if physical is not None:
+            physical.safe()
+            _write_rig_timing(physical, target)
             physical.close()
     doc = rundir.write_results(target, config, runs, trajectories=trajectories)
-    if physical is not None and hasattr(physical, "write_timing"):
-        physical.write_timing(target)
     _print_table(doc)
     out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
+
+
+def _write_rig_timing(rig: Any, target: Path) -> None:
+    """A physical rig's step timing (period, jitter, over-runs, compute) and its identity."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from airsled.config import atomic_write_text
+    from airsled.hardware.timing import plot_timing
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")  # a resumed run adds a session, never overwrites
+    pq.write_table(pa.table(rig.timing.columns()), target / f"timing-{stamp}.parquet")
+    atomic_write_text(
+        target / f"rig-{stamp}.json",
+        json.dumps({"rig": rig.info(), "timing": rig.timing.summary()}, indent=1),
+    )
+    (target / "figures").mkdir(exist_ok=True)
+    plot_timing(rig.timing, target / "figures" / f"timing-{stamp}.png")
+    s = rig.timing.summary()
+    if s["steps"]:
+        err.print(
+            f"rig timing: {s['steps']} steps, compute p99 {1e3 * s['compute_p99_s']:.2f} ms, "
+            f"|jitter| p99 {1e3 * s['abs_jitter_p99_s']:.2f} ms, over-runs {s['overruns']}, "
+            f"missing {s['missing_steps']}",
+            soft_wrap=True,
+            markup=False,
+        )
 
 
 def _print_table(doc: dict, paper: bool = False) -> None:
@@ -402,6 +434,90 @@ def params(
                     f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['source']}",
                     markup=False,
                 )
+
+
+# ----------------------------------------------------------------------------- reproduce
+@app.command()
+def reproduce(
+    out_dir: Annotated[
+        Path, typer.Option("--out", help="New directory for REPORT.md, figures, tables, runs.")
+    ] = Path("reproduction"),
+    quick: Annotated[
+        bool, typer.Option(help="Reduced run (3 seeds, 21 episodes) for CI; says so in the report.")
+    ] = False,
+    seeds: Annotated[
+        int | None,
+        typer.Option(help="Seeds 0..N-1 in every study (default: 10 simulation, 5 rig)."),
+    ] = None,
+    episodes: Annotated[
+        int | None, typer.Option(help="Episodes per run in every study (paper: 101).")
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
+    rig_profile: Annotated[
+        Path | None,
+        typer.Option("--rig-profile", help="Rig profile TOML for the rig and selection studies."),
+    ] = None,
+    sim_selection: Annotated[
+        str,
+        typer.Option(
+            help="Selection in the simulation study: stochastic (default) or "
+            "deterministic (ε-greedy)."
+        ),
+    ] = "stochastic",
+    overwrite: Annotated[
+        bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
+    ] = False,
+) -> None:
+    """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
+    from airsled.experiments import reproduce as rp
+    from airsled.experiments.runner import Interrupted
+
+    t0 = time.perf_counter()
+    try:
+        options = rp.Options(
+            quick=quick,
+            seeds=seeds,
+            episodes=episodes,
+            jobs=jobs,
+            rig_profile=rig_profile,
+            sim_selection=sim_selection,
+            overwrite=overwrite,
+        )
+        rp.check_out_dir(out_dir, overwrite)
+        total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
+    except rp.ReproduceError as exc:
+        fail(str(exc))
+    from rich.progress import TaskProgressColumn
+
+    bar = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TaskProgressColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        disable=not err.is_terminal,
+    )
+    with bar as progress:  # one bar over the whole job: training episodes, then the stages
+        task = progress.add_task("reproduce", total=total)
+
+        def advance(description: str, units: float) -> None:
+            progress.update(task, advance=units, description=description)
+
+        try:
+            result = rp.reproduce(out_dir, options, progress=advance, started=t0)
+        except rp.ReproduceError as exc:
+            fail(str(exc))
+        except Interrupted as exc:
+            err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
+            raise typer.Exit(3) from None
+        progress.update(task, completed=total, description="done")
+    verdicts = [c.verdict for c in result.claims]
+    out.print(
+        f"claims: {verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
+        f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
+        + (" (reduced run)" if options.reduced else "")
+    )
+    out.print(f"wrote {out_dir / 'REPORT.md'} in {result.wall_s:.1f} s")
 
 
 # ----------------------------------------------------------------------------- entry point

@@ -11,6 +11,7 @@ a checkpoint after every episode.
 from __future__ import annotations
 
 import contextlib
+import signal
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
@@ -147,6 +148,18 @@ def execute(
             with contextlib.suppress(Exception):
                 rig.safe()
 
+    # Ctrl-C sets the stop flag, which the step loop polls (a physical rig: within one step) and
+    # the episode loop checks between episodes: the run then stops at a known point, never in a
+    # finaliser or halfway through a checkpoint write. A second Ctrl-C interrupts at once.
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            if stop():
+                raise KeyboardInterrupt
+            stop.set("interrupted by Ctrl-C")
+
+        previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         if rig is not None or jobs <= 1:
             for spec in specs:
@@ -172,6 +185,9 @@ def execute(
     except Interrupted:
         fault(stop.reason or "interrupted")
         raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return {spec: runs[spec] for spec in specs}
 
 
