@@ -143,7 +143,11 @@ def test_a_sensor_dropout_stops_the_run_once_too_many_readings_are_missing(virtu
             held.append(rig.step(TOP))
     assert "out of sensor range" in str(err.value)
     # the missing steps held the last state before the error
-    missing = [r for r in rig.timing.records if r.missing]
+    # the trailing run of missing steps (a loaded machine may have starved a step of readings
+    # earlier on, which is a missing step too, but not part of this run)
+    records = rig.timing.records
+    n = next(i for i, r in enumerate(reversed(records)) if not r.missing)
+    missing = records[len(records) - n :]
     assert len(missing) == 3 and all(r.readings > 0 and r.valid == 0 for r in missing)
     assert held[-1] == held[-2] == held[-3]
     assert wait_for(lambda: vr.commanded_motor == 0)  # set safe before raising
