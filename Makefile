@@ -29,7 +29,7 @@ test: lint
 	$(BIN)/python -m pytest -q
 
 reproduce: venv
-	$(BIN)/airsled reproduce --out reproduction
+	$(BIN)/airsled reproduce --out reproduction --overwrite
 
 firmware:
 	bash firmware/build.sh
