@@ -987,7 +987,7 @@ def render_report(rep: Reproduction) -> str:
             "",
         ]
     L += [
-        "Haughn & Lowe, *Autonomous Learning in a Pseudo-Episodic Physical Environment*, "
+        "Haughn et al., *Autonomous Learning in a Pseudo-Episodic Physical Environment*, "
         "J Intell Robot Syst 104:32 (2022), regenerated in simulation by airsled. The paper's "
         "rig is physical; here its studies run on the `realistic` model of it (SPEC §6).",
         "",
