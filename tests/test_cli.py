@@ -198,3 +198,34 @@ def test_calibrate_is_mounted_and_bad_input_exits_2_without_writing(tmp_path, ca
     code, _, err = run_cli(capsys, "calibrate", "thrust", str(bad), "--out", str(profile))
     assert code == 2 and str(bad) in err
     assert not profile.exists()
+
+
+def test_rig_profile_is_used_and_copied_into_config_toml(tmp_path, capsys):
+    from airsled.config import load_config, save_profile
+    from airsled.params import RigProfile
+
+    profile = tmp_path / "my-rig.toml"
+    save_profile(RigProfile(mass=0.25, thrust_a_max=1.1), profile)
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        capsys,
+        "train",
+        "--rig-profile",
+        str(profile),
+        "--model",
+        "realistic",
+        "--seeds",
+        "0",
+        "--episodes",
+        "3",
+        "--out",
+        str(out),
+    )
+    assert code == 0, err
+    saved = load_config(out / "config.toml").rig
+    assert (saved.mass, saved.thrust_a_max, saved.model) == (0.25, 1.1, "realistic")
+    profile.write_text("[rig]\nmass = 'heavy'\n")
+    code, _, err = run_cli(
+        capsys, "train", "--rig-profile", str(profile), "--out", str(tmp_path / "run2")
+    )
+    assert code == 2 and "mass must be float" in err and str(profile) in err
