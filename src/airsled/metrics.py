@@ -303,8 +303,12 @@ def bootstrap_statistic(
     n_resamples: int = N_RESAMPLES,
     method: str = BOOTSTRAP_METHOD,
     seed: int | np.random.Generator | None = BOOTSTRAP_SEED,
+    batched: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[float, float, float]:
     """Bootstrap CI of a scalar statistic of a set of seeds: ``(point, low, high)``.
+
+    ``batched``, if given, is the same statistic over a stack of resampled seed sets (shape
+    ``(B, n_seeds, ...)`` → ``(B,)``); it replaces ``B`` Python calls of ``statistic`` by one.
 
     ``samples`` has the seeds along axis 0 (e.g. ``returns`` of shape (n_seeds, n_tests), or
     one number per seed); ``statistic`` maps such an array (any number of rows) to a float.
@@ -329,7 +333,10 @@ def bootstrap_statistic(
         # scipy hands over resampled seed *indices*; evaluate the statistic on each set.
         idx = np.moveaxis(np.asarray(idx), axis, -1)
         flat = idx.reshape(-1, idx.shape[-1])
-        values = np.fromiter((statistic(arr[i]) for i in flat), dtype=float, count=len(flat))
+        if batched is not None:
+            values = np.asarray(batched(arr[flat]), dtype=float)
+        else:
+            values = np.fromiter((statistic(arr[i]) for i in flat), dtype=float, count=len(flat))
         return values.reshape(idx.shape[:-1])
 
     with warnings.catch_warnings():
@@ -404,11 +411,19 @@ def variant_summary(
     boot = {"confidence": confidence, "n_resamples": n_resamples, "method": method}
     ci_low, ci_high = bootstrap_ci(arr, seed=seed, **boot)
     _, best_low, best_high = bootstrap_statistic(
-        arr, lambda r: max_avg_reward(r.mean(axis=0)), seed=seed, **boot
+        arr,
+        lambda r: max_avg_reward(r.mean(axis=0)),
+        seed=seed,
+        batched=lambda b: b.mean(axis=1).max(axis=1),
+        **boot,
     )
     k = max(1, min(final_k, arr.shape[1]))
     final, final_low, final_high = bootstrap_statistic(
-        arr, lambda r: float(r[:, -k:].mean()), seed=seed, **boot
+        arr,
+        lambda r: float(r[:, -k:].mean()),
+        seed=seed,
+        batched=lambda b: b[:, :, -k:].mean(axis=(1, 2)),
+        **boot,
     )
     return {
         "mean": _json_list(mean),
