@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 # pip never downloads a multi-GB CUDA build.
 TORCH  ?= torch==2.13.0
 
-.PHONY: venv venv-test test lint reproduce firmware firmware-test bench clean
+.PHONY: venv venv-test test lint reproduce firmware firmware-test simavr firmware-in-loop bench clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -35,10 +35,16 @@ firmware:
 	bash firmware/build.sh
 
 firmware-test:
-	$(MAKE) -C firmware/tests
+	$(MAKE) -C firmware/tests test
+
+simavr:
+	$(MAKE) -C sim/simavr
+
+firmware-in-loop: venv-test
+	$(BIN)/python -m pytest -q tests/test_firmware_in_loop.py
 
 bench: venv
 	$(BIN)/python benchmarks/bench_core.py
 
 clean:
-	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache
+	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache firmware/build sim/simavr/build

@@ -181,18 +181,20 @@ void loop()
         }
     }
 
-    if ((int32_t)(now - next_sample_us) >= 0) {
-        // Fixed rate: the schedule advances by whole periods, never from "now", so it
-        // does not drift with the loop's own timing.
-        next_sample_us += AIRSLED_SAMPLE_PERIOD_US;
-        sample_sensor(now);
-    }
-
+    // The failsafe first: a sample (analogRead, the calibration, a frame) takes ~0.4 ms, which
+    // would otherwise add to the failsafe's latency of up to one Timer0 tick.
     if (!failsafe && now - last_command_us >= AIRSLED_FAILSAFE_TIMEOUT_US) {
         set_motor(0);
         failsafe = true;
         failsafe_trips++;
         send_status(now);
+    }
+
+    if ((int32_t)(now - next_sample_us) >= 0) {
+        // Fixed rate: the schedule advances by whole periods, never from "now", so it
+        // does not drift with the loop's own timing.
+        next_sample_us += AIRSLED_SAMPLE_PERIOD_US;
+        sample_sensor(now);
     }
 
     if (now - last_status_us >= AIRSLED_STATUS_PERIOD_US) {

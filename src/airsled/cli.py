@@ -526,6 +526,7 @@ def main(argv: list[str] | None = None) -> None:
     from airsled.config import ConfigError
     from airsled.experiments.checkpoint import CheckpointError
     from airsled.experiments.rundir import RunDirError
+    from airsled.hardware.firmware_rig import FirmwareRigError
     from airsled.params import ParameterError
     from airsled.rig import RigError
 
@@ -535,7 +536,14 @@ def main(argv: list[str] | None = None) -> None:
         code = app(args=argv, prog_name="airsled", standalone_mode=False)
         if isinstance(code, int) and code != 0:
             sys.exit(code)
-    except (UserError, ConfigError, CheckpointError, RunDirError, ParameterError) as exc:
+    except (
+        UserError,
+        ConfigError,
+        CheckpointError,
+        RunDirError,
+        ParameterError,
+        FirmwareRigError,
+    ) as exc:
         err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
         sys.exit(2)
     except RigError as exc:

@@ -650,6 +650,10 @@ def virtual_rig_command(
     rig_profile: Annotated[
         Path | None, _opt("Rig profile TOML (airsled calibrate writes one); its realistic model.")
     ] = None,
+    firmware: Annotated[
+        Path | None,
+        _opt("Run this firmware ELF in simavr instead of the Python emulation (docs/firmware.md)."),
+    ] = None,
 ) -> None:
     """Emulate the rig's Arduino Nano on a pseudo-terminal, the realistic model behind it.
 
@@ -684,6 +688,25 @@ def virtual_rig_command(
             flush=True,
         )
 
+    if firmware is not None:
+        if faults != Faults():
+            raise typer.BadParameter(
+                "--firmware runs the real firmware in simavr; fault injection is the Python "
+                "emulation's (drop the fault options)"
+            )
+        from airsled.hardware.firmware_rig import firmware_rig_command
+
+        firmware_rig_command(
+            firmware,
+            speed=speed,
+            seed=seed,
+            start_x=start_x,
+            boot_delay=boot_delay,
+            link=link,
+            duration=duration,
+            rig_profile=rig_profile,
+        )
+        return
     profile = None
     if rig_profile is not None:
         profile = dataclasses.replace(load_profile(rig_profile), model="realistic")

@@ -1,0 +1,1001 @@
+"""Firmware in the loop: the Nano's own firmware, run by simavr, answers on a pseudo-terminal.
+
+``airsled virtual-rig --firmware FILE.elf`` (or ``python -m airsled.hardware.firmware_rig
+FILE.elf``) is the virtual rig with the Python emulation of the device replaced by the device:
+the very ELF that ``firmware/build.sh`` builds and a user flashes runs, cycle-counted, in
+simavr (the C harness ``sim/simavr/harness.c``); its UART0 is the serial port the host opens;
+its ADC0 sees the simulated sled's sensor voltage; its motor pin's PWM drives the simulated
+propeller. A host opens the printed ``/dev/pts/N`` with pyserial like ``/dev/ttyUSB0``, and
+``airsled train --rig serial:/dev/pts/N`` trains against the firmware.
+
+Who does what (docs/firmware.md has the picture):
+
+* the harness (a separate process, line protocol on its stdin/stdout) is the ATmega328P and
+  nothing else: it runs the ELF at 16 MHz with VCC = AVCC = AREF = 5 V, keeps simulated time in
+  step with the wall clock (``speed`` x), and reports UART bytes, ADC conversion triggers and
+  the motor pin's duty, each stamped with the cycle counter;
+* this module is the rest of the rig, in simulated time: the pseudo-terminal and the USB
+  bridge's DTR reset (opening the port resets the Nano; RESET is then held for the
+  bootloader's ``boot_delay``), the motor board (duty -> motor value), and the physics and
+  sensor -- the project's one rig model, :func:`airsled.hardware.virtual_rig.rig_tick` over
+  the kernels of :mod:`airsled.rig.kernels`, exactly as the Python virtual rig composes them.
+  Nothing physical is re-implemented in C.
+
+The sensor voltage enters the ADC as whole millivolts (simavr's ADC input). simavr converts
+``mV * 1023 / AVCC`` where the datasheet (and :func:`~airsled.rig.kernels.adc_code`) has
+``V * 1024 / VREF``: :func:`adc_millivolts` hands simavr the millivolts that make it produce
+the project's code exactly, so the firmware sees the ADC codes of the one sensor model.
+
+Speed: at ``speed`` K the simulated clock runs K times the wall clock (the harness throttles by
+cycle count). The firmware's constants are built for 1x, so that a host that follows the
+advertised period (:class:`~airsled.hardware.serial_rig.SerialRig`) steps K times faster, the
+HELLO banner's three periods are divided by K on their way to the host (the only bytes this
+bridge ever changes, and only when K != 1): that is what the Python virtual rig advertises. The
+device times in READING, STATUS and PONG stay the firmware's own simulated microseconds.
+
+Not modelled: see docs/firmware.md (the pty ignores the baud rate, simavr's peripherals are
+approximations, no bootloader runs, the motor board reads the PWM duty linearly).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import functools
+import math
+import os
+import re
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tty
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from airsled.config import load_profile
+from airsled.hardware.device import NANO, DeviceConfig
+from airsled.hardware.protocol import (
+    CRC_SIZE,
+    HEADER_SIZE,
+    MAX_PAYLOAD,
+    SYNC0,
+    SYNC1,
+    Frame,
+    Hello,
+    MsgType,
+    ProtocolError,
+    crc16_ccitt,
+)
+from airsled.hardware.virtual_rig import rig_tick
+from airsled.params import RigProfile
+from airsled.rig import kernels
+
+__all__ = [
+    "FirmwareRig",
+    "FirmwareRigError",
+    "Harness",
+    "HarnessEvent",
+    "adc_millivolts",
+    "build_harness",
+    "find_harness",
+    "firmware_motor_pin",
+    "firmware_rig_command",
+    "main",
+    "motor_from_duty",
+    "run_firmware_rig",
+    "simavr_missing",
+]
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+HARNESS_DIR = REPO_ROOT / "sim" / "simavr"
+"""The harness's sources (``harness.c``, ``Makefile``) in a source checkout."""
+HARNESS_ENV = "AIRSLED_SIMAVR_HARNESS"
+"""Environment variable naming a built harness binary (overrides the checkout's)."""
+SKETCH = REPO_ROOT / "firmware" / "airsled" / "airsled.ino"
+
+MCU = "atmega328p"
+"""The Nano's microcontroller (simavr's name for it)."""
+F_CPU = 16_000_000
+"""The Nano's clock (Hz): 16 simulated cycles per microsecond."""
+SIMAVR_ADC_FULL_SCALE = 1023
+"""simavr 1.6 converts ``mV * 1023 / VREF`` (avr_adc.c), not the datasheet's 1024."""
+
+
+class FirmwareRigError(RuntimeError):
+    """The harness could not be built or started, or the simulated firmware stopped."""
+
+
+# --------------------------------------------------------------------------------------
+# Locating and building the harness
+# --------------------------------------------------------------------------------------
+def simavr_missing(*, to_build: bool = False) -> str | None:
+    """Why the firmware-in-the-loop rig cannot run here (None: it can).
+
+    Needs a C compiler, make, and Debian's simavr 1.6 headers and library
+    (``apt-get install simavr libsimavr-dev libsimavrparts1``), unless :data:`HARNESS_ENV`
+    names an already built harness (ignored with ``to_build``: what building needs)."""
+    built = os.environ.get(HARNESS_ENV)
+    if built and not to_build:
+        return None if os.access(built, os.X_OK) else f"{HARNESS_ENV}={built} is not executable"
+    if sys.platform != "linux":
+        return "the firmware-in-the-loop rig needs Linux (pseudo-terminals, simavr)"
+    for tool in ("cc", "make"):
+        if shutil.which(tool) is None:
+            return f"{tool} not found (apt-get install build-essential)"
+    if not Path("/usr/include/simavr/sim_avr.h").exists():
+        return "simavr headers not found (apt-get install simavr libsimavr-dev libsimavrparts1)"
+    if not (HARNESS_DIR / "harness.c").exists():
+        return f"the harness sources are not in {HARNESS_DIR} (a source checkout is needed)"
+    return None
+
+
+def find_harness() -> Path:
+    """The harness binary: :data:`HARNESS_ENV` if set, else the checkout's build output."""
+    built = os.environ.get(HARNESS_ENV)
+    if built:
+        return Path(built)
+    return HARNESS_DIR / "build" / "airsled-simavr"
+
+
+def build_harness(build_dir: str | os.PathLike[str] | None = None) -> Path:
+    """Build the harness (``make -C sim/simavr``) unless it is up to date; return its path.
+
+    ``build_dir`` puts the binary elsewhere (default ``sim/simavr/build``). Raises
+    :class:`FirmwareRigError` with the compiler's output when the build fails."""
+    if os.environ.get(HARNESS_ENV) and build_dir is None:
+        return find_harness()
+    missing = simavr_missing(to_build=True)
+    if missing:
+        raise FirmwareRigError(f"cannot build the simavr harness: {missing}")
+    cmd = ["make", "-s", "-C", str(HARNESS_DIR)]
+    if build_dir is not None:
+        cmd.append(f"BUILD={Path(build_dir).resolve()}")
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    if run.returncode != 0:
+        raise FirmwareRigError(
+            "building the simavr harness failed (make -C sim/simavr):\n" + run.stdout + run.stderr
+        )
+    out = Path(build_dir).resolve() if build_dir is not None else HARNESS_DIR / "build"
+    return out / "airsled-simavr"
+
+
+def firmware_motor_pin(sketch: str | os.PathLike[str] = SKETCH) -> int:
+    """The motor pin the sketch drives (``MOTOR_PIN`` in ``airsled.ino``); 5 if unreadable."""
+    try:
+        text = Path(sketch).read_text()
+    except OSError:
+        return 5
+    found = re.search(r"\bMOTOR_PIN\s*=\s*(\d+)", text)
+    return int(found.group(1)) if found else 5
+
+
+# --------------------------------------------------------------------------------------
+# The models at the pins
+# --------------------------------------------------------------------------------------
+def adc_millivolts(code: int, vref_mv: int = 5000) -> int:
+    """Whole millivolts that simavr's ADC (``mV * 1023 // vref``) converts to ``code``.
+
+    The project's sensor model decides the code (:func:`~airsled.rig.kernels.adc_code`); this
+    is the smallest input that simavr turns into that same code, so the firmware sees exactly
+    the codes of the one model despite simavr's 1023 scale and 1 mV input resolution."""
+    if not 0 <= code <= SIMAVR_ADC_FULL_SCALE:
+        raise ValueError(f"a 10-bit ADC code is in 0..1023, got {code}")
+    return -(-code * vref_mv // SIMAVR_ADC_FULL_SCALE)  # ceil
+
+
+def motor_from_duty(duty: float, motor_max: float = 100.0) -> float:
+    """The motor board: a PWM input high a fraction ``duty`` of the time means motor value
+    ``duty * motor_max`` (linear; the board is not named by the paper, SPEC §1).
+
+    The firmware writes ``(value * 255 + 50) / 100`` with ``analogWrite``; Timer0's fast PWM
+    keeps the pin high (OCR + 1) / 256 of each period, so a command of 50 drives 50.4 and 10
+    drives 10.5 (0 and 100 are exact: ``analogWrite`` writes the pin low or high)."""
+    return min(max(duty, 0.0), 1.0) * motor_max
+
+
+# --------------------------------------------------------------------------------------
+# The harness process and its line protocol
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class HarnessEvent:
+    """One line from the harness: ``kind`` is its letter (T K A M B P S E READY), ``cycle``
+    the simulated clock when it happened, ``data`` the bytes (T, K), ``value`` the number (A:
+    the ADC channel, M: the duty, B: the reset's hold in cycles, S: the lag behind the wall
+    clock in us), ``text`` (E)."""
+
+    kind: str
+    cycle: int
+    data: bytes = b""
+    value: float = 0.0
+    text: str = ""
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the harness started."""
+        return self.cycle / F_CPU
+
+
+def _parse_event(line: str) -> HarnessEvent:
+    kind, _, rest = line.partition(" ")
+    if kind in ("T", "K"):
+        cycle, _, hex_bytes = rest.partition(" ")
+        return HarnessEvent(kind, int(cycle), data=bytes.fromhex(hex_bytes))
+    if kind in ("A", "M", "S", "B"):
+        cycle, _, value = rest.partition(" ")
+        return HarnessEvent(kind, int(cycle), value=float(value))
+    if kind == "P":
+        return HarnessEvent(kind, int(rest))
+    if kind == "E":
+        return HarnessEvent(kind, -1, text=rest)
+    if kind == "READY":
+        hz, _, speed = rest.partition(" ")
+        return HarnessEvent(kind, 0, value=float(speed), text=hz)
+    raise FirmwareRigError(f"unexpected line from the simavr harness: {line!r}")
+
+
+class Harness:
+    """The simavr harness running one ELF: a subprocess spoken to in its line protocol.
+
+    ``speed`` > 0 runs it throttled to ``speed`` x the wall clock; ``speed`` = 0 is the
+    stepped mode, where it runs only during :meth:`run_until` (as fast as the CPU allows) --
+    for measuring the firmware's timing in simulated time. Most users want
+    :class:`FirmwareRig`; tests drive this class directly.
+    """
+
+    def __init__(
+        self,
+        elf: str | os.PathLike[str],
+        *,
+        speed: float = 1.0,
+        motor_pin: int | None = None,
+        vref_mv: int = 5000,
+        binary: str | os.PathLike[str] | None = None,
+    ) -> None:
+        self.elf = Path(elf)
+        if not self.elf.is_file():
+            raise FirmwareRigError(f"no firmware ELF at {self.elf} (build it: firmware/build.sh)")
+        if not speed >= 0:
+            raise ValueError(f"speed must be >= 0 (0: stepped), got {speed}")
+        self.speed = float(speed)
+        self.motor_pin = firmware_motor_pin() if motor_pin is None else int(motor_pin)
+        self.vref_mv = int(vref_mv)
+        exe = Path(binary) if binary is not None else find_harness()
+        if not exe.exists():
+            exe = build_harness()
+        cmd = [
+            str(exe),
+            f"--speed={self.speed!r}",
+            f"--motor-pin={self.motor_pin}",
+            f"--mcu={MCU}",
+            f"--freq={F_CPU}",
+            f"--vcc={self.vref_mv}",
+            str(self.elf),
+        ]
+        try:
+            self.proc = subprocess.Popen(
+                cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+            )
+        except OSError as exc:
+            raise FirmwareRigError(f"cannot start the simavr harness {exe}: {exc}") from exc
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self._in = self.proc.stdin
+        self.fd = self.proc.stdout.fileno()
+        """The harness's output, for ``select``/``poll`` (read it with :meth:`events`)."""
+        os.set_blocking(self.fd, False)
+        self._buf = bytearray()
+        self._stderr: collections.deque[str] = collections.deque(maxlen=40)
+        self._stderr_thread = threading.Thread(
+            target=self._drain_stderr, name="airsled-simavr-stderr", daemon=True
+        )
+        self._stderr_thread.start()
+        self.cycle = 0
+        """The newest simulated clock reading seen (cycles)."""
+        ready = self._next_blocking(10.0)
+        if ready.kind != "READY":
+            self.close()
+            raise FirmwareRigError(f"the simavr harness did not start: {ready}")
+
+    # -- io ------------------------------------------------------------------------------
+    def _drain_stderr(self) -> None:
+        assert self.proc.stderr is not None
+        for raw in self.proc.stderr:
+            self._stderr.append(raw.decode(errors="replace").rstrip())
+
+    @property
+    def stderr_tail(self) -> str:
+        """The harness's last lines on stderr (simavr's own messages)."""
+        return "\n".join(self._stderr)
+
+    def _send(self, line: str) -> None:
+        try:
+            self._in.write(line.encode() + b"\n")
+            self._in.flush()
+        except (BrokenPipeError, ValueError) as exc:
+            raise FirmwareRigError(f"the simavr harness has gone: {self._why()}") from exc
+
+    def _why(self) -> str:
+        code = self.proc.poll()
+        tail = self.stderr_tail.splitlines()[-3:]
+        return f"exit status {code}; " + " | ".join(tail) if code is not None else "running"
+
+    def events(self) -> Iterator[HarnessEvent]:
+        """The events that have arrived, without waiting."""
+        while True:
+            try:
+                chunk = os.read(self.fd, 1 << 16)
+            except BlockingIOError:
+                break
+            if not chunk:
+                if not self._buf:
+                    return
+                break
+            self._buf += chunk
+            if len(chunk) < 1 << 16:
+                break
+        while True:
+            end = self._buf.find(b"\n")
+            if end < 0:
+                return
+            line = self._buf[:end].decode()
+            del self._buf[: end + 1]
+            event = _parse_event(line)
+            if event.cycle > self.cycle:
+                self.cycle = event.cycle
+            yield event
+
+    @property
+    def buffered(self) -> bool:
+        """Complete lines are waiting in this object's buffer (``select`` cannot see them)."""
+        return b"\n" in self._buf
+
+    def _next_blocking(self, timeout: float) -> HarnessEvent:
+        deadline = time.monotonic() + timeout
+        while True:
+            for event in self.events():
+                return event
+            left = deadline - time.monotonic()
+            if left <= 0 or self.proc.poll() is not None and not self._readable(0):
+                raise FirmwareRigError(f"no answer from the simavr harness ({self._why()})")
+            self._readable(min(left, 0.1))
+
+    def _readable(self, timeout: float) -> bool:
+        return bool(select.select([self.fd], [], [], timeout)[0])
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    # -- commands --------------------------------------------------------------------------
+    def write(self, data: bytes) -> None:
+        """Bytes from the host to the MCU's RX pin (delivered at the UART's baud pace)."""
+        for start in range(0, len(data), 4096):  # the harness's W lines hold 4096 bytes
+            self._send("W " + data[start : start + 4096].hex())
+
+    def answer_adc(self, millivolts: int, held_until: float | None = None) -> None:
+        """The ADC input for the conversion an ``A`` event asked about; ``held_until``
+        (simulated s): the input keeps this value until then, so the harness need not ask
+        again before (the sensor's output is a sample-and-hold)."""
+        if held_until is None:
+            self._send(f"V {int(millivolts)}")
+        else:
+            self._send(f"V {int(millivolts)} {max(0, math.floor(held_until * F_CPU))}")
+
+    def reset(self, hold_s: float) -> None:
+        """Pulse RESET (the DTR reset) and hold it ``hold_s`` simulated seconds."""
+        self._send(f"R {max(0, round(hold_s * F_CPU))}")
+
+    def run_until(
+        self,
+        t: float,
+        adc: Callable[[HarnessEvent], int | tuple[int, float]],
+        timeout: float = 60.0,
+    ) -> list[HarnessEvent]:
+        """Stepped mode: run until simulated time ``t`` (s); answer each ADC request with
+        ``adc(event)``: millivolts, or (millivolts, held until s) as :meth:`answer_adc` takes
+        them; return the events (the answered A ones included)."""
+        if self.speed != 0:
+            raise FirmwareRigError("run_until needs the stepped mode (speed 0)")
+        self._send(f"G {round(t * F_CPU)}")
+        out: list[HarnessEvent] = []
+        deadline = time.monotonic() + timeout
+        while True:
+            for event in self.events():
+                out.append(event)
+                if event.kind == "A":
+                    answer = adc(event)
+                    if isinstance(answer, tuple):
+                        self.answer_adc(*answer)
+                    else:
+                        self.answer_adc(answer)
+                elif event.kind == "E":
+                    raise FirmwareRigError(f"the simulated firmware stopped: {event.text}")
+                elif event.kind == "P":
+                    return out
+            if time.monotonic() > deadline:
+                raise FirmwareRigError(f"the harness did not reach t = {t} s in {timeout} s")
+            if not self.alive and not self._readable(0):
+                raise FirmwareRigError(f"the simavr harness has gone: {self._why()}")
+            self._readable(0.05)
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Ask the harness to quit; kill it if it does not (idempotent)."""
+        if self.proc.poll() is None:
+            try:
+                self._in.write(b"Q\n")
+                self._in.flush()
+            except (BrokenPipeError, ValueError, OSError):
+                pass
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        for stream in (self.proc.stdin, self.proc.stdout):
+            try:
+                if stream is not None:
+                    stream.close()
+            except OSError:
+                pass
+
+    def __enter__(self) -> Harness:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------------------
+# The sled behind the pins
+# --------------------------------------------------------------------------------------
+class _Plant:
+    """The rig model in simulated time: :func:`rig_tick` between the events the harness
+    reports, the motor value changing ``latency`` s after the pin's duty does."""
+
+    def __init__(
+        self, profile: RigProfile, rng: np.random.Generator, start_x: float, latency: float
+    ) -> None:
+        self.profile = profile
+        self.p = profile.kernel_params()
+        self.rng = rng
+        self.state = kernels.new_state()
+        kernels.place(self.state, self.p, float(start_x), 0.0)
+        self.t = 0.0
+        self.latency = latency
+        self.motor = 0.0
+        """The motor value the propeller runs at now (after the latency)."""
+        self._queue: collections.deque[tuple[float, float]] = collections.deque()
+
+    def command(self, t: float, motor: float) -> None:
+        self._queue.append((t + self.latency, motor))
+
+    def advance(self, t: float) -> None:
+        """Move the sled on to simulated time ``t`` (s)."""
+        queue = self._queue
+        while queue and queue[0][0] <= t:
+            at, motor = queue.popleft()
+            if at > self.t:
+                rig_tick(self.state, self.p, self.motor, at - self.t, self.rng)
+                self.t = at
+            self.motor = motor
+        if t > self.t:
+            rig_tick(self.state, self.p, self.motor, t - self.t, self.rng)
+            self.t = t
+
+    def adc_code(self) -> int:
+        """The code the ADC converts from the sensor's held (noisy) output now."""
+        return int(kernels.adc_code(self.p, self.state[kernels.SENSOR_V]))
+
+    def sensor_held_until(self) -> float:
+        """When the IR sensor next refreshes its output (s): until then it holds its value
+        (SPEC §6, one measurement every ``sensor_period``), whatever the sled does."""
+        return self.t + self.p.sensor_period - self.state[kernels.SENSOR_PHASE]
+
+
+class _BannerRescaler:
+    """At ``speed`` K != 1, divides the HELLO banner's three periods by K on the way to the
+    host (as :meth:`DeviceConfig.hello` does for the Python virtual rig); every other byte
+    passes unchanged and in order. The firmware's UART output is clean, so frames are found
+    by their header; a candidate HELLO whose CRC does not check passes unchanged."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self._buf = bytearray()
+        self._passthrough = 0  # bytes left of a non-HELLO frame already being forwarded
+        self.rewritten = 0
+
+    def feed(self, data: bytes) -> bytes:
+        if self.speed == 1.0:
+            return data
+        buf = self._buf
+        buf += data
+        out = bytearray()
+        while buf:
+            if self._passthrough:
+                n = min(self._passthrough, len(buf))
+                out += buf[:n]
+                del buf[:n]
+                self._passthrough -= n
+                continue
+            if buf[0] != SYNC0:
+                start = buf.find(SYNC0)
+                n = len(buf) if start < 0 else start
+                out += buf[:n]
+                del buf[:n]
+                continue
+            if len(buf) < HEADER_SIZE:
+                break
+            if buf[1] != SYNC1 or buf[2] > MAX_PAYLOAD:
+                out.append(buf[0])
+                del buf[0]
+                continue
+            total = HEADER_SIZE + buf[2] + CRC_SIZE
+            if buf[3] != MsgType.HELLO:
+                self._passthrough = total
+                continue
+            if len(buf) < total:
+                break
+            frame = bytes(buf[:total])
+            del buf[:total]
+            out += self._rescale(frame)
+        return bytes(out)
+
+    def _rescale(self, frame: bytes) -> bytes:
+        length = frame[2]
+        crc = frame[-2] | frame[-1] << 8
+        if crc16_ccitt(frame[2 : HEADER_SIZE + length]) != crc:
+            return frame
+        try:
+            hello = Hello.from_frame(Frame(frame[3], frame[HEADER_SIZE : HEADER_SIZE + length]))
+        except ProtocolError:
+            return frame
+        k = self.speed
+        scaled = Hello(
+            protocol_version=hello.protocol_version,
+            reason=hello.reason,
+            firmware_version=hello.firmware_version,
+            samples_per_reading=hello.samples_per_reading,
+            motor_max=hello.motor_max,
+            sample_period_us=round(hello.sample_period_us / k),
+            control_period_us=round(hello.control_period_us / k),
+            failsafe_timeout_us=round(hello.failsafe_timeout_us / k),
+            name=hello.name,
+            reserved=hello.reserved,
+        )
+        self.rewritten += 1
+        return scaled.encode()
+
+
+# --------------------------------------------------------------------------------------
+# The rig on a pseudo-terminal
+# --------------------------------------------------------------------------------------
+class FirmwareRig:
+    """The Nano's firmware in simavr behind a pseudo-terminal; see the module docstring.
+
+    Same face as :class:`~airsled.hardware.virtual_rig.VirtualRig` (``path``, ``start``,
+    ``run``, ``stop``, ``true_state``, ``boots``, ``stats``), minus its fault injection.
+
+    Parameters
+    ----------
+    elf:
+        The firmware image (``firmware/build/nano/airsled.elf``).
+    profile:
+        The physics; default ``RigProfile(model="realistic")``, as for the virtual rig.
+    speed:
+        Simulated time per wall-clock time (K of ``--speed K``), > 0.
+    seed:
+        Seeds the physics noise (None: fresh entropy).
+    start_x:
+        Where the sled rests at start (m).
+    boot_delay:
+        The bootloader's run time after a reset, simulated seconds (Nano: 0.5-1 s); RESET is
+        held that long, as no bootloader is in the ELF.
+    motor_latency:
+        Seconds from a change of the motor pin's duty to the propeller's new thrust; default
+        the realistic model's actuation latency, ``latency_steps * dt``.
+    motor_pin:
+        The sketch's motor pin (5 or 6); default read from ``airsled.ino``.
+    symlink:
+        Also make this path a symbolic link to the device.
+    record:
+        Keep every harness event in :attr:`events` (tests).
+    """
+
+    def __init__(
+        self,
+        elf: str | os.PathLike[str],
+        profile: RigProfile | None = None,
+        *,
+        speed: float = 1.0,
+        seed: int | None = None,
+        start_x: float = 0.0,
+        boot_delay: float = 0.7,
+        motor_latency: float | None = None,
+        motor_pin: int | None = None,
+        device: DeviceConfig = NANO,
+        symlink: str | os.PathLike[str] | None = None,
+        record: bool = False,
+        harness: str | os.PathLike[str] | None = None,
+    ) -> None:
+        if not speed > 0:
+            raise ValueError(f"speed must be > 0, got {speed}")
+        if boot_delay < 0:
+            raise ValueError(f"boot_delay must be >= 0, got {boot_delay}")
+        self.profile = profile or RigProfile(model="realistic")
+        if self.profile.adc_bits != 10:
+            raise ValueError(
+                f"the ATmega328P's ADC has 10 bits; the profile says {self.profile.adc_bits}"
+            )
+        if not 0.0 <= start_x <= self.profile.track_length:
+            raise ValueError(f"start_x must be on the track [0, {self.profile.track_length}]")
+        self.speed = float(speed)
+        self.device = device
+        self.boot_delay = float(boot_delay)
+        latency = (
+            self.profile.latency_steps * self.profile.dt
+            if motor_latency is None
+            else float(motor_latency)
+        )
+        self.vref_mv = round(self.profile.adc_vref * 1000)
+        self.plant = _Plant(self.profile, np.random.default_rng(seed), start_x, latency)
+        # compile the kernels now, not while the firmware waits for its first ADC answer
+        rig_tick(kernels.new_state(), self.plant.p, 0.0, 0.01, np.random.default_rng(0))
+        self.harness = Harness(
+            elf, speed=self.speed, motor_pin=motor_pin, vref_mv=self.vref_mv, binary=harness
+        )
+        self._rescaler = _BannerRescaler(self.speed)
+
+        try:
+            master, slave = os.openpty()
+        except OSError:
+            self.harness.close()
+            raise
+        tty.setraw(slave)
+        self.path = os.ttyname(slave)
+        """The device path a host opens (``/dev/pts/N``)."""
+        os.close(slave)  # the host's open() is then seen as the hang-up clearing
+        os.set_blocking(master, False)
+        self._fd: int | None = master
+        self.symlink = Path(symlink) if symlink is not None else None
+        if self.symlink is not None:
+            if self.symlink.is_symlink():
+                self.symlink.unlink()
+            self.symlink.symlink_to(self.path)
+
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._port_open = False
+        self._resetting = False
+        self.duty = 0.0
+        """The motor pin's PWM duty now (0..1)."""
+        self.boots = 0
+        """Resets (port openings) so far."""
+        self.stats: collections.Counter[str] = collections.Counter()
+        """Bytes in/out, bytes lost to a closed port or a full buffer, ADC samples, the
+        largest lag behind the wall clock (us)."""
+        self.events: list[HarnessEvent] = []
+        """Every harness event, when ``record`` is set."""
+        self.record = record
+        self.stopped_because: str | None = None
+        self.error: str | None = None
+        """Why the simulated firmware stopped, if it did."""
+
+    # -- public --------------------------------------------------------------------------
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds since the harness started (the newest event's stamp)."""
+        return self.harness.cycle / F_CPU
+
+    def true_state(self) -> tuple[float, float]:
+        """The model's exact (x, v), which a physical rig cannot know."""
+        return float(self.plant.state[kernels.X]), float(self.plant.state[kernels.V])
+
+    @property
+    def motor_applied(self) -> float:
+        """The motor value the propeller runs at now (after the latency)."""
+        return self.plant.motor
+
+    @property
+    def commanded_motor(self) -> int:
+        """The motor command the pin's duty encodes (the firmware's 0-100, rounded)."""
+        return round(self.duty * self.profile.motor_max) if self.duty > 0 else 0
+
+    def start(self) -> FirmwareRig:
+        """Run in a background thread (for tests and notebooks)."""
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self.run, name="airsled-firmware-rig", daemon=True
+            )
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """End :meth:`run`, stop the harness and close the pseudo-terminal (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=3.0)
+        self.harness.close()
+        self._close_fd()
+
+    def __enter__(self) -> FirmwareRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def run(self, duration: float | None = None) -> str:
+        """Serve the device until stopped, the firmware stops, or ``duration`` wall seconds.
+
+        Returns why it stopped: ``"stopped"``, ``"duration"`` or ``"firmware: ..."``."""
+        end = math.inf if duration is None else time.perf_counter() + duration
+        reason = "stopped"
+        hfd = self.harness.fd
+        try:
+            while not self._stop.is_set():
+                if time.perf_counter() >= end:
+                    reason = "duration"
+                    break
+                self._watch_port()
+                fds = [hfd, self._fd] if self._port_open and self._fd is not None else [hfd]
+                buffered = self.harness.buffered
+                readable, _, _ = select.select(fds, [], [], 0.0 if buffered else 0.005)
+                if self._fd is not None and self._fd in readable:
+                    self._read_host()
+                harness_due = buffered or hfd in readable or not self.harness.alive
+                try:
+                    served = not harness_due or self._serve_harness()
+                except FirmwareRigError as exc:  # the harness went away mid-conversation
+                    self.error, served = str(exc), False
+                if not served:
+                    reason = f"firmware: {self.error}"
+                    break
+        finally:
+            self.stopped_because = reason
+            self.harness.close()
+            self._close_fd()
+        return reason
+
+    # -- the port ------------------------------------------------------------------------
+    def _watch_port(self) -> None:
+        if self._fd is None:
+            return
+        poller = select.poll()
+        poller.register(self._fd, select.POLLIN)
+        events = dict(poller.poll(0)).get(self._fd, 0)
+        open_now = not events & select.POLLHUP
+        if open_now and not self._port_open:
+            self._port_open = True
+            self._rescaler = _BannerRescaler(self.speed)
+            # opening the port pulses DTR: the Nano resets, its bootloader runs, the sketch
+            # starts and sends its banner. What it sends until the reset takes effect (B)
+            # stays behind, as with the Python virtual rig, which resets at once.
+            self.harness.reset(self.boot_delay)
+            self._resetting = True
+            self.boots += 1
+        elif not open_now and self._port_open:
+            self._port_open = False
+
+    def _read_host(self) -> None:
+        assert self._fd is not None
+        try:
+            data = os.read(self._fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:  # EIO: the host closed the port between the poll and the read
+            self._port_open = False
+            return
+        if data:
+            self.stats["bytes_in"] += len(data)
+            self.harness.write(data)
+
+    def _to_host(self, data: bytes) -> None:
+        data = self._rescaler.feed(data)
+        if not data:
+            return
+        if not self._port_open or self._fd is None:
+            self.stats["bytes_lost_port_closed"] += len(data)
+            return
+        try:
+            written = os.write(self._fd, data)
+        except BlockingIOError:  # the host does not read: the USB bridge drops
+            written = 0
+        except OSError:
+            self._port_open = False
+            written = 0
+        self.stats["bytes_out"] += written
+        if written < len(data):
+            self.stats["bytes_lost_buffer_full"] += len(data) - written
+
+    def _close_fd(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)
+        if self.symlink is not None and self.symlink.is_symlink():
+            self.symlink.unlink()
+
+    # -- the pins ------------------------------------------------------------------------
+    def _serve_harness(self) -> bool:
+        """Handle the harness's events; False when the firmware has stopped."""
+        plant = self.plant
+        for event in self.harness.events():
+            if self.record:
+                self.events.append(event)
+            kind = event.kind
+            if kind == "A":
+                plant.advance(event.time)
+                if int(event.value) == 0:  # A0: the IR sensor
+                    millivolts = adc_millivolts(plant.adc_code(), self.vref_mv)
+                    self.harness.answer_adc(millivolts, plant.sensor_held_until())
+                else:  # nothing else is wired
+                    self.harness.answer_adc(0)
+                self.stats["adc_requests"] += 1
+            elif kind == "T":
+                if self._resetting:
+                    self.stats["bytes_lost_reset"] += len(event.data)
+                else:
+                    self._to_host(event.data)
+            elif kind == "B":
+                self._resetting = False
+            elif kind == "M":
+                plant.advance(event.time)
+                self.duty = event.value
+                plant.command(event.time, motor_from_duty(event.value, self.profile.motor_max))
+            elif kind == "S":
+                plant.advance(event.time)
+                self.stats["max_lag_us"] = max(self.stats["max_lag_us"], int(event.value))
+            elif kind == "E":
+                self.error = event.text
+                return False
+        if not self.harness.alive:
+            self.error = self.error or f"the harness exited ({self.harness._why()})"
+            return False
+        return True
+
+
+# --------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------
+def run_firmware_rig(
+    elf: str | os.PathLike[str],
+    profile: RigProfile | None = None,
+    *,
+    speed: float = 1.0,
+    seed: int | None = None,
+    start_x: float = 0.0,
+    boot_delay: float = 0.7,
+    symlink: str | None = None,
+    duration: float | None = None,
+    on_ready: Callable[[FirmwareRig], None] | None = None,
+) -> str:
+    """Run the firmware ``elf`` in simavr behind a pseudo-terminal, in this thread, until
+    Ctrl-C, the firmware stopping, or ``duration`` wall seconds. ``on_ready`` gets the rig once
+    its device path exists (default: print the path on stdout, flushed). Returns why it
+    stopped. Raises :class:`FirmwareRigError` when the harness cannot be built or started."""
+    rig = FirmwareRig(
+        elf,
+        profile,
+        speed=speed,
+        seed=seed,
+        start_x=start_x,
+        boot_delay=boot_delay,
+        symlink=symlink,
+    )
+    if on_ready is None:
+        print(rig.path, flush=True)
+    else:
+        on_ready(rig)
+    try:
+        return rig.run(duration)
+    except KeyboardInterrupt:
+        return "interrupted"
+    finally:
+        rig.stop()
+
+
+def _opt(help_text: str) -> Any:
+    return typer.Option(help=help_text)
+
+
+def firmware_rig_command(
+    firmware: Annotated[
+        Path, typer.Argument(help="The firmware ELF (firmware/build/nano/airsled.elf).")
+    ],
+    speed: Annotated[
+        float,
+        _opt(
+            "Simulated time per wall-clock time (K): the firmware runs K times faster and "
+            "its banner advertises the periods divided by K."
+        ),
+    ] = 1.0,
+    seed: Annotated[int | None, _opt("Seed of the physics noise.")] = None,
+    start_x: Annotated[float, _opt("Where the sled rests at start (m).")] = 0.0,
+    boot_delay: Annotated[float, _opt("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
+    link: Annotated[str | None, _opt("Also create this symlink to the device path.")] = None,
+    duration: Annotated[float | None, _opt("Stop after this many wall-clock seconds.")] = None,
+    rig_profile: Annotated[
+        Path | None, _opt("Rig profile TOML (airsled calibrate writes one); its realistic model.")
+    ] = None,
+) -> None:
+    """Run the Nano's firmware FILE.elf in simavr on a pseudo-terminal, the model at its pins.
+
+    Prints the device path first, on its own line: open it like any serial port.
+
+    The ELF is what firmware/build.sh builds; the harness is built from sim/simavr if needed.
+
+    Example: airsled train --rig serial:/dev/pts/N
+    """
+    profile = None
+    if rig_profile is not None:
+        profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
+
+    served: list[FirmwareRig] = []
+
+    def ready(rig: FirmwareRig) -> None:
+        served.append(rig)
+        print(rig.path, flush=True)
+        extra = f", link {link}" if link else ""
+        print(
+            f"firmware-in-the-loop airsled rig: {Path(firmware).name} in simavr "
+            f"({MCU} at {F_CPU // 1_000_000} MHz), speed {speed:g}x{extra}; Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    reason = run_firmware_rig(
+        firmware,
+        profile,
+        speed=speed,
+        seed=seed,
+        start_x=start_x,
+        boot_delay=boot_delay,
+        symlink=link,
+        duration=duration,
+        on_ready=ready,
+    )
+    summary = ""
+    if served:
+        rig = served[0]
+        summary = (
+            f" ({rig.sim_time:.1f} s simulated, {rig.boots} boot(s), at most "
+            f"{rig.stats['max_lag_us'] / 1000:.1f} ms behind the wall clock)"
+        )
+    print(f"firmware-in-the-loop rig stopped: {reason}{summary}", file=sys.stderr, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m airsled.hardware.firmware_rig FILE.elf [OPTIONS]``: see
+    :func:`firmware_rig_command`. SIGTERM (and SIGINT, which a non-interactive shell's
+    background job ignores) stop it cleanly: the harness quits, the pseudo-terminal closes."""
+
+    def terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def command(*args: Any, **kwargs: Any) -> None:
+        try:
+            firmware_rig_command(*args, **kwargs)
+        except (FirmwareRigError, ValueError) as exc:
+            print(f"airsled: error: {exc}", file=sys.stderr)
+            raise typer.Exit(2) from None
+
+    functools.update_wrapper(command, firmware_rig_command)
+    app = typer.Typer(add_completion=False)
+    app.command()(command)
+    app(
+        args=None if argv is None else list(argv),
+        prog_name="python -m airsled.hardware.firmware_rig",
+    )
+
+
+if __name__ == "__main__":
+    main()
