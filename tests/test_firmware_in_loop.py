@@ -216,21 +216,7 @@ def test_failsafe_cuts_the_motor_250_ms_after_the_last_valid_command(elf, harnes
     assert statuses[0].rx_errors == 2  # the invalid value and the bad CRC, counted not obeyed
 
 
-SKETCH = ROOT / "firmware" / "airsled" / "airsled.ino"
-SKETCH_SOURCE = SKETCH.read_text() if SKETCH.exists() else ""
-SAMPLES_BEFORE_FAILSAFE = SKETCH_SOURCE.find("sample_sensor(now);") < SKETCH_SOURCE.find(
-    "now - last_command_us >= AIRSLED_FAILSAFE_TIMEOUT_US"
-)
-
-
 @needs_simavr
-@pytest.mark.xfail(
-    SAMPLES_BEFORE_FAILSAFE,
-    reason="loop() samples the sensor (~0.4 ms: analogRead, calibration, a frame) before it "
-    "checks the failsafe, which then comes up to 0.4 ms past one tick; docs/firmware.md has "
-    "the one-block move that fixes it",
-    strict=True,
-)
 def test_failsafe_latency_stays_within_one_tick_at_any_phase(elf, harness_bin):
     """The failsafe's bound, 250 ms ± one Timer0 tick from the command taking effect, holds
     whatever the command's phase against the tick and the 10 ms sampling schedule (200
