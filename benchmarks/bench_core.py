@@ -38,6 +38,15 @@ def steps_per_second(algo: str, variant: str, repeats: int) -> float:
     return best
 
 
+def python_loop_steps_per_second(algo: str, variant: str) -> float:
+    """The Python-driven loop (one Python iteration per step, as a physical rig runs)."""
+    Run(algo, variant, loop="python").run()
+    run = Run(algo, variant, seed=1, loop="python")
+    t = time.perf_counter()
+    run.run()
+    return sum(r.steps for r in run.records) / (time.perf_counter() - t)
+
+
 def grid_seconds(jobs: int, repeats: int) -> float:
     config = RunConfig(algos=ALGORITHMS, variants=VARIANTS, seeds=tuple(range(10)))
     execute(config, None, jobs=jobs)  # warm
@@ -83,11 +92,17 @@ def main() -> None:
     res["steps_per_s"] = {
         f"{a}/{v}": steps_per_second(a, v, repeats) for a in ALGORITHMS for v in VARIANTS
     }
+    res["python_loop_steps_per_s"] = {
+        f"{a}/{v}": python_loop_steps_per_second(a, v) for a, v in (("a2c", "base"), ("ppo", "er"))
+    }
     res["grid_s"] = {jobs: grid_seconds(jobs, repeats) for jobs in (1, 2)}
     print(f"machine: {res['machine']}")
     print(f"one-time compile (empty numba cache, all kernels): {res['compile_s']:.1f} s")
     print("agent-steps per second, one core, compiled loop (best of repeats):")
     for k, v in res["steps_per_s"].items():
+        print(f"  {k:<18} {v:>12,.0f}")
+    print("agent-steps per second, Python-driven loop (the physical rig's):")
+    for k, v in res["python_loop_steps_per_s"].items():
         print(f"  {k:<18} {v:>12,.0f}")
     for jobs, s in res["grid_s"].items():
         print(f"simulation grid 3x3x10x101, {jobs} thread(s): {s:.2f} s")
