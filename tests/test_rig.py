@@ -193,11 +193,12 @@ def _scaled_triang(c: float, std: float):
 )
 def test_raw_force_samples_are_scipys_triangular_with_std_0_005(c) -> None:
     """§3.3: raw samples 'best represented by the triangular distribution function in python's
-    scipy statistics library'. KS against triang(c) scaled to std 0.005 with 20000 draws: a
+    scipy statistics library'. KS against triang(c) scaled to std 0.005 with 40000 draws: a
     right sampler passes at p > 0.01; at this size the same test rejects a 10 % error in the
     std or the Gaussian of the right std (p < 1e-4), so the threshold is meaningful."""
     rng = np.random.default_rng(2024)
-    draws = np.array([rk.triangular_zero_mean(rng, FORCE_STD, c) for _ in range(20000)])
+    # the simulator's own sampler: the mean of n = 1 sample is one raw sample
+    draws = np.array([rk.mean_triangular(rng, 1, FORCE_STD, c) for _ in range(40000)])
     assert stats.kstest(draws, _scaled_triang(c, FORCE_STD).cdf).pvalue > 0.01
     assert stats.kstest(draws, _scaled_triang(c, 1.1 * FORCE_STD).cdf).pvalue < 1e-4
     assert stats.kstest(draws, stats.norm(0.0, FORCE_STD).cdf).pvalue < 1e-4

@@ -32,7 +32,6 @@ from airsled.agents.replay import replay_push, replay_update
 from airsled.agents.state import AgentState
 from airsled.features import fourier
 from airsled.params import (
-    ALGORITHMS,
     AgentKernelParams,
     AgentParams,
     RigKernelParams,
@@ -656,7 +655,3 @@ def run_control_test(
     theta = np.ascontiguousarray(theta, dtype=np.float64)
     total = greedy_rollout(theta, order, rig.kernel_params, rig.state, rig.rng, steps, traj)
     return float(total), traj
-
-
-def algorithm_index(name: str) -> int:
-    return ALGORITHMS.index(name)

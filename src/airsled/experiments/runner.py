@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,9 +189,3 @@ def execute(
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
     return {spec: runs[spec] for spec in specs}
-
-
-def iter_records(runs: dict[RunSpec, Run]) -> Iterator[tuple[RunSpec, EpisodeRecord]]:
-    for spec, run in runs.items():
-        for rec in run.records:
-            yield spec, rec

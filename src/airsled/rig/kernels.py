@@ -79,12 +79,6 @@ def triangular_from_uniform(u, std, c):
 
 
 @nb.njit(cache=True, nogil=True)
-def triangular_zero_mean(rng, std, c):
-    """One zero-mean triangular draw from the Generator ``rng``."""
-    return triangular_from_uniform(rng.random(), std, c)
-
-
-@nb.njit(cache=True, nogil=True)
 def mean_triangular(rng, n, std, c):
     """Mean of ``n`` i.i.d. zero-mean triangular samples (scipy.stats.triang(c), std ``std``).
 
