@@ -75,7 +75,7 @@ from airsled.hardware.protocol import (
     ProtocolError,
     crc16_ccitt,
 )
-from airsled.hardware.virtual_rig import rig_tick
+from airsled.hardware.virtual_rig import _opt, rig_tick, serve
 from airsled.params import RigProfile
 from airsled.rig import kernels
 
@@ -888,20 +888,7 @@ def run_firmware_rig(
         boot_delay=boot_delay,
         symlink=symlink,
     )
-    if on_ready is None:
-        print(rig.path, flush=True)
-    else:
-        on_ready(rig)
-    try:
-        return rig.run(duration)
-    except KeyboardInterrupt:
-        return "interrupted"
-    finally:
-        rig.stop()
-
-
-def _opt(help_text: str) -> Any:
-    return typer.Option(help=help_text)
+    return serve(rig, duration, on_ready)
 
 
 def firmware_rig_command(

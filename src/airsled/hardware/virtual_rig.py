@@ -603,6 +603,13 @@ def run_virtual_rig(
         boot_delay=boot_delay,
         symlink=symlink,
     )
+    return serve(rig, duration, on_ready)
+
+
+def serve(rig: Any, duration: float | None, on_ready: Callable[[Any], None] | None) -> str:
+    """Announce a device rig (``on_ready``, default: its path on stdout) and run it until
+    Ctrl-C, its own stop or ``duration`` wall seconds; always stop it. Returns why it stopped.
+    Serves the Python emulation and the firmware in simavr alike."""
     if on_ready is None:
         print(rig.path, flush=True)
     else:
