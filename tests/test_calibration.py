@@ -231,8 +231,9 @@ FIRMWARE = Path(__file__).resolve().parents[1] / "firmware" / "airsled"
     reason="needs gcc and firmware/airsled/calibration.c",
 )
 def test_generated_header_drives_the_firmwares_own_conversion_like_the_simulator(tmp_path):
-    """The header replaces config.h's sensor constants: compiled with it, the firmware's
-    airsled_code_to_position agrees with the simulator on the calibrated profile."""
+    """The header replaces config.h's sensor constants: compiled with it beside the firmware's
+    config.h, the firmware's airsled_code_to_position agrees with the simulator on the
+    calibrated profile (not the default one)."""
     from airsled.rig import kernels
 
     rig = DEFAULT.replace(sensor_offset=0.27, sensor_k=0.52, sensor_v0=0.05)
@@ -240,9 +241,9 @@ def test_generated_header_drives_the_firmwares_own_conversion_like_the_simulator
     write_readings_csv(make_synthetic_readings(rig, seed=2, as_position=True), readings)
     result = calibrate("sensor", readings, "--out", tmp_path / "rig.toml")
     assert result.exit_code == 0, result.output
-    for name in ("calibration.c", "calibration.h"):
+    # the firmware's own config.h, which takes the generated header's values when it is there
+    for name in ("calibration.c", "calibration.h", "config.h"):
         shutil.copyfile(FIRMWARE / name, tmp_path / name)
-    (tmp_path / "config.h").write_text('#include "airsled_calibration.h"\n')
     (tmp_path / "main.c").write_text(
         '#include <stdio.h>\n#include "calibration.h"\n#include "config.h"\n'
         "int main(void) { for (int c = 0; c < AIRSLED_ADC_LEVELS; c++) "
