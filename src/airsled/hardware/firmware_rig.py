@@ -52,7 +52,6 @@ import subprocess
 import sys
 import threading
 import time
-import tty
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +62,7 @@ import typer
 
 from airsled.config import load_profile
 from airsled.hardware.device import NANO, DeviceConfig
+from airsled.hardware.device_pty import DevicePty
 from airsled.hardware.protocol import (
     CRC_SIZE,
     HEADER_SIZE,
@@ -653,34 +653,24 @@ class FirmwareRig:
         )
         self._rescaler = _BannerRescaler(self.speed)
 
+        self.stats: collections.Counter[str] = collections.Counter()
+        """Bytes in/out, bytes lost to a closed port or a full buffer, ADC samples, the
+        largest lag behind the wall clock (us)."""
         try:
-            master, slave = os.openpty()
+            self.pty = DevicePty(symlink, self.stats)
         except OSError:
             self.harness.close()
             raise
-        tty.setraw(slave)
-        self.path = os.ttyname(slave)
+        self.path = self.pty.path
         """The device path a host opens (``/dev/pts/N``)."""
-        os.close(slave)  # the host's open() is then seen as the hang-up clearing
-        os.set_blocking(master, False)
-        self._fd: int | None = master
-        self.symlink = Path(symlink) if symlink is not None else None
-        if self.symlink is not None:
-            if self.symlink.is_symlink():
-                self.symlink.unlink()
-            self.symlink.symlink_to(self.path)
 
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._port_open = False
         self._resetting = False
         self.duty = 0.0
         """The motor pin's PWM duty now (0..1)."""
         self.boots = 0
         """Resets (port openings) so far."""
-        self.stats: collections.Counter[str] = collections.Counter()
-        """Bytes in/out, bytes lost to a closed port or a full buffer, ADC samples, the
-        largest lag behind the wall clock (us)."""
         self.events: list[HarnessEvent] = []
         """Every harness event, when ``record`` is set."""
         self.record = record
@@ -723,7 +713,7 @@ class FirmwareRig:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=3.0)
         self.harness.close()
-        self._close_fd()
+        self.pty.close()
 
     def __enter__(self) -> FirmwareRig:
         return self
@@ -744,10 +734,11 @@ class FirmwareRig:
                     reason = "duration"
                     break
                 self._watch_port()
-                fds = [hfd, self._fd] if self._port_open and self._fd is not None else [hfd]
+                pfd = self.pty.fd
+                fds = [hfd, pfd] if self.pty.is_open and pfd is not None else [hfd]
                 buffered = self.harness.buffered
                 readable, _, _ = select.select(fds, [], [], 0.0 if buffered else 0.005)
-                if self._fd is not None and self._fd in readable:
+                if pfd is not None and pfd in readable:
                     self._read_host()
                 harness_due = buffered or hfd in readable or not self.harness.alive
                 try:
@@ -760,19 +751,12 @@ class FirmwareRig:
         finally:
             self.stopped_because = reason
             self.harness.close()
-            self._close_fd()
+            self.pty.close()
         return reason
 
     # -- the port ------------------------------------------------------------------------
     def _watch_port(self) -> None:
-        if self._fd is None:
-            return
-        poller = select.poll()
-        poller.register(self._fd, select.POLLIN)
-        events = dict(poller.poll(0)).get(self._fd, 0)
-        open_now = not events & select.POLLHUP
-        if open_now and not self._port_open:
-            self._port_open = True
+        if self.pty.watch() == "opened":
             self._rescaler = _BannerRescaler(self.speed)
             # opening the port pulses DTR: the Nano resets, its bootloader runs, the sketch
             # starts and sends its banner. What it sends until the reset takes effect (B)
@@ -780,46 +764,16 @@ class FirmwareRig:
             self.harness.reset(self.boot_delay)
             self._resetting = True
             self.boots += 1
-        elif not open_now and self._port_open:
-            self._port_open = False
 
     def _read_host(self) -> None:
-        assert self._fd is not None
-        try:
-            data = os.read(self._fd, 4096)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:  # EIO: the host closed the port between the poll and the read
-            self._port_open = False
-            return
+        data = self.pty.read()
         if data:
-            self.stats["bytes_in"] += len(data)
             self.harness.write(data)
 
     def _to_host(self, data: bytes) -> None:
         data = self._rescaler.feed(data)
-        if not data:
-            return
-        if not self._port_open or self._fd is None:
-            self.stats["bytes_lost_port_closed"] += len(data)
-            return
-        try:
-            written = os.write(self._fd, data)
-        except BlockingIOError:  # the host does not read: the USB bridge drops
-            written = 0
-        except OSError:
-            self._port_open = False
-            written = 0
-        self.stats["bytes_out"] += written
-        if written < len(data):
-            self.stats["bytes_lost_buffer_full"] += len(data) - written
-
-    def _close_fd(self) -> None:
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            os.close(fd)
-        if self.symlink is not None and self.symlink.is_symlink():
-            self.symlink.unlink()
+        if data:
+            self.pty.write(data)
 
     # -- the pins ------------------------------------------------------------------------
     def _serve_harness(self) -> bool:

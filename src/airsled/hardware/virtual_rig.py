@@ -38,11 +38,9 @@ import collections
 import dataclasses
 import math
 import os
-import select
 import sys
 import threading
 import time
-import tty
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,6 +52,7 @@ import typer
 
 from airsled.config import load_profile
 from airsled.hardware.device import NANO, DeviceConfig
+from airsled.hardware.device_pty import DevicePty
 from airsled.hardware.protocol import (
     FrameDecoder,
     Hello,
@@ -235,26 +234,16 @@ class VirtualRig:
         kernels.place(self.state, self.p, float(start_x), 0.0)
         rig_tick(kernels.new_state(), self.p, 0.0, self.tick_rig, np.random.default_rng(0))
 
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        self.path = os.ttyname(slave)
+        self.stats = collections.Counter()
+        """Bytes in/out, bytes lost to faults, to a closed port or a full buffer; late ticks."""
+        self.pty = DevicePty(symlink, self.stats)
+        self.path = self.pty.path
         """The device path a host opens (``/dev/pts/N``)."""
-        os.close(slave)  # the host's open() is then seen as the hang-up clearing
-        os.set_blocking(master, False)
-        self._fd: int | None = master
-        self._poller = select.poll()
-        self._poller.register(master, select.POLLIN)
-        self.symlink = Path(symlink) if symlink is not None else None
-        if self.symlink is not None:
-            if self.symlink.is_symlink():
-                self.symlink.unlink()
-            self.symlink.symlink_to(self.path)
 
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._fw: _Firmware | None = None
         self._boot_at: float | None = None
-        self._port_open = False
         self._rig_time = 0.0
         self._last_tick_wall = 0.0
         self._motor_queue: collections.deque[tuple[float, float]] = collections.deque()
@@ -265,8 +254,6 @@ class VirtualRig:
         self._fired: set[str] = set()
         self.boots = 0
         """Boots (resets) so far."""
-        self.stats = collections.Counter()
-        """Bytes in/out, bytes lost to faults, to a closed port or a full buffer; late ticks."""
         self.stopped_because: str | None = None
 
     # -- public --------------------------------------------------------------------------
@@ -308,7 +295,7 @@ class VirtualRig:
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
-        self._close_fd()
+        self.pty.close()
 
     def __enter__(self) -> VirtualRig:
         return self
@@ -333,7 +320,7 @@ class VirtualRig:
                     reason = "duration"
                     break
                 self._watch_port(now)
-                if self._port_open:
+                if self.pty.is_open:
                     self._read_input(now)
                 if self._boot_at is not None and now >= self._boot_at:
                     self._boot(self._boot_at)
@@ -351,42 +338,23 @@ class VirtualRig:
                 self._idle(min(next_tick, self._next_firmware_event(), end))
         finally:
             self.stopped_because = reason
-            self._close_fd()
+            self.pty.close()
         return reason
 
     # -- the port ------------------------------------------------------------------------
     def _watch_port(self, now: float) -> None:
-        assert self._fd is not None
-        events = dict(self._poller.poll(0)).get(self._fd, 0)
-        open_now = not events & select.POLLHUP
-        if open_now and not self._port_open:
-            self._port_open = True
+        if self.pty.watch() == "opened":
             if self._connected_at is None:
                 self._connected_at = self._rig_time_at(now)
             self._reset(now)  # opening the port pulses DTR: the Nano resets
-        elif not open_now and self._port_open:
-            self._port_open = False
 
     def _idle(self, until: float) -> None:
-        timeout = max(0.0, until - time.perf_counter())
-        if not self._port_open or self._fd is None:
-            # a closed pty reports hang-up at once: sleep instead, checking for the host
-            time.sleep(min(timeout, 0.005))
-            return
-        self._poller.poll(timeout * 1e3)
+        self.pty.wait(until - time.perf_counter())
 
     def _read_input(self, now: float) -> None:
-        assert self._fd is not None
-        try:
-            data = os.read(self._fd, 4096)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:  # EIO: the host closed the port between the poll and the read
-            self._port_open = False
-            return
+        data = self.pty.read()
         if not data:
             return
-        self.stats["bytes_in"] += len(data)
         data = self._line_faults(data, "in")
         fw = self._fw
         if fw is None:  # in the bootloader: the sketch does not see these bytes
@@ -429,27 +397,10 @@ class VirtualRig:
         return buf.tobytes()
 
     def _send(self, frame: bytes) -> None:
-        if not self._port_open or self._fd is None:
+        if not self.pty.is_open:
             self.stats["bytes_lost_port_closed"] += len(frame)
             return
-        data = self._line_faults(frame, "out")
-        try:
-            written = os.write(self._fd, data)
-        except BlockingIOError:  # the host does not read: the USB bridge drops
-            written = 0
-        except OSError:
-            self._port_open = False
-            written = 0
-        self.stats["bytes_out"] += written
-        if written < len(data):
-            self.stats["bytes_lost_buffer_full"] += len(data) - written
-
-    def _close_fd(self) -> None:
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            os.close(fd)
-        if self.symlink is not None and self.symlink.is_symlink():
-            self.symlink.unlink()
+        self.pty.write(self._line_faults(frame, "out"))
 
     # -- time and physics ------------------------------------------------------------------
     def _rig_time_at(self, wall: float) -> float:

@@ -1,0 +1,106 @@
+"""The device end of a pseudo-terminal: what the Nano's USB-serial bridge is to the host.
+
+Both emulated devices (the Python virtual rig and the firmware in simavr) present one of these.
+A host opens :attr:`DevicePty.path` like any serial port; the device sees the opening as the
+hang-up clearing (which on a real Nano pulses DTR and resets it), and what it writes while no
+host reads is lost, as a USB bridge loses it.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import select
+import time
+import tty
+from pathlib import Path
+
+
+class DevicePty:
+    """A raw, non-blocking pseudo-terminal master, its ``/dev/pts/N`` path and an optional
+    symlink. ``stats`` counts ``bytes_in``, ``bytes_out``, ``bytes_lost_port_closed`` and
+    ``bytes_lost_buffer_full``."""
+
+    def __init__(
+        self,
+        symlink: str | os.PathLike[str] | None = None,
+        stats: collections.Counter[str] | None = None,
+    ) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self.path = os.ttyname(slave)
+        """The device path a host opens (``/dev/pts/N``)."""
+        os.close(slave)  # the host's open() is then seen as the hang-up clearing
+        os.set_blocking(master, False)
+        self.fd: int | None = master
+        self._poller = select.poll()
+        self._poller.register(master, select.POLLIN)
+        self.symlink = Path(symlink) if symlink is not None else None
+        if self.symlink is not None:
+            if self.symlink.is_symlink():
+                self.symlink.unlink()
+            self.symlink.symlink_to(self.path)
+        self.is_open = False
+        """Whether a host has the port open now."""
+        self.stats = stats if stats is not None else collections.Counter()
+
+    def watch(self) -> str | None:
+        """Look for the host opening or closing the port: ``"opened"``, ``"closed"`` or None."""
+        if self.fd is None:
+            return None
+        events = dict(self._poller.poll(0)).get(self.fd, 0)
+        open_now = not events & select.POLLHUP
+        if open_now and not self.is_open:
+            self.is_open = True
+            return "opened"
+        if not open_now and self.is_open:
+            self.is_open = False
+            return "closed"
+        return None
+
+    def read(self) -> bytes:
+        """What the host has sent (b"" if nothing)."""
+        if self.fd is None:
+            return b""
+        try:
+            data = os.read(self.fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:  # EIO: the host closed the port between the poll and the read
+            self.is_open = False
+            return b""
+        self.stats["bytes_in"] += len(data)
+        return data
+
+    def write(self, data: bytes) -> None:
+        """Send to the host; bytes that find the port closed or its buffer full are lost."""
+        if not self.is_open or self.fd is None:
+            self.stats["bytes_lost_port_closed"] += len(data)
+            return
+        try:
+            written = os.write(self.fd, data)
+        except BlockingIOError:  # the host does not read: the USB bridge drops
+            written = 0
+        except OSError:
+            self.is_open = False
+            written = 0
+        self.stats["bytes_out"] += written
+        if written < len(data):
+            self.stats["bytes_lost_buffer_full"] += len(data) - written
+
+    def wait(self, timeout: float) -> None:
+        """Wait up to ``timeout`` s for the host to send something."""
+        if not self.is_open or self.fd is None:
+            # a closed pty reports hang-up at once: sleep instead, checking for the host
+            if timeout > 0:
+                time.sleep(min(timeout, 0.005))
+            return
+        self._poller.poll(max(0.0, timeout) * 1e3)
+
+    def close(self) -> None:
+        """Close the master (the host sees a hang-up) and remove the symlink (idempotent)."""
+        fd, self.fd = self.fd, None
+        if fd is not None:
+            os.close(fd)
+        if self.symlink is not None and self.symlink.is_symlink():
+            self.symlink.unlink()
