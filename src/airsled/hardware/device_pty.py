@@ -11,9 +11,11 @@ from __future__ import annotations
 import collections
 import os
 import select
+import threading
 import time
 import tty
 from pathlib import Path
+from typing import Self
 
 
 class DevicePty:
@@ -104,3 +106,44 @@ class DevicePty:
             os.close(fd)
         if self.symlink is not None and self.symlink.is_symlink():
             self.symlink.unlink()
+
+
+class EmulatedDevice:
+    """What both emulated devices share: a :class:`DevicePty`, and a ``run`` loop that can
+    serve in this thread (the CLI) or in a background thread (:meth:`start`; tests, notebooks).
+    Subclasses set ``self.pty`` and implement ``run(duration)``, polling ``self._stop``, and
+    may extend :meth:`_release`."""
+
+    pty: DevicePty
+    _JOIN_TIMEOUT = 3.0
+
+    def _init_loop(self) -> None:
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def run(self, duration: float | None = None) -> str:
+        raise NotImplementedError
+
+    def start(self) -> Self:
+        """Run in a background thread."""
+        if self._thread is None:
+            name = f"airsled-{type(self).__name__.lower()}"
+            self._thread = threading.Thread(target=self.run, name=name, daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """End :meth:`run` and release the device (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=self._JOIN_TIMEOUT)
+        self._release()
+
+    def _release(self) -> None:
+        self.pty.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -62,7 +62,7 @@ import typer
 
 from airsled.config import load_profile
 from airsled.hardware.device import NANO, DeviceConfig
-from airsled.hardware.device_pty import DevicePty
+from airsled.hardware.device_pty import DevicePty, EmulatedDevice
 from airsled.hardware.protocol import (
     CRC_SIZE,
     HEADER_SIZE,
@@ -577,7 +577,7 @@ class _BannerRescaler:
 # --------------------------------------------------------------------------------------
 # The rig on a pseudo-terminal
 # --------------------------------------------------------------------------------------
-class FirmwareRig:
+class FirmwareRig(EmulatedDevice):
     """The Nano's firmware in simavr behind a pseudo-terminal; see the module docstring.
 
     Same face as :class:`~airsled.hardware.virtual_rig.VirtualRig` (``path``, ``start``,
@@ -664,8 +664,7 @@ class FirmwareRig:
         self.path = self.pty.path
         """The device path a host opens (``/dev/pts/N``)."""
 
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._init_loop()
         self._resetting = False
         self.duty = 0.0
         """The motor pin's PWM duty now (0..1)."""
@@ -698,28 +697,9 @@ class FirmwareRig:
         """The motor command the pin's duty encodes (the firmware's 0-100, rounded)."""
         return round(self.duty * self.profile.motor_max) if self.duty > 0 else 0
 
-    def start(self) -> FirmwareRig:
-        """Run in a background thread (for tests and notebooks)."""
-        if self._thread is None:
-            self._thread = threading.Thread(
-                target=self.run, name="airsled-firmware-rig", daemon=True
-            )
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        """End :meth:`run`, stop the harness and close the pseudo-terminal (idempotent)."""
-        self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=3.0)
+    def _release(self) -> None:
         self.harness.close()
         self.pty.close()
-
-    def __enter__(self) -> FirmwareRig:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     def run(self, duration: float | None = None) -> str:
         """Serve the device until stopped, the firmware stops, or ``duration`` wall seconds.

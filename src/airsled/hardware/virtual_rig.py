@@ -39,7 +39,6 @@ import dataclasses
 import math
 import os
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -52,7 +51,7 @@ import typer
 
 from airsled.config import load_profile
 from airsled.hardware.device import NANO, DeviceConfig
-from airsled.hardware.device_pty import DevicePty
+from airsled.hardware.device_pty import DevicePty, EmulatedDevice
 from airsled.hardware.protocol import (
     FrameDecoder,
     Hello,
@@ -168,7 +167,7 @@ class _Firmware:
         return (min(self.decoder.crc_errors, 0xFFFF) + self.invalid_frames) & 0xFFFF
 
 
-class VirtualRig:
+class VirtualRig(EmulatedDevice):
     """A virtual Nano on a pseudo-terminal; see the module docstring.
 
     Parameters
@@ -240,8 +239,7 @@ class VirtualRig:
         self.path = self.pty.path
         """The device path a host opens (``/dev/pts/N``)."""
 
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._init_loop()
         self._fw: _Firmware | None = None
         self._boot_at: float | None = None
         self._rig_time = 0.0
@@ -280,28 +278,6 @@ class VirtualRig:
     def running(self) -> bool:
         """The emulated sketch runs (booted, not in the bootloader)."""
         return self._fw is not None
-
-    def start(self) -> VirtualRig:
-        """Run in a background thread (for tests and notebooks)."""
-        if self._thread is None:
-            self._thread = threading.Thread(
-                target=self.run, name="airsled-virtual-rig", daemon=True
-            )
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        """End :meth:`run` and close the pseudo-terminal."""
-        self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
-        self.pty.close()
-
-    def __enter__(self) -> VirtualRig:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     def run(self, duration: float | None = None) -> str:
         """Serve the device until stopped, a disconnect fault, or ``duration`` wall seconds.
