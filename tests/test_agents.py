@@ -167,7 +167,7 @@ def test_a2c_update_is_eq_1_to_4(case, weight: float, gamma: float) -> None:
     r, a, alpha = -0.0625, 7, 0.01
     exp_theta, exp_w, exp_delta = a2c_expected(theta, w, phi, phi_next, r, a, weight, alpha, gamma)
     probs = pi_of(theta, phi)
-    delta = a2c_update(theta, w, phi, phi_next, r, a, probs, weight, alpha, gamma)
+    delta = a2c_update(theta, w, phi, phi_next, r, a, probs, weight, alpha, gamma, alpha, phi)
     assert delta == pytest.approx(exp_delta, rel=RTOL)
     np.testing.assert_allclose(w, exp_w, rtol=RTOL)
     np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
@@ -178,7 +178,7 @@ def test_a2c_at_zero_weights_critic_learns_the_reward(case) -> None:
     _, _, phi, phi_next = case
     theta, w = np.zeros((N_ACTIONS, 16)), np.zeros(16)
     probs = np.full(N_ACTIONS, 1.0 / N_ACTIONS)
-    delta = a2c_update(theta, w, phi, phi_next, -0.04, 2, probs, 1.0, 0.01, 1.0)
+    delta = a2c_update(theta, w, phi, phi_next, -0.04, 2, probs, 1.0, 0.01, 1.0, 0.01, phi)
     assert delta == -0.04
     np.testing.assert_allclose(w, 0.01 * -0.04 * phi, rtol=RTOL)
     # a negative delta makes the taken action less likely, every other action more likely
@@ -233,6 +233,8 @@ def test_a2c_lambda_is_eq_5_to_8_over_three_steps(gamma, lambda_w, lambda_theta)
             gamma,
             lambda_w,
             lambda_theta,
+            alpha,
+            phi,
         )
         assert delta == pytest.approx(delta_expected, rel=RTOL)
         np.testing.assert_allclose(z_w, e_zw, rtol=RTOL)
@@ -251,7 +253,22 @@ def test_a2c_lambda_with_zero_decay_is_one_step_a2c() -> None:
     phi, phi_next = phi_of(*S), phi_of(*S_NEXT)
     exp_theta, exp_w, _ = a2c_expected(theta, w, phi, phi_next, -0.1, 6, 0.8, 0.01)
     a2c_lambda_update(
-        theta, w, z_theta, z_w, phi, phi_next, -0.1, 6, pi_of(theta, phi), 0.8, 0.01, 1.0, 0.0, 0.0
+        theta,
+        w,
+        z_theta,
+        z_w,
+        phi,
+        phi_next,
+        -0.1,
+        6,
+        pi_of(theta, phi),
+        0.8,
+        0.01,
+        1.0,
+        0.0,
+        0.0,
+        0.01,
+        phi,
     )
     np.testing.assert_allclose(w, exp_w, rtol=RTOL)
     np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
@@ -277,7 +294,21 @@ EPOCHS = 4  # AgentParams.ppo_epochs default
 def _ppo_kernel(theta, w, phi, phi_next, r, a, weight=1.0, alpha=0.01, epochs=EPOCHS):
     probs = pi_of(theta, phi)
     return ppo_update(
-        theta, w, phi, phi_next, r, a, probs, weight, alpha, 1.0, EPS, epochs, np.empty(N_ACTIONS)
+        theta,
+        w,
+        phi,
+        phi_next,
+        r,
+        a,
+        probs,
+        weight,
+        alpha,
+        1.0,
+        EPS,
+        epochs,
+        np.empty(N_ACTIONS),
+        alpha,
+        phi,
     )
 
 
@@ -346,10 +377,11 @@ def test_ppo_never_silently_reduces_to_a2c(case, reward: float) -> None:
     assert AgentParams().kernel_params("ppo", "base", "deterministic").ppo_epochs >= 2
 
 
-def test_ppo_with_one_pass_is_refused() -> None:
-    """One pass has r = 1 throughout: that is A2C, so AgentParams refuses it."""
+def test_ppo_with_no_pass_is_refused() -> None:
+    """At least one pass (one pass is the reading whose actor step is A2C's; see
+    tests/test_readings_options.py)."""
     with pytest.raises(ParameterError, match="ppo_epochs"):
-        AgentParams(ppo_epochs=1)
+        AgentParams(ppo_epochs=0)
 
 
 def test_ppo_critic_takes_one_td0_step(case) -> None:
@@ -377,7 +409,7 @@ def test_offpac_is_importance_weighted_one_step_actor_critic(case, behaviour_pro
     exp_w = w + alpha_op * rho * delta_expected * phi
     exp_theta = theta + alpha_op * rho * delta_expected * grad_ln_pi(theta, phi, a)
     delta, got_rho = offpac_update(
-        theta, w, phi, phi_next, r, a, pi.copy(), behaviour_prob, alpha_op, 1.0
+        theta, w, phi, phi_next, r, a, pi.copy(), behaviour_prob, alpha_op, 1.0, alpha_op, phi
     )
     assert got_rho == pytest.approx(rho, rel=RTOL)
     assert delta == pytest.approx(delta_expected, rel=RTOL)
@@ -408,6 +440,7 @@ def _explore_step(algo, variant, x, v, action, b, x2, v2, theta, w, buffer=None,
         np.empty(f),
         np.empty(N_ACTIONS),
         np.empty(N_ACTIONS),
+        np.empty(f),
         np.random.default_rng(seed),
     )
 
@@ -489,6 +522,10 @@ def test_replay_repeats_ratio_one_updates_on_the_stored_quadruple(critic) -> Non
         np.empty(16),
         np.empty(N_ACTIONS),
         np.random.default_rng(0),
+        alpha,
+        1,
+        0,
+        np.empty(16),
     )
     assert n == 10
     np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
@@ -526,6 +563,10 @@ def test_replay_draws_uniformly_from_the_stored_quadruples() -> None:
         np.empty(16),
         np.empty(N_ACTIONS),
         np.random.default_rng(42),
+        alpha,
+        1,
+        0,
+        np.empty(16),
     )
     np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
     np.testing.assert_allclose(w, exp_w, rtol=RTOL)
@@ -561,6 +602,10 @@ def test_replay_on_an_empty_buffer_does_nothing() -> None:
         np.empty(16),
         np.empty(N_ACTIONS),
         np.random.default_rng(0),
+        0.01,
+        1,
+        0,
+        np.empty(16),
     )
     assert n == 0
     np.testing.assert_array_equal(theta, theta0)

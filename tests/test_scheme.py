@@ -162,6 +162,6 @@ def test_learning_raises_the_test_return_well_above_the_untrained_start():
     assert mean[-5:].mean() > mean[0] + 40.0, mean
 
 
-def test_agent_params_reject_ppo_that_would_be_a2c():
+def test_agent_params_reject_ppo_without_a_pass():
     with pytest.raises(ValueError, match="ppo_epochs"):
-        AgentParams(ppo_epochs=1)
+        AgentParams(ppo_epochs=0)

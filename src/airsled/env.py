@@ -39,7 +39,8 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
 
     with T(m) = a_max (1 − e^(−m/τ)), a_max = 0.85 m/s², τ = 100/ln 10 (SPEC §1 default for the
     paper's Fig. 2), so that m = 100 gives 90 % of a_max and hover is near m ≈ 40. The ends are
-    padded: x is held in [0, 1.2] m and the velocity into an end becomes 0 (SPEC §1 default).
+    padded: by default x is held in [0, 1.2] m and the velocity into an end becomes 0 (SPEC §1;
+    ``profile.track_ends = "stop"``; ``"bounce"`` and ``"clip"`` are the other readings).
     Every number comes from :class:`~airsled.params.RigProfile`, which names its source.
 
     Two models (``model``):

@@ -28,6 +28,11 @@ __all__ = [
     "ALGORITHMS",
     "VARIANTS",
     "SELECTIONS",
+    "TRACK_ENDS",
+    "VELOCITY_ESTIMATES",
+    "CRITIC_STEPS",
+    "STEP_SCALINGS",
+    "FEATURE_CLIPS",
 ]
 
 MODELS = ("ideal", "realistic")
@@ -37,6 +42,13 @@ SELECTIONS = ("stochastic", "deterministic")
 THRUST_NOISE = ("triangular", "gaussian", "none")
 BEHAVIOUR_RATIOS = ("paper", "mixture")
 PPO_RATIO_PLACEMENTS = ("advantage",)
+# Readings of the paper where it is ambiguous (docs/algorithms.md "Readings"); the first of
+# each is today's behaviour and the default until the readings study chooses.
+TRACK_ENDS = ("stop", "bounce", "clip")
+VELOCITY_ESTIMATES = ("difference", "true")
+CRITIC_STEPS = ("alpha", "fixed")
+STEP_SCALINGS = ("none", "fourier")
+FEATURE_CLIPS = ("clip", "none")
 
 
 class ParameterError(ValueError):
@@ -63,6 +75,30 @@ class RigProfile:
     mass: float = _p(0.170, "kg", "paper §3.3", "sled mass, turns force into acceleration")
     n_actions: int = _p(11, "-", "paper §3.3", "motor values 0, 10, ..., motor_max")
     motor_max: float = _p(100.0, "motor units", "paper §3.3, §4.1", "largest motor value")
+
+    # The track's ends (a reading: the paper does not say how its simulation treated them) --
+    track_ends: str = _p(
+        "stop",
+        "-",
+        "paper §4.1 'we included padding at either end of the air-track'; simulation not "
+        "stated: reading (docs/algorithms.md)",
+        "stop: x held in [0, L], velocity into the end set to 0 (no speed limit); bounce: "
+        "velocity reversed and scaled by restitution, overshoot reflected and scaled by it, "
+        "speed limited to speed_limit; clip: x held at the end, velocity kept, speed limited",
+        choices=TRACK_ENDS,
+    )
+    restitution: float = _p(
+        0.5,
+        "-",
+        "assumed: a padded bumper (paper §4.1 'padding'); calibratable",
+        "e of track_ends = bounce: the speed after the bounce is e × the speed before, e in (0, 1]",
+    )
+    speed_limit: float = _p(
+        1.0,
+        "m/s",
+        "paper §3.3 'velocities falling between -1 and 1 meters per second'",
+        "the speed is clamped to this every step under track_ends = bounce or clip (not stop)",
+    )
 
     # Thrust curve a(m) = a_max (1 - exp(-m / tau)) ----------------------------------
     thrust_a_max: float = _p(0.85, "m/s^2", "SPEC §1 default (Fig. 2 shape)", "asymptotic thrust")
@@ -125,6 +161,16 @@ class RigProfile:
         0.05, "m/s^2", "assumed (paper §4.1: 'greater variance')", "variability in the zones"
     )
 
+    # Realistic model: how the host gets the velocity ------------------------------
+    velocity_estimate: str = _p(
+        "difference",
+        "-",
+        "paper §4.1 'Distance gauged by the infrared sensor is used to calculate the velocity'",
+        "realistic model only (ideal ignores it): difference (change of the measured position "
+        "over the step) or true (the true velocity: a perfect velocity sensor)",
+        choices=VELOCITY_ESTIMATES,
+    )
+
     # Realistic model: actuation latency -------------------------------------------
     latency_steps: int = _p(
         1, "steps", "issue #2 (serial + motor board)", "an action takes effect this many steps late"
@@ -162,6 +208,12 @@ class RigProfile:
             )
         if 2 * self.wire_zone > self.track_length:
             raise ParameterError("wire_zone must be at most half the track length")
+        if not 0.0 < self.restitution <= 1.0:
+            raise ParameterError(
+                f"restitution must be in (0, 1] (1 = elastic), got {self.restitution!r}"
+            )
+        if not self.speed_limit > 0.0:
+            raise ParameterError(f"speed_limit must be > 0 m/s, got {self.speed_limit!r}")
 
     # ----------------------------------------------------------------------------
     @property
@@ -185,6 +237,9 @@ class RigProfile:
             mass=float(self.mass),
             n_actions=int(self.n_actions),
             motor_max=float(self.motor_max),
+            track_ends=TRACK_ENDS.index(self.track_ends),
+            restitution=float(self.restitution),
+            speed_limit=float(self.speed_limit),
             thrust_a_max=float(self.thrust_a_max),
             thrust_tau=float(self.thrust_tau),
             thrust_noise=THRUST_NOISE.index(self.thrust_noise),
@@ -206,6 +261,7 @@ class RigProfile:
             wire_accel=float(self.wire_accel),
             wire_accel_std=float(self.wire_accel_std),
             latency_steps=int(self.latency_steps),
+            true_velocity=int(self.velocity_estimate == "true"),
         )
 
     def replace(self, **changes: Any) -> RigProfile:
@@ -223,6 +279,9 @@ class RigKernelParams(NamedTuple):
     mass: float
     n_actions: int
     motor_max: float
+    track_ends: int  # index into TRACK_ENDS
+    restitution: float
+    speed_limit: float
     thrust_a_max: float
     thrust_tau: float
     thrust_noise: int  # index into THRUST_NOISE
@@ -244,6 +303,7 @@ class RigKernelParams(NamedTuple):
     wire_accel: float
     wire_accel_std: float
     latency_steps: int
+    true_velocity: int  # velocity_estimate == "true"
 
 
 # --------------------------------------------------------------------------------------
@@ -267,29 +327,65 @@ class AgentParams:
     ppo_epochs: int = _p(
         4,
         "passes",
-        "SPEC §2 open question; project reading (docs/algorithms.md)",
-        "optimisation passes of the clipped objective per step (>= 2, else PPO is A2C)",
+        "paper §2.1 eq. 9 and Algorithm 1 (updates every step; passes not stated): reading "
+        "(docs/algorithms.md)",
+        "optimisation passes of the clipped objective per step, >= 1 (with 1 the ratio is 1, "
+        "the clip never binds and PPO's actor step is A2C's: a reading, not a bug)",
     )
     epsilon: float = _p(0.1, "-", "paper §3.1, §4.2", "ε of deterministic ε-greedy selection")
     behaviour_ratio: str = _p(
         "paper",
         "-",
-        "paper eq. 12; SPEC §2",
+        "paper eq. 12, §4.2 (π_b = 1 greedy, 1/11 random): reading (docs/algorithms.md)",
         "π_b of eq. 12: 'paper' (1 greedy, 1/11 random) or 'mixture' (exact ε-greedy prob.)",
         choices=BEHAVIOUR_RATIOS,
     )
     fourier_order: int = _p(3, "-", "paper §2.1", "order of the Fourier cosine basis")
     replay_critic: bool = _p(
-        False, "-", "Algorithm 1 updates θ only; issue #2", "also update w on replayed samples"
+        False,
+        "-",
+        "Algorithm 1 updates θ only; §3.2 'an update similar to that which we performed when "
+        "using Off-PAC': reading (docs/algorithms.md)",
+        "also update w on replayed samples (at ER's critic rate)",
     )
     episode_end: str = _p(
         "terminal",
         "-",
-        "paper §3.1 (episodic style, gamma = 1); project reading (docs/algorithms.md)",
+        "paper §1 'imitate the episodic style', §2.1 γ = 1: reading (docs/algorithms.md)",
         "last step of a training episode: 'terminal' (v(S') = 0) or 'bootstrap' (continuing)",
         choices=("terminal", "bootstrap"),
     )
     init_weight: float = _p(0.0, "-", "paper §3.1 (optimistic zero init)", "initial θ and w")
+    critic_step: str = _p(
+        "alpha",
+        "-",
+        "paper eq. 1-2 'where α is the learning rate'; Table 1's unlabelled '0.01' row: reading "
+        "(docs/algorithms.md)",
+        "critic's rate: 'alpha' (equal to α, incl. α_rig on the rig study) or 'fixed' "
+        "(critic_alpha while α changes); Off-PAC's and ER's critic rates are their factor × it",
+        choices=CRITIC_STEPS,
+    )
+    critic_alpha: float = _p(
+        0.01, "-", "Table 1 (the '0.01' row, read as the critic's rate)", "critic rate if fixed"
+    )
+    step_scaling: str = _p(
+        "none",
+        "-",
+        "paper §2.1 '3rd order Fourier cosine basis functions [23]' (Konidaris et al. 2011 "
+        "recommend α_i = α/‖c_i‖): reading (docs/algorithms.md)",
+        "per-feature step sizes: 'none' or 'fourier' (feature i's step is α/‖c_i‖, α for c = 0; "
+        "critic and actor)",
+        choices=STEP_SCALINGS,
+    )
+    feature_clip: str = _p(
+        "clip",
+        "-",
+        "paper §3.3 'velocities falling between -1 and 1 meters per second' (what a state "
+        "outside the box gets is not stated): reading (docs/algorithms.md)",
+        "scaled state before the basis: 'clip' into [0, 1] or 'none' (the periodic basis "
+        "aliases a state outside the box)",
+        choices=FEATURE_CLIPS,
+    )
 
     def __post_init__(self) -> None:
         _check_choices(self)
@@ -304,11 +400,10 @@ class AgentParams:
                 raise ParameterError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not 0.0 < self.clip_epsilon < 1.0:
             raise ParameterError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
-        if self.ppo_epochs < 2:
-            raise ParameterError(
-                f"ppo_epochs must be >= 2 (with one pass the ratio is always 1 and PPO is A2C), "
-                f"got {self.ppo_epochs}"
-            )
+        if self.ppo_epochs < 1:
+            raise ParameterError(f"ppo_epochs must be >= 1, got {self.ppo_epochs}")
+        if not self.critic_alpha > 0:
+            raise ParameterError(f"critic_alpha must be > 0, got {self.critic_alpha!r}")
         if not 1 <= self.fourier_order <= 12:
             raise ParameterError(f"fourier_order must be in 1..12, got {self.fourier_order}")
 
@@ -330,6 +425,7 @@ class AgentParams:
             )
         er = self.alpha_er_factor_ppo if algo == "ppo" else self.alpha_er_factor_a2c
         lam = algo == "a2c-lambda"
+        critic = self.alpha if self.critic_step == "alpha" else self.critic_alpha
         return AgentKernelParams(
             algo=ALGORITHMS.index(algo),
             variant=VARIANTS.index(variant),
@@ -347,6 +443,11 @@ class AgentParams:
             fourier_order=int(self.fourier_order),
             replay_critic=int(self.replay_critic),
             terminal_at_end=int(self.episode_end == "terminal"),
+            alpha_critic=float(critic),
+            alpha_op_critic=float(self.alpha_op_factor * critic),
+            alpha_er_critic=float(er * critic),
+            fourier_steps=int(self.step_scaling == "fourier"),
+            clip_features=int(self.feature_clip == "clip"),
         )
 
     def replace(self, **changes: Any) -> AgentParams:
@@ -372,6 +473,11 @@ class AgentKernelParams(NamedTuple):
     fourier_order: int
     replay_critic: int
     terminal_at_end: int
+    alpha_critic: float  # the critic's rate of the base update (critic_step)
+    alpha_op_critic: float  # Off-PAC's critic rate
+    alpha_er_critic: float  # ER's critic rate (replay_critic)
+    fourier_steps: int  # step_scaling == "fourier"
+    clip_features: int  # feature_clip == "clip"
 
 
 # --------------------------------------------------------------------------------------
@@ -390,8 +496,10 @@ class SchemeParams:
     first_explore_half: str = _p(
         "low",
         "-",
-        "paper §3.1 (order not stated; project reading)",
-        "half used by episode 1: 'low' (six lowest motor values) or 'high'",
+        "paper §3.1 'By alternating between these two action spaces for each exploration "
+        "episode' (order not stated): reading (docs/algorithms.md)",
+        "half used by episode 1: 'low' (six lowest motor values) or 'high'; the half before "
+        "the test episodes 4, 8, ... is the other one (low: they follow a high half)",
         choices=("low", "high"),
     )
     explore_half_size: int = _p(6, "actions", "paper §3.1", "actions in each exploration half")

@@ -30,7 +30,7 @@ from airsled.agents.policy import greedy, select_action, softmax_policy
 from airsled.agents.ppo import ppo_update
 from airsled.agents.replay import replay_push, replay_update
 from airsled.agents.state import AgentState
-from airsled.features import fourier
+from airsled.features import fourier_features, fourier_step_scale
 from airsled.params import (
     AgentKernelParams,
     AgentParams,
@@ -82,7 +82,7 @@ class SchemeKernelParams(NamedTuple):
 @nb.njit(cache=True, nogil=True)
 def train_act(ap, rp, x, v, theta, phi, probs, rng):
     """Follow pi: features of S, pi(.|S), the choice; returns (action, actor weight)."""
-    fourier(rp, ap.fourier_order, x, v, phi)
+    fourier_features(rp, ap.fourier_order, ap.clip_features, x, v, phi)
     softmax_policy(theta, phi, probs)
     return select_action(probs, ap.deterministic, ap.epsilon, ap.mixture_ratio, rng)
 
@@ -109,19 +109,38 @@ def train_learn(
     phi_next,
     probs,
     probs_scratch,
+    grad_scratch,
 ):
     """Reward and the base algorithm's update; saves the quadruple for ER. Returns (R, clipped).
 
     ``terminal`` marks the last step of an episode when episode ends are treated as terminal
-    (v(S') = 0 there; AgentParams.episode_end).
+    (v(S') = 0 there; AgentParams.episode_end). The critic steps at ``ap.alpha_critic``
+    (critic_step); with step_scaling = fourier the steps follow phi / ‖c‖ (``grad_scratch``).
     """
     r = rk.reward(rp, x2)
-    fourier(rp, ap.fourier_order, x2, v2, phi_next)
+    fourier_features(rp, ap.fourier_order, ap.clip_features, x2, v2, phi_next)
     if terminal:
         phi_next[:] = 0.0
+    grad = phi
+    if ap.fourier_steps == 1:
+        fourier_step_scale(ap.fourier_order, phi, grad_scratch)
+        grad = grad_scratch
     clipped = 0
     if ap.algo == A2C:
-        a2c_update(theta, w, phi, phi_next, r, action, probs, weight, ap.alpha, ap.gamma)
+        a2c_update(
+            theta,
+            w,
+            phi,
+            phi_next,
+            r,
+            action,
+            probs,
+            weight,
+            ap.alpha,
+            ap.gamma,
+            ap.alpha_critic,
+            grad,
+        )
     elif ap.algo == A2C_LAMBDA:
         a2c_lambda_update(
             theta,
@@ -138,6 +157,8 @@ def train_learn(
             ap.gamma,
             ap.lambda_w,
             ap.lambda_theta,
+            ap.alpha_critic,
+            grad,
         )
     else:
         _, _, clipped = ppo_update(
@@ -154,6 +175,8 @@ def train_learn(
             ap.clip_epsilon,
             ap.ppo_epochs,
             probs_scratch,
+            ap.alpha_critic,
+            grad,
         )
     if ap.variant == ER:
         replay_push(transitions, actions, meta, x, v, action, x2, v2, r)
@@ -198,16 +221,32 @@ def explore_learn(
     phi_next,
     probs,
     probs_scratch,
+    grad_scratch,
     rng,
 ):
     """Reward and the exploration-episode update of the variant (Off-PAC, ER or none)."""
     r = rk.reward(rp, x2)
     if ap.variant == OFFPAC:
-        fourier(rp, ap.fourier_order, x, v, phi)
-        fourier(rp, ap.fourier_order, x2, v2, phi_next)
+        fourier_features(rp, ap.fourier_order, ap.clip_features, x, v, phi)
+        fourier_features(rp, ap.fourier_order, ap.clip_features, x2, v2, phi_next)
         softmax_policy(theta, phi, probs)
+        grad = phi
+        if ap.fourier_steps == 1:
+            fourier_step_scale(ap.fourier_order, phi, grad_scratch)
+            grad = grad_scratch
         offpac_update(
-            theta, w, phi, phi_next, r, action, probs, behaviour_prob, ap.alpha_op, ap.gamma
+            theta,
+            w,
+            phi,
+            phi_next,
+            r,
+            action,
+            probs,
+            behaviour_prob,
+            ap.alpha_op,
+            ap.gamma,
+            ap.alpha_op_critic,
+            grad,
         )
     elif ap.variant == ER:
         replay_update(
@@ -226,6 +265,10 @@ def explore_learn(
             phi_next,
             probs_scratch,
             rng,
+            ap.alpha_er_critic,
+            ap.clip_features,
+            ap.fourier_steps,
+            grad_scratch,
         )
     return r
 
@@ -252,6 +295,7 @@ def episode_kernel(
     phi_next,
     probs,
     probs_scratch,
+    grad_scratch,
     traj,
 ):
     """A whole episode on the simulated rig, compiled. Returns (return, overrides, ppo clips)."""
@@ -291,6 +335,7 @@ def episode_kernel(
                 phi_next,
                 probs,
                 probs_scratch,
+                grad_scratch,
             )
             clips += c
         else:
@@ -315,6 +360,7 @@ def episode_kernel(
                 phi_next,
                 probs,
                 probs_scratch,
+                grad_scratch,
                 rng,
             )
             overrides += override
@@ -333,8 +379,9 @@ def episode_kernel(
 
 
 @nb.njit(cache=True, nogil=True)
-def greedy_rollout(theta, order, rp, rig_state, rig_rng, n_steps, traj):
-    """Greedy policy, no learning (the control test, Fig. 6). Returns the summed reward."""
+def greedy_rollout(theta, order, clip, rp, rig_state, rig_rng, n_steps, traj):
+    """Greedy policy, no learning (the control test, Fig. 6). Returns the summed reward.
+    ``clip``: the feature clip of AgentParams.feature_clip (1 = clip)."""
     n_actions, n_feat = theta.shape
     phi = np.empty(n_feat)
     probs = np.empty(n_actions)
@@ -342,7 +389,7 @@ def greedy_rollout(theta, order, rp, rig_state, rig_rng, n_steps, traj):
     v = rig_state[rk.V_MEAS]
     total = 0.0
     for t in range(n_steps):
-        fourier(rp, order, x, v, phi)
+        fourier_features(rp, order, clip, x, v, phi)
         softmax_policy(theta, phi, probs)
         a = greedy(probs)
         x2, v2 = rk.step(rig_state, rp, a, rig_rng)
@@ -499,6 +546,7 @@ class Run:
                 s.phi_next,
                 s.probs,
                 s.probs_scratch,
+                s.grad,
                 traj,
             )
         else:
@@ -561,6 +609,7 @@ class Run:
                     s.phi_next,
                     s.probs,
                     s.probs_scratch,
+                    s.grad,
                 )
                 clips += c
             else:
@@ -585,6 +634,7 @@ class Run:
                     s.phi_next,
                     s.probs,
                     s.probs_scratch,
+                    s.grad,
                     rng,
                 )
                 overrides += override
@@ -646,12 +696,16 @@ def run_control_test(
     steps: int = 400,
     seed: int = 0,
     order: int = 3,
+    feature_clip: bool = True,
 ) -> tuple[float, np.ndarray]:
     """The paper's control test (Fig. 6): greedy policy, no learning, ``steps`` steps from rest
-    at ``x0`` on a simulated rig. Returns (summed reward, trajectory (steps, 7))."""
+    at ``x0`` on a simulated rig. Returns (summed reward, trajectory (steps, 7)).
+    ``feature_clip``: AgentParams.feature_clip == "clip" of the policy's learner."""
     profile = profile or RigProfile()
     rig = SimulatedRig(profile, np.random.default_rng(seed), start_x=x0)
     traj = np.zeros((steps, len(TRAJECTORY_COLUMNS)))
     theta = np.ascontiguousarray(theta, dtype=np.float64)
-    total = greedy_rollout(theta, order, rig.kernel_params, rig.state, rig.rng, steps, traj)
+    total = greedy_rollout(
+        theta, order, int(feature_clip), rig.kernel_params, rig.state, rig.rng, steps, traj
+    )
     return float(total), traj

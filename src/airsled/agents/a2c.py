@@ -14,14 +14,18 @@ def td_error(w, phi, phi_next, reward, gamma):
 
 
 @nb.njit(cache=True, nogil=True)
-def a2c_update(theta, w, phi, phi_next, reward, action, probs, actor_weight, alpha, gamma):
+def a2c_update(
+    theta, w, phi, phi_next, reward, action, probs, actor_weight, alpha, gamma, alpha_critic, grad
+):
     """One A2C step; returns delta.
 
-    Delta w = alpha delta grad v(S)                          (eq. 1)
+    Delta w = alpha_critic delta grad v(S)                   (eq. 1)
     Delta theta = alpha delta grad ln pi(A|S) * weight     (eq. 2, 3; weight of eq. 12)
-    ``probs`` is pi(.|S) before the update.
+    ``probs`` is pi(.|S) before the update. ``alpha_critic`` is the critic's rate (alpha under
+    critic_step = alpha). ``grad`` is the feature vector the steps follow: ``phi`` itself, or
+    phi with per-feature step sizes folded in (step_scaling = fourier); values use ``phi``.
     """
     delta = td_error(w, phi, phi_next, reward, gamma)
-    add_scaled(w, phi, alpha * delta)
-    add_grad_log_pi(theta, phi, probs, action, alpha * delta * actor_weight)
+    add_scaled(w, grad, alpha_critic * delta)
+    add_grad_log_pi(theta, grad, probs, action, alpha * delta * actor_weight)
     return delta

@@ -29,19 +29,23 @@ def a2c_lambda_update(
     gamma,
     lambda_w,
     lambda_theta,
+    alpha_critic,
+    grad,
 ):
     """One A2C(lambda) step; returns delta.
 
     z_w <- gamma lambda_w z_w + grad v(S)                     (eq. 5)
     z_theta <- gamma lambda_theta z_theta + grad ln pi(A|S)   (eq. 6, weighted per eq. 12)
-    Delta w = alpha delta z_w,  Delta theta = alpha delta z_theta  (eq. 7, 8)
+    Delta w = alpha_critic delta z_w,  Delta theta = alpha delta z_theta  (eq. 7, 8)
+    ``alpha_critic`` and ``grad`` as in :func:`~airsled.agents.a2c.a2c_update` (a constant
+    per-feature step size folded into the gradients is folded into the traces).
     """
     delta = td_error(w, phi, phi_next, reward, gamma)
     z_w *= gamma * lambda_w
-    add_scaled(z_w, phi, 1.0)
+    add_scaled(z_w, grad, 1.0)
     z_theta *= gamma * lambda_theta
-    add_grad_log_pi(z_theta, phi, probs, action, actor_weight)
-    add_scaled(w, z_w, alpha * delta)
+    add_grad_log_pi(z_theta, grad, probs, action, actor_weight)
+    add_scaled(w, z_w, alpha_critic * delta)
     n_actions = theta.shape[0]
     scale = alpha * delta
     for b in range(n_actions):

@@ -19,10 +19,26 @@ from airsled.agents.policy import add_grad_log_pi, add_scaled
 
 
 @nb.njit(cache=True, nogil=True)
-def offpac_update(theta, w, phi, phi_next, reward, action, probs, behaviour_prob, alpha_op, gamma):
-    """One Off-PAC step on an exploration transition; returns (delta, rho)."""
+def offpac_update(
+    theta,
+    w,
+    phi,
+    phi_next,
+    reward,
+    action,
+    probs,
+    behaviour_prob,
+    alpha_op,
+    gamma,
+    alpha_op_critic,
+    grad,
+):
+    """One Off-PAC step on an exploration transition; returns (delta, rho).
+
+    The critic's rate is ``alpha_op_critic`` (alpha_op_factor × the critic rate: alpha_op under
+    critic_step = alpha); ``grad`` as in :func:`~airsled.agents.a2c.a2c_update`."""
     rho = probs[action] / behaviour_prob
     delta = td_error(w, phi, phi_next, reward, gamma)
-    add_scaled(w, phi, alpha_op * rho * delta)
-    add_grad_log_pi(theta, phi, probs, action, alpha_op * rho * delta)
+    add_scaled(w, grad, alpha_op_critic * rho * delta)
+    add_grad_log_pi(theta, grad, probs, action, alpha_op * rho * delta)
     return delta, rho

@@ -6,8 +6,9 @@ critic before its update) and pi_old = pi(.|S) frozen, run ``epochs`` gradient-a
     L(theta) = w_b * min(r delta, clip(r, 1 - eps, 1 + eps) delta),  r = pi(A|S) / pi_old(A|S)
 with grad L = w_b delta r grad ln pi(A|S) while the ratio is inside the clip range, and zero
 (the pass stops) once the clip binds. w_b is the eq. 12 weight of deterministic selection.
-The first pass has r = 1 and equals the A2C actor step; later passes are where the clip acts,
-so ``epochs >= 2`` is enforced in AgentParams. The critic takes one TD(0) step (eq. 1).
+The first pass has r = 1 and equals the A2C actor step; later passes are where the clip acts.
+``epochs = 1`` is allowed as a reading: then the clip never binds and PPO's actor step is
+A2C's. The critic takes one TD(0) step (eq. 1) at ``alpha_critic``.
 """
 
 from __future__ import annotations
@@ -33,11 +34,14 @@ def ppo_update(
     clip_epsilon,
     epochs,
     probs_scratch,
+    alpha_critic,
+    grad,
 ):
     """One PPO step; returns (delta, passes applied, clipped) — clipped is 1 if the clip stopped
-    the passes before ``epochs``."""
+    the passes before ``epochs``. ``alpha_critic`` and ``grad`` as in
+    :func:`~airsled.agents.a2c.a2c_update`."""
     delta = td_error(w, phi, phi_next, reward, gamma)
-    add_scaled(w, phi, alpha * delta)
+    add_scaled(w, grad, alpha_critic * delta)
     pi_old = probs_old[action]
     probs_scratch[:] = probs_old
     applied = 0
@@ -47,7 +51,7 @@ def ppo_update(
             delta < 0.0 and ratio < 1.0 - clip_epsilon
         ):
             return delta, applied, 1
-        add_grad_log_pi(theta, phi, probs_scratch, action, alpha * actor_weight * delta * ratio)
+        add_grad_log_pi(theta, grad, probs_scratch, action, alpha * actor_weight * delta * ratio)
         applied += 1
         softmax_policy(theta, phi, probs_scratch)
     return delta, applied, 0

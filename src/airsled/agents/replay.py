@@ -14,7 +14,7 @@ import numpy as np
 
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
-from airsled.features import fourier
+from airsled.features import fourier_features, fourier_step_scale
 
 # meta slots
 COUNT = 0
@@ -62,18 +62,30 @@ def replay_update(
     phi_next,
     probs,
     rng,
+    alpha_er_critic,
+    clip,
+    fourier_steps,
+    grad_scratch,
 ):
-    """``draws`` replayed actor (and optionally critic) updates; returns the number applied."""
+    """``draws`` replayed actor (and optionally critic) updates; returns the number applied.
+
+    The critic's rate is ``alpha_er_critic`` (ER's factor × the critic rate); ``clip`` is the
+    feature clip (AgentParams.feature_clip); with ``fourier_steps`` the steps follow the
+    gradient with per-feature step sizes (computed into ``grad_scratch``)."""
     count = meta[COUNT]
     if count == 0:
         return 0
     for _ in range(draws):
         k = min(int(rng.random() * count), count - 1)
-        fourier(rp, order, transitions[k, 0], transitions[k, 1], phi)
-        fourier(rp, order, transitions[k, 2], transitions[k, 3], phi_next)
+        fourier_features(rp, order, clip, transitions[k, 0], transitions[k, 1], phi)
+        fourier_features(rp, order, clip, transitions[k, 2], transitions[k, 3], phi_next)
         softmax_policy(theta, phi, probs)
         delta = td_error(w, phi, phi_next, transitions[k, 4], gamma)
-        add_grad_log_pi(theta, phi, probs, actions[k], alpha_er * delta)
+        grad = phi
+        if fourier_steps == 1:
+            fourier_step_scale(order, phi, grad_scratch)
+            grad = grad_scratch
+        add_grad_log_pi(theta, grad, probs, actions[k], alpha_er * delta)
         if critic == 1:
-            add_scaled(w, phi, alpha_er * delta)
+            add_scaled(w, grad, alpha_er_critic * delta)
     return draws

@@ -26,6 +26,7 @@ class AgentState:
     phi_next: np.ndarray  # scratch: phi(S')
     probs: np.ndarray  # scratch: pi(.|S)
     probs_scratch: np.ndarray  # scratch: pi during PPO passes / replay
+    grad: np.ndarray  # scratch: phi with per-feature step sizes (step_scaling = fourier)
 
     @classmethod
     def zeros(
@@ -45,6 +46,7 @@ class AgentState:
             phi_next=np.zeros(f),
             probs=np.zeros(n_actions),
             probs_scratch=np.zeros(n_actions),
+            grad=np.zeros(f),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:

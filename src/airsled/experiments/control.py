@@ -25,14 +25,25 @@ CONTROL_SEED = 0  # the rig-noise stream of every control test
 
 
 def control_test_policy(
-    theta: Any, profile: RigProfile, order: int = 3, steps: int = CONTROL_STEPS
+    theta: Any,
+    profile: RigProfile,
+    order: int = 3,
+    steps: int = CONTROL_STEPS,
+    feature_clip: bool = True,
 ) -> dict[str, Any]:
-    """Both starts of the control test for one actor; rewards, combined, settling times."""
+    """Both starts of the control test for one actor; rewards, combined, settling times.
+    ``feature_clip``: the learner's AgentParams.feature_clip == "clip"."""
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
         total, traj = run_control_test(
-            theta, profile, x0=x0, steps=steps, seed=CONTROL_SEED, order=order
+            theta,
+            profile,
+            x0=x0,
+            steps=steps,
+            seed=CONTROL_SEED,
+            order=order,
+            feature_clip=feature_clip,
         )
         xs = traj[:, 5]
         result[f"x0={x0:.1f}"] = {
@@ -51,7 +62,13 @@ def control_test_runs(
     """Per (algo, variant): every seed's control test and the best seed's."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
-        res = control_test_policy(w["theta"], config.rig, config.agent.fourier_order, steps)
+        res = control_test_policy(
+            w["theta"],
+            config.rig,
+            config.agent.fourier_order,
+            steps,
+            feature_clip=config.agent.feature_clip == "clip",
+        )
         entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
         entry["seeds"][spec.seed] = res
     for entry in out.values():

@@ -8,7 +8,7 @@ programming, so that a report can state a learned controller's reward as a ratio
 Problem (SPEC §1). State s = (x, v); 11 motor values; one step is eq. 10-11 with the *mean*
 thrust a(m) of the profile's thrust curve, followed by the padded ends. The physics is not
 copied here: every successor comes from :mod:`airsled.rig.kernels` (``motor_value``,
-``mean_thrust``, ``kinematics``, ``hold_in_track``, ``reward``).
+``mean_thrust``, ``kinematics``, ``track_ends``, ``reward``).
 
 Bellman recursion (γ = 1, paper §2.1), over t = H-1, ..., 0 with V_H = 0::
 
@@ -72,10 +72,10 @@ DEFAULT_NV = 241  # v nodes: about 10 mm/s spacing on ±1.18 m/s
 # --------------------------------------------------------------------------------------
 @nb.njit(cache=True, nogil=True)
 def _successor(p, x, v, action):
-    """Noise-free ideal step: eq. 10-11 with the mean thrust, then the padded ends."""
+    """Noise-free ideal step: eq. 10-11 with the mean thrust, then the track's ends."""
     a = kernels.mean_thrust(p, kernels.motor_value(p, action)) - p.gravity
     x2, v2 = kernels.kinematics(x, v, a, p.dt)
-    return kernels.hold_in_track(p, x2, v2)
+    return kernels.track_ends(p, x2, v2)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -254,8 +254,12 @@ def reachable_speed(profile: RigProfile) -> float:
     """The largest speed reachable from rest on the track (m/s), by energy.
 
     The net acceleration lies in [-G, a(m_max) - G] and the padded ends zero the velocity into
-    them, so a speed of v needs a run of v^2 / (2|a|) <= L under the strongest |a|.
+    them, so a speed of v needs a run of v^2 / (2|a|) <= L under the strongest |a|. Under
+    ``track_ends`` bounce or clip the bound is ``speed_limit``.
     """
+    if profile.track_ends != "stop":
+        # bounce and clip clamp |v| to speed_limit every step (a bounce can pump energy)
+        return float(profile.speed_limit)
     climb = profile.thrust(profile.motor_max) - profile.gravity
     strongest = max(profile.gravity, climb)
     return math.sqrt(2.0 * strongest * profile.track_length)

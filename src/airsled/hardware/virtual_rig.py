@@ -116,9 +116,10 @@ def rig_tick(state, p, motor, h, rng):
     """Advance the sled ``h`` seconds under ``motor``; return the ADC code sampled at the end.
 
     The kernels of :mod:`airsled.rig.kernels`, composed over one sampling tick: the propeller's
-    noisy thrust over the tick and the wires' push, eq. 10-11 with the padded ends, the IR
-    sensor refreshing its output (with noise) every ``sensor_period`` at the sled's position of
-    that instant, and the ADC converting the sensor's held output. Uses the slots X, V,
+    noisy thrust over the tick and the wires' push, eq. 10-11 with the track's ends (the
+    profile's ``track_ends``, speed limit included, at every tick), the IR sensor refreshing
+    its output (with noise) every ``sensor_period`` at the sled's position of that instant,
+    and the ADC converting the sensor's held output. Uses the slots X, V,
     SENSOR_V and SENSOR_PHASE of a kernels state vector.
     """
     x = state[kernels.X]
@@ -127,14 +128,14 @@ def rig_tick(state, p, motor, h, rng):
     to_refresh = p.sensor_period - state[kernels.SENSOR_PHASE]
     while to_refresh <= h + 1e-12:
         xs, vs = kernels.kinematics(x, v, a, to_refresh)
-        xs, vs = kernels.hold_in_track(p, xs, vs)
+        xs, vs = kernels.track_ends(p, xs, vs)
         state[kernels.SENSOR_V] = (
             kernels.sensor_voltage(p, xs) + p.sensor_noise_std * rng.standard_normal()
         )
         to_refresh += p.sensor_period
     state[kernels.SENSOR_PHASE] = p.sensor_period - (to_refresh - h)
     x2, v2 = kernels.kinematics(x, v, a, h)
-    x2, v2 = kernels.hold_in_track(p, x2, v2)
+    x2, v2 = kernels.track_ends(p, x2, v2)
     state[kernels.X] = x2
     state[kernels.V] = v2
     return kernels.adc_code(p, state[kernels.SENSOR_V])

@@ -149,7 +149,8 @@ def kinematics(x, v, a, h):
 
 @nb.njit(cache=True, nogil=True)
 def hold_in_track(p, x, v):
-    """The padded ends: x is held in [0, L] and the velocity into an end becomes 0 (SPEC §1)."""
+    """track_ends = stop: x is held in [0, L] and the velocity into an end becomes 0 (SPEC §1).
+    No speed limit."""
     if x < 0.0:
         x = 0.0
         if v < 0.0:
@@ -159,6 +160,53 @@ def hold_in_track(p, x, v):
         if v > 0.0:
             v = 0.0
     return x, v
+
+
+@nb.njit(cache=True, nogil=True)
+def limit_speed(p, v):
+    """|v| clamped to ``speed_limit`` (paper §3.3: v in [-1, 1] m/s)."""
+    if v > p.speed_limit:
+        return p.speed_limit
+    if v < -p.speed_limit:
+        return -p.speed_limit
+    return v
+
+
+@nb.njit(cache=True, nogil=True)
+def bounce(p, x, v):
+    """A partly elastic end (restitution e): the velocity into the end is reversed and scaled
+    by e, and the overshoot past the end is reflected back into the track, scaled by e (the
+    sled covers the rest of the step at e times its speed); then |v| <= speed_limit."""
+    e = p.restitution
+    if x < 0.0:
+        x = min(-e * x, p.track_length)
+        if v < 0.0:
+            v = -e * v
+    elif x > p.track_length:
+        x = max(p.track_length - e * (x - p.track_length), 0.0)
+        if v > 0.0:
+            v = -e * v
+    return x, limit_speed(p, v)
+
+
+@nb.njit(cache=True, nogil=True)
+def clip_to_track(p, x, v):
+    """x held in [0, L], the velocity kept; then |v| <= speed_limit."""
+    if x < 0.0:
+        x = 0.0
+    elif x > p.track_length:
+        x = p.track_length
+    return x, limit_speed(p, v)
+
+
+@nb.njit(cache=True, nogil=True)
+def track_ends(p, x, v):
+    """The end rule of ``p.track_ends`` (RigProfile.track_ends: stop, bounce or clip)."""
+    if p.track_ends == 0:
+        return hold_in_track(p, x, v)
+    if p.track_ends == 1:
+        return bounce(p, x, v)
+    return clip_to_track(p, x, v)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -253,7 +301,7 @@ def sensor_events(state, p, x0, v0, a, rng):
         if state[SENSOR_PHASE] >= p.sensor_period - _EPS_TIME:
             state[SENSOR_PHASE] = 0.0
             xs, vs = kinematics(x0, v0, a, t)
-            xs, vs = hold_in_track(p, xs, vs)
+            xs, vs = track_ends(p, xs, vs)
             state[SENSOR_V] = sensor_voltage(p, xs) + p.sensor_noise_std * rng.standard_normal()
         if state[ADC_PHASE] >= p.adc_period - _EPS_TIME:
             state[ADC_PHASE] = 0.0
@@ -267,7 +315,9 @@ def step(state, p, action, rng):
     ideal: eq. 10-11 with the noisy thrust; the measurement is the true state.
     realistic: one step of actuation latency, the wires' force near the ends, and the sensor
     chain (IR sensor, ADC, the Nano's pair averages, the host's average of the newest two);
-    velocity is the change of measured position over the step.
+    velocity is the change of measured position over the step (velocity_estimate =
+    difference) or the true velocity (true).
+    The ends follow ``track_ends`` (stop, bounce or clip).
     """
     applied = action
     if p.realistic == 1 and p.latency_steps == 1:
@@ -278,13 +328,16 @@ def step(state, p, action, rng):
     if p.realistic == 1:
         a += wire_accel(p, x, rng)
     x2, v2 = kinematics(x, v, a, p.dt)
-    x2, v2 = hold_in_track(p, x2, v2)
+    x2, v2 = track_ends(p, x2, v2)
     state[X] = x2
     state[V] = v2
     if p.realistic == 1:
         sensor_events(state, p, x, v, a, rng)
         xm = _host_average(state, p)
-        state[V_MEAS] = (xm - state[X_MEAS]) / p.dt
+        if p.true_velocity == 1:
+            state[V_MEAS] = v2
+        else:
+            state[V_MEAS] = (xm - state[X_MEAS]) / p.dt
         state[X_MEAS] = xm
     else:
         state[X_MEAS] = x2
