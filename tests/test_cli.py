@@ -103,8 +103,15 @@ BAD = [
     (["--selection", "greedy"], "unknown selection 'greedy'"),
     (["--episodes", "0"], "--episodes must be a positive"),
     (["--episodes", "-3"], "--episodes must be a positive"),
-    (["--alpha", "0"], "--alpha must be > 0"),
-    (["--alpha", "-0.1"], "--alpha must be > 0"),
+    (["--alpha", "0"], "--alpha must be a finite number > 0"),
+    (["--alpha", "-0.1"], "--alpha must be a finite number > 0"),
+    (["--alpha", "inf"], "--alpha must be a finite number > 0"),
+    (["--alpha", "nan"], "--alpha must be a finite number > 0"),
+    (["--rig", "serial:"], "--rig serial: needs a port"),
+    (["--seeds", "0-100000"], "--yes"),
+    (["--episodes", "1000000000"], "--yes"),
+    (["--seeds", "0-99999999999"], "at most 1,000,000"),
+    (["--seeds", "\u00b2"], "malformed seed list"),
     (["--seeds", "3-1"], "runs backwards"),
     (["--seeds", "a,b"], "malformed seed list"),
     (["--seeds", "1,1"], "seeds repeat"),
@@ -135,6 +142,10 @@ def test_bad_flags_give_one_line_exit_2_and_write_nothing(tmp_path, capsys, args
         ("episodes = 0\n", "n_episodes must be >= 1"),
         ("seeds = [1, 'x']\n", "seeds must be non-negative integers"),
         ("algo = \n", "not valid TOML"),
+        ("[agent]\nalpha = 1e400\n", "alpha must be a finite number, got inf"),
+        ("alpha = nan\n", "alpha must be a finite number, got nan"),
+        ("[rig]\nthrust_a_max = inf\n", "thrust_a_max must be a finite number"),
+        ("[scheme]\ntrain_steps = 100000000000000000\n", "train_steps must be at most"),
     ],
 )
 def test_bad_config_files_give_one_line_exit_2(tmp_path, capsys, text, message):
@@ -229,3 +240,248 @@ def test_rig_profile_is_used_and_copied_into_config_toml(tmp_path, capsys):
         capsys, "train", "--rig-profile", str(profile), "--out", str(tmp_path / "run2")
     )
     assert code == 2 and "mass must be float" in err and str(profile) in err
+
+
+# ------------------------------------------------------------------ issue #11: the hostile pass
+def _tree(path):
+    """Every file under ``path`` with its bytes: equal trees mean nothing changed."""
+    return {
+        str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()
+    }
+
+
+SMALL = ["--algo", "a2c", "--seeds", "0-1", "--episodes", "5"]
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """A finished two-seed run directory; tests copy it before they damage it."""
+    out = tmp_path_factory.mktemp("small") / "run"
+    try:
+        main(["train", *SMALL, "--out", str(out)])
+    except SystemExit as exc:
+        assert not exc.code
+    return out
+
+
+def _copy(run, tmp_path):
+    import shutil
+
+    target = tmp_path / "copy"
+    shutil.copytree(run, target)
+    return target
+
+
+def test_ctrl_c_on_a_simulated_run_checkpoints_the_completed_episodes(
+    tmp_path, capsys, monkeypatch
+):
+    """SIGINT after episode 3 of seed 0: the four completed episodes are really in a checkpoint,
+    the message says so without a motor, and --resume gives the uninterrupted run's episodes."""
+    import signal
+
+    from airsled.experiments import runner
+
+    real = runner.check_finite
+
+    def interrupt_after_episode_3(run, rec):
+        if run.seed == 0 and rec.episode == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(run, rec)
+
+    monkeypatch.setattr(runner, "check_finite", interrupt_after_episode_3)
+    out = tmp_path / "run"
+    args = ["--seeds", "0-1", "--episodes", "9", "--jobs", "1"]
+    code, _, err = run_cli(capsys, "train", *args, "--out", str(out))
+    assert code == 3
+    assert "4 completed episodes (1 of 2 runs, 0 of them finished)" in err
+    assert "Motor" not in err and f"--resume {out}" in err
+    from airsled.experiments.checkpoint import load_checkpoint
+
+    state, meta = load_checkpoint(out / "checkpoints" / "a2c-base-seed0.ckpt")
+    assert state["episode"] == 4 and len(state["records"]) == 4
+    assert not (out / "checkpoints" / "a2c-base-seed1.ckpt").exists()
+    monkeypatch.setattr(runner, "check_finite", real)
+    assert run_cli(capsys, "train", "--resume", str(out))[0] == 0
+    whole = tmp_path / "whole"
+    assert run_cli(capsys, "train", *args, "--out", str(whole))[0] == 0
+    assert (
+        pq.read_table(out / "episodes.parquet").to_pydict()
+        == pq.read_table(whole / "episodes.parquet").to_pydict()
+    )
+
+
+def test_ctrl_c_before_any_episode_says_nothing_was_kept(tmp_path, capsys, monkeypatch):
+    from airsled.experiments import runner
+
+    class Stopped:
+        def __init__(self):
+            self.reason = "interrupted by Ctrl-C"
+
+        def __call__(self):
+            return True
+
+        def set(self, reason):
+            pass
+
+    monkeypatch.setattr(runner, "_Stop", Stopped)
+    out = tmp_path / "run"
+    code, _, err = run_cli(capsys, "train", "--seeds", "0", "--episodes", "3", "--out", str(out))
+    assert code == 3 and "no episode was completed, so nothing was checkpointed" in err
+    assert not list((out / "checkpoints").iterdir())
+
+
+def test_a_diverged_run_stops_with_seed_and_episode_and_the_others_are_kept(
+    tmp_path, capsys, monkeypatch
+):
+    from airsled.experiments import runner
+
+    real = runner.check_finite
+
+    def seed_1_diverges_at_episode_2(run, rec):
+        if run.seed == 1 and rec.episode == 2:
+            run.state.theta[0, 0] = float("nan")
+        return real(run, rec)
+
+    monkeypatch.setattr(runner, "check_finite", seed_1_diverges_at_episode_2)
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        capsys, "train", *SMALL[:2], "--seeds", "0-2", "--episodes", "5", "--out", str(out)
+    )
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "a2c-base-seed1 at episode 2 (its weights theta are not finite)" in err
+    assert "the other 2 runs' results are in" in err
+    assert sorted(set(pq.read_table(out / "episodes.parquet").column("seed").to_pylist())) == [0, 2]
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["diverged"] == [
+        {
+            "run": "a2c-base-seed1",
+            "seed": 1,
+            "episode": 2,
+            "what": "its weights theta are not finite",
+        }
+    ]
+    assert not (out / "weights" / "a2c-base-seed1.npz").exists()
+
+
+def test_a_huge_learning_rate_diverges_for_real_and_nothing_is_kept(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        capsys, "train", "--alpha", "1e300", "--seeds", "0-1", "--episodes", "3", "--out", str(out)
+    )
+    assert code == 2 and "diverged" in err and "seed0 at episode 0" in err
+    assert "nothing was kept" in err and not out.exists()
+
+
+@pytest.mark.parametrize("where", ["/proc/airsled-run", "/sys/kernel/airsled-run1"])
+def test_out_in_proc_or_sys_is_one_line(capsys, where):
+    code, _, err = run_cli(capsys, "train", "--seeds", "0", "--episodes", "3", "--out", where)
+    assert code == 2 and "cannot" in err and len(err.strip().splitlines()) == 1
+
+
+def test_missing_parents_are_created_and_said_so(tmp_path, capsys):
+    out = tmp_path / "deep" / "er" / "run"
+    code, _, err = run_cli(capsys, "train", "--seeds", "0", "--episodes", "3", "--out", str(out))
+    assert code == 0 and "created the missing folders" in err and str(tmp_path / "deep") in err
+
+
+def test_a_failed_run_removes_the_parents_it_created(tmp_path, capsys):
+    out = tmp_path / "deep" / "run"
+    code, _, err = run_cli(
+        capsys, "train", "--alpha", "1e300", "--seeds", "0", "--episodes", "3", "--out", str(out)
+    )
+    assert code == 2 and not (tmp_path / "deep").exists()
+
+
+def test_resume_refuses_overwrite(small_run, tmp_path, capsys):
+    run = _copy(small_run, tmp_path)
+    before = _tree(run)
+    code, _, err = run_cli(capsys, "train", "--resume", str(run), "--overwrite")
+    assert code == 2 and "--overwrite" in err and _tree(run) == before
+
+
+def test_runaway_sizes_are_refused_with_the_estimate_and_the_flag(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, _, err = run_cli(capsys, "train", "--seeds", "0-100000", "--out", str(out))
+    assert code == 2 and "100,001 runs" in err and "GiB on disk" in err and "--yes" in err
+    assert not out.exists()
+
+
+def test_report_rebuilds_a_missing_or_bogus_metrics_json(small_run, tmp_path, capsys):
+    run = _copy(small_run, tmp_path)
+    good = (run / "metrics.json").read_text()
+    for bogus in ('{"foo": 1}', "{not json", None):
+        if bogus is None:
+            (run / "metrics.json").unlink()
+        else:
+            (run / "metrics.json").write_text(bogus)
+        code, _, err = run_cli(capsys, "report", str(run))
+        assert code == 0 and "rebuilt it from episodes.parquet" in err
+        assert json.loads((run / "metrics.json").read_text()) == json.loads(good)
+    code, _, err = run_cli(capsys, "report", str(run))
+    assert code == 0 and "rebuilt" not in err
+
+
+def test_report_on_a_byte_flipped_parquet_is_one_line(small_run, tmp_path, capsys):
+    run = _copy(small_run, tmp_path)
+    path = run / "episodes.parquet"
+    blob = bytearray(path.read_bytes())
+    for i in (len(blob) - 12, len(blob) // 2, 40):
+        blob[i] ^= 0xFF
+    path.write_bytes(bytes(blob))
+    code, _, err = run_cli(capsys, "report", str(run))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "episodes.parquet" in err
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncate", "nan", "shape"])
+def test_control_test_on_damaged_weights_is_one_line(small_run, tmp_path, capsys, damage):
+    import numpy as np
+
+    run = _copy(small_run, tmp_path)
+    path = run / "weights" / "a2c-base-seed1.npz"
+    if damage == "garbage":
+        path.write_bytes(b"PK\x03\x04 not a zip")
+    elif damage == "truncate":
+        path.write_bytes(path.read_bytes()[:200])
+    elif damage == "nan":
+        np.savez(path, theta=np.full((11, 16), np.nan), w=np.zeros(16))
+    else:
+        np.savez(path, theta=np.zeros((3, 3)), w=np.zeros(16))
+    code, _, err = run_cli(capsys, "control-test", str(run))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and str(path) in err
+
+
+def test_thrust_below_gravity_warns(tmp_path, capsys):
+    profile = tmp_path / "weak.toml"
+    profile.write_text("[rig]\nthrust_a_max = 0.3\n")
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        capsys,
+        "train",
+        "--rig-profile",
+        str(profile),
+        "--seeds",
+        "0",
+        "--episodes",
+        "1",
+        "--out",
+        str(out),
+    )
+    assert code == 0 and "warning" in err and "no motor value can hold the sled" in err
+
+
+def test_params_and_help_show_the_table_names(capsys):
+    code, stdout, _ = run_cli(capsys, "params")
+    assert code == 0
+    for name in ("[rig]", "[agent]", "[scheme]"):
+        assert name in stdout
+    code, stdout, _ = run_cli(capsys, "train", "--help")
+    assert code == 0 and "[agent]" in stdout and "[rig]" in stdout
+
+
+def test_write_errors_name_the_users_file_not_the_temporary(tmp_path):
+    from airsled.config import atomic_write_text
+
+    locked = tmp_path / "no-such-folder" / "metrics.json"
+    with pytest.raises(OSError) as info:
+        atomic_write_text(locked, "{}")
+    assert info.value.filename == str(locked)

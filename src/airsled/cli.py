@@ -137,6 +137,7 @@ def _build_config(
     rig_profile: Path | None,
 ) -> Any:
     import dataclasses
+    import math
 
     from airsled.config import (
         RunConfig,
@@ -167,8 +168,8 @@ def _build_config(
             fail(f"--episodes must be a positive number of episodes, got {episodes}")
         changes["scheme"] = cfg.scheme.replace(n_episodes=episodes)
     if alpha is not None:
-        if not alpha > 0:
-            fail(f"--alpha must be > 0, got {alpha}")
+        if not alpha > 0 or not math.isfinite(alpha):
+            fail(f"--alpha must be a finite number > 0, got {alpha}")
         changes["agent"] = cfg.agent.replace(alpha=alpha)
     if model is not None:
         if model not in MODELS:
@@ -178,11 +179,19 @@ def _build_config(
     return dataclasses.replace(cfg, **changes)
 
 
-def _open_rig(spec: str | None, profile: Any) -> Any:
+def _check_rig_spec(spec: str | None) -> None:
     if spec is None or spec == "sim":
-        return None
+        return
     if not spec.startswith("serial:"):
         fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
+    if not spec[len("serial:") :].strip():
+        fail("--rig serial: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
+
+
+def _open_rig(spec: str | None, profile: Any) -> Any:
+    _check_rig_spec(spec)
+    if spec is None or spec == "sim":
+        return None
     from airsled.hardware.serial_rig import open_rig
 
     return open_rig(spec, profile)
@@ -208,7 +217,9 @@ def train(
     alpha: Annotated[float | None, typer.Option(help="Common learning rate α.")] = None,
     config_file: Annotated[
         Path | None,
-        typer.Option("--config", help="TOML file: the flags' keys plus [agent], [scheme], [rig]."),
+        typer.Option(
+            "--config", help="TOML file: the flags' keys plus \\[agent], \\[scheme], \\[rig]."
+        ),
     ] = None,
     rig_profile: Annotated[
         Path | None,
@@ -236,16 +247,26 @@ def train(
         Path | None, typer.Option(help="Continue the run directory DIR from its checkpoints.")
     ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
+    yes: Annotated[
+        bool,
+        typer.Option(
+            "--yes",
+            help="Start even when the size estimate passes a limit (2 GiB of disk, 4 GiB of "
+            "memory or 12 h).",
+        ),
+    ] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
-    from airsled.config import save_config
+    from airsled.config import profile_warnings
     from airsled.experiments import rundir
-    from airsled.experiments.runner import Interrupted
+    from airsled.experiments.runner import Diverged, Interrupted, estimate
 
     t0 = time.perf_counter()
     if resume is not None:
         if out_dir is not None and out_dir != resume:
             fail("--resume DIR continues DIR; do not give a different --out")
+        if overwrite:
+            fail(f"--resume continues {resume} and --overwrite would replace it; drop one of them")
         given = [
             n
             for n, v in (
@@ -259,10 +280,12 @@ def train(
                 ("--selection", selection),
                 ("--rig-profile", rig_profile),
             )
-            if v
+            if v is not None and v != []
         ]
         if given:
             fail(f"--resume takes its settings from {resume}/config.toml; drop {given[0]}")
+        if not resume.is_dir():
+            fail(f"{resume}: no such run directory to resume")
         config = rundir.read_config(resume)
         target = resume
     else:
@@ -277,14 +300,83 @@ def train(
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
+    _check_rig_spec(rig)
+    n_jobs = jobs or os.cpu_count() or 1
+    size = estimate(
+        config, physical=rig not in (None, "sim"), trajectories=trajectories, jobs=n_jobs
+    )
+    over = size.over_limits()
+    if over and not yes:
+        fail(
+            f"this run would take {size.describe()} ({', '.join(over)}); check --seeds and "
+            "--episodes, or pass --yes to start it anyway"
+        )
+    if over or size.seconds > 60:
+        err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
+    for warning in profile_warnings(config.rig):
+        err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
+
     physical = _open_rig(rig, config.rig)
     if checkpoint_every is None:
         checkpoint_every = 1 if physical is not None else 0
-    n_jobs = jobs or os.cpu_count() or 1
+    created: Path | None = None  # the top folder this command created (removed on failure)
+    ok = False
+    try:
+        if resume is None:
+            created = _make_run_dir(out_dir, config)
+        try:
+            runs = run_grid_with_progress(
+                config,
+                target,
+                jobs=n_jobs,
+                resume=resume is not None,
+                checkpoint_every=checkpoint_every,
+                rig=physical,
+                trajectories=trajectories,
+            )
+        except Interrupted as exc:
+            ok = True  # what was checkpointed stays: it is what --resume continues
+            _print_interrupted(exc, target, physical is not None, rig)
+            raise typer.Exit(3) from None
+        except Diverged as exc:
+            if exc.runs:
+                rundir.write_results(
+                    target, config, exc.runs, trajectories=trajectories, diverged=exc.failures
+                )
+                ok = True
+            fail(_diverged_message(exc, config, target))
+        finally:
+            if physical is not None:
+                physical.safe()
+                _write_rig_timing(physical, target)
+        doc = rundir.write_results(target, config, runs, trajectories=trajectories)
+        ok = True
+    except OSError as exc:
+        name = exc.filename or target
+        kept = "" if resume is not None else "; nothing was kept"
+        fail(f"{name}: cannot write ({exc.strerror or exc}){kept}")
+    finally:
+        if physical is not None:
+            physical.close()
+        if not ok and created is not None:
+            rundir.remove_tree(created)
+    _print_table(doc)
+    out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
 
-    if resume is None:
+
+def _make_run_dir(out_dir: Path, config: Any) -> Path:
+    """Create ``out_dir`` (and any missing parents, said so) with its config.toml; returns the
+    top folder it created, which a failure removes again."""
+    from airsled.config import save_config
+    from airsled.experiments import rundir
+
+    absolute = out_dir.absolute()
+    top = absolute
+    while not top.parent.exists():
+        top = top.parent
+    try:
         if out_dir.exists():
-            rundir.remove_tree(out_dir)
+            rundir.remove_tree(out_dir)  # --overwrite of an airsled run directory
         out_dir.mkdir(parents=True)
         save_config(
             config,
@@ -292,33 +384,53 @@ def train(
             airsled_version=__version__,
             command=shlex.join(["airsled", *sys.argv[1:]]),
         )
-    try:
-        runs = run_grid_with_progress(
-            config,
-            target,
-            jobs=n_jobs,
-            resume=resume is not None,
-            checkpoint_every=checkpoint_every,
-            rig=physical,
-            trajectories=trajectories,
-        )
-    except Interrupted as exc:
-        resume_rig = f" --rig {rig}" if physical is not None else ""
+    except OSError as exc:
+        if top.exists():
+            rundir.remove_tree(top)
+        fail(f"cannot create {out_dir} ({exc.strerror or exc}); choose a writable --out")
+    if top != absolute:
         err.print(
-            f"airsled: stopped: {exc}. Motor set safe; completed episodes are "
-            f"checkpointed in {target}/checkpoints. Resume with: "
-            f"airsled train --resume {target}{resume_rig}",
+            f"airsled: created the missing folders {top} ... {absolute.parent}",
             soft_wrap=True,
+            markup=False,
         )
-        raise typer.Exit(3) from None
-    finally:
-        if physical is not None:
-            physical.safe()
-            _write_rig_timing(physical, target)
-            physical.close()
-    doc = rundir.write_results(target, config, runs, trajectories=trajectories)
-    _print_table(doc)
-    out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
+    return top
+
+
+def _print_interrupted(exc: Any, target: Path, on_rig: bool, rig: str | None) -> None:
+    """Say truthfully what an interrupted run kept."""
+    kept = exc.kept
+    finished = sum(1 for n in kept.values() if n >= exc.n_episodes)
+    if kept:
+        n = sum(kept.values())
+        what = (
+            f"{n} completed episode{'s' * (n != 1)} ({len(kept)} of {exc.n_runs} runs, "
+            f"{finished} of them finished) are checkpointed in {target / 'checkpoints'}"
+        )
+    else:
+        what = f"no episode was completed, so nothing was checkpointed in {target}"
+    motor = "Motor set safe; " if on_rig else ""
+    resume_rig = f" --rig {rig}" if on_rig else ""
+    err.print(
+        f"airsled: stopped: {exc}. {motor}{what}. Resume with: "
+        f"airsled train --resume {target}{resume_rig}",
+        soft_wrap=True,
+        markup=False,
+    )
+
+
+def _diverged_message(exc: Any, config: Any, target: Path) -> str:
+    runs = ", ".join(f"{f.label} at episode {f.episode} ({f.what})" for f in exc.failures)
+    kept = (
+        f"the other {len(exc.runs)} runs' results are in {target} (metrics.json lists the "
+        "diverged runs)"
+        if exc.runs
+        else "no run finished, so nothing was kept"
+    )
+    return (
+        f"{len(exc.failures)} run(s) diverged: {runs}; lower the learning rate (alpha = "
+        f"{config.agent.alpha:g}) or check the [agent] and [rig] numbers; {kept}"
+    )
 
 
 def _write_rig_timing(rig: Any, target: Path) -> None:
@@ -366,25 +478,46 @@ def report(
     """Print a Table 2-like summary of a run directory and redraw its figures."""
     import json
 
+    from airsled.config import atomic_write_text
     from airsled.experiments import rundir
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
     table = rundir.read_episodes(run_dir)
     doc = rundir.compute_metrics(table)
-    mpath = run_dir / "metrics.json"
-    if mpath.exists():
+    problem = rundir.metrics_problem(run_dir, doc)
+    if problem:  # metrics.json is derived from episodes.parquet: rebuild it, and say so
+        old = run_dir / "metrics.json"
+        if old.exists():
+            try:  # keep what train recorded beside the metrics (the diverged runs)
+                previous = json.loads(old.read_text())
+                if isinstance(previous, dict) and isinstance(previous.get("diverged"), list):
+                    doc["diverged"] = previous["diverged"]
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+                pass
         try:
-            json.loads(mpath.read_text())
-        except json.JSONDecodeError:
-            fail(f"{mpath}: not valid JSON; delete it and rerun airsled report to rebuild it")
-    paths = rundir.draw_figures(run_dir, doc)
+            atomic_write_text(old, json.dumps(doc, indent=1))
+        except OSError as exc:
+            fail(f"{old}: cannot write ({exc.strerror}); metrics.json stays {problem}")
+        err.print(
+            f"airsled: {old} was {problem}; rebuilt it from episodes.parquet",
+            soft_wrap=True,
+            markup=False,
+        )
+    try:
+        paths = rundir.draw_figures(run_dir, doc)
+    except OSError as exc:
+        fail(f"{exc.filename or run_dir / 'figures'}: cannot write ({exc.strerror})")
     _print_table(doc, paper=paper)
     for p in paths:
         out.print(f"figure: {p}")
 
 
 # ----------------------------------------------------------------------------- control test
+#: the longest control test: 10^6 steps (about 14 simulated hours) take ~56 MB per start
+MAX_CONTROL_STEPS = 1_000_000
+
+
 @app.command("control-test")
 def control_test(
     run_dir: Annotated[Path, typer.Argument(help="A directory written by airsled train.")],
@@ -395,9 +528,12 @@ def control_test(
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
-    if steps <= 0:
-        fail(f"--steps must be positive, got {steps}")
-    result = control_test_dir(run_dir, steps=steps)
+    if not 0 < steps <= MAX_CONTROL_STEPS:
+        fail(f"--steps must be in 1..{MAX_CONTROL_STEPS:,} (paper: 400 = 20 s), got {steps}")
+    try:
+        result = control_test_dir(run_dir, steps=steps)
+    except OSError as exc:
+        fail(f"{exc.filename or run_dir}: cannot write ({exc.strerror})")
     out.print(result["table"])
     out.print(f"figure: {result['figure']}")
 
@@ -410,6 +546,8 @@ def params(
     ),
 ) -> None:
     """List every parameter with its default, unit and source (paper section or SPEC default)."""
+    from rich.markup import escape
+
     from airsled.params import AgentParams, RigProfile, SchemeParams, describe
 
     sections = (
@@ -428,7 +566,7 @@ def params(
                     f"{r['doc']} |"
                 )
         else:
-            out.print(f"\n[bold]{title}[/bold]")
+            out.print(f"\n[bold]{escape(title)}[/bold]")
             for r in rows:
                 out.print(
                     f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['source']}",
@@ -470,7 +608,7 @@ def reproduce(
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
-    from airsled.experiments.runner import Interrupted
+    from airsled.experiments.runner import Diverged, Interrupted
 
     t0 = time.perf_counter()
     try:
@@ -505,7 +643,7 @@ def reproduce(
 
         try:
             result = rp.reproduce(out_dir, options, progress=advance, started=t0)
-        except rp.ReproduceError as exc:
+        except (rp.ReproduceError, Diverged) as exc:
             fail(str(exc))
         except Interrupted as exc:
             err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
@@ -551,6 +689,12 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(3)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
+    except OSError as exc:  # a file the command could not read or write (disk full, a folder)
+        where = f"{exc.filename}: " if exc.filename else ""
+        device = type(exc).__module__.split(".")[0] == "serial"  # pyserial's errors are OSErrors
+        kind = "rig error" if device else "error"
+        err.print(f"airsled: {kind}: {where}{exc.strerror or exc}", soft_wrap=True, markup=False)
+        sys.exit(3 if device else 2)
     except typer.Abort:
         err.print("airsled: aborted")
         sys.exit(130)

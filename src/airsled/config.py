@@ -52,6 +52,7 @@ __all__ = [
     "load_profile",
     "save_profile",
     "atomic_write_text",
+    "profile_warnings",
 ]
 
 LOOPS = ("compiled", "python")
@@ -111,7 +112,11 @@ class RunConfig:
 
 
 # ------------------------------------------------------------------------------ parsing
-_RANGE = re.compile(r"^\s*(\d+)\s*-\s*(\d+)\s*$")
+_RANGE = re.compile(r"^\s*([0-9]+)\s*-\s*([0-9]+)\s*$")
+#: Seeds are 0 <= seed <= MAX_SEED (they go into int64 columns) and a list holds at most
+#: MAX_SEEDS of them; ``airsled train`` estimates the size of a grid before it starts.
+MAX_SEED = 2**63 - 1
+MAX_SEEDS = 1_000_000
 
 
 def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...]:
@@ -123,6 +128,8 @@ def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...
     if isinstance(text, list | tuple):
         if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in text):
             raise ConfigError(f"seeds must be non-negative integers, got {list(text)!r}")
+        if len(text) > MAX_SEEDS:
+            raise ConfigError(f"at most {MAX_SEEDS:,} seeds, got {len(text):,}")
         seeds = tuple(text)
     else:
         seeds_list: list[int] = []
@@ -133,8 +140,12 @@ def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...
                 lo, hi = int(m.group(1)), int(m.group(2))
                 if hi < lo:
                     raise ConfigError(f"seed range {part!r} runs backwards; write it as {hi}-{lo}")
+                if hi - lo + 1 + len(seeds_list) > MAX_SEEDS:
+                    raise ConfigError(
+                        f"seed range {part!r} has {hi - lo + 1:,} seeds; at most {MAX_SEEDS:,}"
+                    )
                 seeds_list.extend(range(lo, hi + 1))
-            elif part.isdigit():
+            elif part.isascii() and part.isdigit():
                 seeds_list.append(int(part))
             else:
                 raise ConfigError(
@@ -143,6 +154,8 @@ def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...
         seeds = tuple(seeds_list)
     if not seeds:
         raise ConfigError("the seed list is empty")
+    if max(seeds) > MAX_SEED:
+        raise ConfigError(f"seeds must be at most {MAX_SEED} (2^63 - 1), got {max(seeds)}")
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds repeat in {text!r}")
     return seeds
@@ -298,6 +311,8 @@ def _read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(f"{path}: no such file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not valid TOML (not UTF-8 text)") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
 
@@ -324,6 +339,19 @@ def load_profile(path: str | os.PathLike[str]) -> RigProfile:
         raise ConfigError(f"{path}: {exc}") from None
 
 
+def profile_warnings(profile: RigProfile) -> list[str]:
+    """Settings that are valid but cannot work, as warnings (one line each)."""
+    warnings = []
+    top = profile.thrust(profile.motor_max)
+    if top <= profile.gravity:
+        warnings.append(
+            f"the largest thrust, a({profile.motor_max:g}) = {top:.3g} m/s^2 (thrust_a_max "
+            f"{profile.thrust_a_max:g}), is not above gravity {profile.gravity:g} m/s^2: no motor "
+            "value can hold the sled on the incline; check thrust_a_max and thrust_tau"
+        )
+    return warnings
+
+
 def save_profile(profile: RigProfile, path: str | os.PathLike[str], source: str = "") -> None:
     """Write a rig profile with a [units] table naming each field's unit."""
     units = {f.name: f.metadata.get("unit", "") for f in fields(RigProfile)}
@@ -340,7 +368,10 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
 def atomic_write_bytes(path: str | os.PathLike[str], payload: bytes) -> None:
     """Write to a temporary file in the same folder, fsync, then rename over ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    except OSError as exc:  # name the file the user asked for, never the temporary one
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     umask = os.umask(0)
     os.umask(umask)
     os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
@@ -350,6 +381,9 @@ def atomic_write_bytes(path: str | os.PathLike[str], payload: bytes) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

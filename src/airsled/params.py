@@ -434,7 +434,25 @@ class SchemeParams:
         return "test" if episode % self.test_every == 0 else "train"
 
 
+#: the largest integer parameter accepted: the compiled kernels take 64-bit integers
+_INT_LIMIT = 2**53
+
+
+def _check_finite(obj: Any) -> None:
+    """Every float field finite and every int field within 64-bit range (issue #11): an ``inf``
+    or ``nan`` that passes ``> 0`` checks would otherwise reach the kernels and yield NaNs."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"{f.name} must be a finite number, got {value!r}")
+        if isinstance(value, int) and abs(value) > _INT_LIMIT:
+            raise ParameterError(f"{f.name} must be at most {_INT_LIMIT:,} in size, got {value!r}")
+
+
 def _check_choices(obj: Any) -> None:
+    _check_finite(obj)  # every parameter class calls this first: one place for the generic check
     for f in fields(obj):
         choices = f.metadata.get("choices")
         if choices is not None and getattr(obj, f.name) not in choices:

@@ -39,7 +39,13 @@ from airsled.calibration.thrust import (
     read_forces,
     thrust_table,
 )
-from airsled.config import ConfigError, atomic_write_text, load_profile, save_profile
+from airsled.config import (
+    ConfigError,
+    atomic_write_bytes,
+    atomic_write_text,
+    load_profile,
+    save_profile,
+)
 from airsled.params import RigProfile
 
 __all__ = ["app", "example_command", "sensor_command", "thrust_command"]
@@ -81,15 +87,57 @@ def _check_output(path: Path, what: str) -> None:
         raise ConfigError(f"{path}: the folder {path.parent} for the {what} does not exist")
 
 
-def _check_figure_type(path: Path) -> None:
-    from matplotlib.backend_bases import FigureCanvasBase
+FIGURE_TYPES = ("png", "pdf", "svg")  # the types docs/calibration.md promises
 
-    kinds = FigureCanvasBase.get_supported_filetypes()
-    if path.suffix.lstrip(".").lower() not in kinds:
+
+def _check_figure_type(path: Path) -> None:
+    if path.suffix.lstrip(".").lower() not in FIGURE_TYPES:
         raise ConfigError(
             f"{path}: cannot draw a figure of type {path.suffix or '(none)'!r}; "
-            f"use one of {', '.join('.' + k for k in sorted(kinds))}"
+            f"use one of {', '.join('.' + k for k in FIGURE_TYPES)}"
         )
+
+
+def _same_file(a: Path, b: Path | None) -> bool:
+    return b is not None and a.exists() and b.exists() and os.path.samefile(a, b)
+
+
+def _check_new_profile(out: Path, base_profile: Path | None, overwrite: bool) -> None:
+    """Never replace a profile silently: its other fields (a sensor fit, a mass) would be lost.
+    ``--base-profile OUT --out OUT`` updates OUT in place, keeping every other field."""
+    if out.exists() and not overwrite and not _same_file(out, base_profile):
+        raise ConfigError(
+            f"{out} exists; to update it and keep its other fields pass --base-profile {out}, "
+            "or pass --overwrite to replace it"
+        )
+
+
+def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise ConfigError(f"{path}: the {what} exists; pass --overwrite to replace it")
+
+
+def _warn(profile: RigProfile) -> None:
+    from airsled.config import profile_warnings
+
+    for warning in profile_warnings(profile):
+        print(f"airsled: warning: {warning}", file=sys.stderr)
+
+
+def _write_all(writes: list[tuple[Path, object]]) -> None:
+    """Run each (path, write) in turn; when one fails, remove the files this call created, so a
+    failure leaves nothing new behind."""
+    created: list[Path] = []
+    try:
+        for path, write in writes:
+            existed = path.exists()
+            write()  # type: ignore[operator]
+            if not existed:
+                created.append(path)
+    except BaseException:
+        for path in created:
+            path.unlink(missing_ok=True)
+        raise
 
 
 def _provenance(command: str, data: Path, base: Path | None) -> str:
@@ -133,14 +181,22 @@ def thrust_command(
         float | None,
         typer.Option("--mass", help="sled mass in kg (default: the base profile's)"),
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace an existing --out profile and --figure")
+    ] = False,
 ) -> None:
     """Fit the thrust curve a(m) = a_max (1 − exp(−m/τ)) and the triangular force noise."""
     console = Console(highlight=False)
     try:
         _check_output(out, "profile")
+        _check_new_profile(out, base_profile, overwrite)
         if figure is not None:
             _check_output(figure, "figure")
             _check_figure_type(figure)
+            _check_new_file(figure, "figure", overwrite)
+        for name, value in (("--motor-scale", motor_scale), ("--mass", mass)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be a finite number > 0, got {value}")
         base = _base(base_profile)
         samples = read_forces(forces, motor_scale=motor_scale)
         cal = fit_thrust(samples, base, mass=mass)
@@ -172,20 +228,22 @@ def thrust_command(
     for line in lines + [f"note: {n}" for n in cal.notes]:
         console.print(line, markup=False)
 
+    _warn(cal.profile)
+    writes: list[tuple[Path, object]] = []
+    if figure is not None:
+        title = f"Thrust calibration of {forces.name} (cf. paper Fig. 2)"
+        writes.append((figure, lambda: plot_thrust(cal, figure, title=title)))
+    writes.append((out, lambda: save_profile(cal.profile, out, source=source)))
     try:
-        if figure is not None:
-            plot_thrust(
-                cal, figure, title=f"Thrust calibration of {forces.name} (cf. paper Fig. 2)"
-            )
-            console.print(
-                f"wrote {figure} (band: ±1 std of one step's thrust, the mean of {cal.n_step} "
-                "samples)",
-                markup=False,
-            )
-        save_profile(cal.profile, out, source=source)
+        _write_all(writes)
         _readable(out, *([figure] if figure is not None else []))
     except OSError as exc:
         raise _fail(f"{exc.filename or out}: cannot write ({exc.strerror})") from None
+    if figure is not None:
+        console.print(
+            f"wrote {figure} (band: ±1 std of one step's thrust, the mean of {cal.n_step} samples)",
+            markup=False,
+        )
     console.print(f"wrote {out}", markup=False)
 
 
@@ -209,6 +267,9 @@ def sensor_command(
             "--header", help=f"C header for the firmware (default: {HEADER_NAME} next to --out)"
         ),
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace an existing --out profile and --header")
+    ] = False,
 ) -> None:
     """Fit the IR sensor curve V(d) = k/d + V0; write the profile and the firmware's C header."""
     console = Console(highlight=False)
@@ -216,6 +277,8 @@ def sensor_command(
     try:
         _check_output(out, "profile")
         _check_output(header, "header")
+        _check_new_profile(out, base_profile, overwrite)
+        _check_new_file(header, "firmware header", overwrite)
         base = _base(base_profile)
         data = read_sensor_readings(readings, base)
         cal = fit_sensor(data, base)
@@ -240,9 +303,14 @@ def sensor_command(
     ]
     for line in lines + [f"note: {n}" for n in cal.notes]:
         console.print(line, markup=False)
+    _warn(cal.profile)
     try:
-        atomic_write_text(header, firmware_header(cal, source=source))
-        save_profile(cal.profile, out, source=source)
+        _write_all(
+            [
+                (header, lambda: atomic_write_text(header, firmware_header(cal, source=source))),
+                (out, lambda: save_profile(cal.profile, out, source=source)),
+            ]
+        )
         _readable(header, out)
     except OSError as exc:
         raise _fail(f"{exc.filename or out}: cannot write ({exc.strerror})") from None
@@ -253,12 +321,38 @@ def sensor_command(
 @app.command("example")
 def example_command(
     out_dir: Annotated[Path, typer.Argument(help="folder to copy the synthetic examples into")],
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace example files already in the folder")
+    ] = False,
 ) -> None:
     """Copy the shipped SYNTHETIC example files (drawn from the default profile) to try it out."""
+    names = (EXAMPLE_FORCES, EXAMPLE_SENSOR)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise _fail(f"{out_dir}: not a folder; give a folder for the example files")
+    present = [out_dir / n for n in names if (out_dir / n).exists()]
+    if present and not overwrite:
+        raise _fail(
+            f"{present[0]} exists; pass --overwrite to replace the example files, or give "
+            "another folder"
+        )
+    top = out_dir.absolute()
+    while not top.parent.exists():
+        top = top.parent
+    made_dir = not top.exists()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        for name in (EXAMPLE_FORCES, EXAMPLE_SENSOR):
-            shutil.copyfile(example_path(name), out_dir / name)
-            print(f"wrote {out_dir / name} (synthetic)")
+        _write_all(
+            [
+                (
+                    out_dir / n,
+                    lambda n=n: atomic_write_bytes(out_dir / n, example_path(n).read_bytes()),
+                )
+                for n in names
+            ]
+        )
     except OSError as exc:
+        if made_dir:
+            shutil.rmtree(top, ignore_errors=True)
         raise _fail(f"{exc.filename or out_dir}: cannot write ({exc.strerror})") from None
+    for name in names:
+        print(f"wrote {out_dir / name} (synthetic)")

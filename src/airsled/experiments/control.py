@@ -86,7 +86,9 @@ def control_test_dir(run_dir: Path, steps: int = CONTROL_STEPS) -> dict[str, Any
     from airsled.experiments.figures import plot_control_test
 
     config = rundir.read_config(run_dir)
-    weights = {spec: rundir.load_weights(run_dir, spec) for spec in grid(config)}
+    f = config.agent.n_features()
+    shapes = {"theta": (config.rig.n_actions, f), "w": (f,)}
+    weights = {spec: rundir.load_weights(run_dir, spec, shapes) for spec in grid(config)}
     results = control_test_runs(config, weights, steps)
     doc = {
         f"{a}/{v}": {

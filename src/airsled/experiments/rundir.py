@@ -63,7 +63,12 @@ def episodes_table(config: RunConfig, runs: dict[RunSpec, Run]) -> pa.Table:
             )
             for c in EPISODE_COLUMNS:
                 cols[c].append(row[c])
-    schema = pa.schema(
+    return pa.table(cols, schema=episodes_table_schema())
+
+
+def episodes_table_schema() -> pa.Schema:
+    """The columns of episodes.parquet and their types."""
+    return pa.schema(
         [
             ("algo", pa.string()),
             ("variant", pa.string()),
@@ -82,7 +87,6 @@ def episodes_table(config: RunConfig, runs: dict[RunSpec, Run]) -> pa.Table:
             ("end_v", pa.float64()),
         ]
     )
-    return pa.table(cols, schema=schema)
 
 
 def trajectories_table(runs: dict[RunSpec, Run]) -> pa.Table:
@@ -152,8 +156,13 @@ def write_results(
     runs: dict[RunSpec, Run],
     trajectories: bool = False,
     title: str = "",
+    diverged: list[Any] | None = None,
 ) -> dict[str, Any]:
-    """Write every result file of a finished grid into ``out`` (each file atomically)."""
+    """Write every result file of a finished grid into ``out`` (each file atomically).
+
+    ``diverged``: runs stopped because they diverged (:class:`~airsled.experiments.runner.
+    Divergence`); they are left out of the results and listed in metrics.json.
+    """
     table = episodes_table(config, runs)
     atomic_write_bytes(out / "episodes.parquet", _parquet_bytes(table))
     if trajectories:
@@ -165,9 +174,30 @@ def write_results(
         np.savez(buf, **run.weights())
         atomic_write_bytes(wdir / f"{spec.label}.npz", buf.getvalue())
     doc = compute_metrics(table)
+    if diverged:
+        doc["diverged"] = [d.to_dict() for d in diverged]
     atomic_write_text(out / "metrics.json", json.dumps(doc, indent=1))
     draw_figures(out, doc, title)
     return doc
+
+
+def metrics_problem(out: Path, doc: dict[str, Any]) -> str:
+    """Why ``out/metrics.json`` does not hold the metrics ``doc`` computed from episodes.parquet
+    ('' when it does): 'missing', 'not valid JSON', or 'out of date'."""
+    path = out / "metrics.json"
+    if not path.exists():
+        return "missing"
+    try:
+        saved = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return "not valid JSON"
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if not isinstance(saved, dict) or saved.get("variants") != json.loads(
+        json.dumps(doc["variants"])
+    ):
+        return "out of date (it does not match episodes.parquet)"
+    return ""
 
 
 def read_episodes(out: Path) -> pa.Table:
@@ -181,12 +211,46 @@ def read_episodes(out: Path) -> pa.Table:
         raise RunDirError(f"{out}: no episodes.parquet{hint}")
     try:
         table = pq.read_table(path)
-    except Exception as exc:
-        raise RunDirError(f"{path}: unreadable Parquet ({exc})") from None
+    except Exception as exc:  # arrow's messages run over several lines: keep the first
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunDirError(
+            f"{path}: unreadable Parquet ({first}); it is damaged: rerun the training "
+            f"(airsled train --config {out / 'config.toml'} --out NEW)"
+        ) from None
     missing = [c for c in EPISODE_COLUMNS if c not in table.column_names]
     if missing:
         raise RunDirError(f"{path}: missing columns {', '.join(missing)}")
+    problem = _episodes_problem(table)
+    if problem:
+        raise RunDirError(
+            f"{path}: damaged ({problem}); rerun the training "
+            f"(airsled train --config {out / 'config.toml'} --out NEW)"
+        )
     return table
+
+
+def _episodes_problem(table: pa.Table) -> str:
+    """What is wrong with the contents of an episodes table ('' when nothing is)."""
+    expected = episodes_table_schema()
+    for name in EPISODE_COLUMNS:
+        if table.schema.field(name).type != expected.field(name).type:
+            return (
+                f"column {name} is {table.schema.field(name).type}, not {expected.field(name).type}"
+            )
+    if table.num_rows == 0:
+        return "no episodes"
+    from airsled.params import ALGORITHMS, VARIANTS
+
+    d = table.select(["algo", "variant", "kind", "return", "seed", "episode"]).to_pydict()
+    if any(a not in ALGORITHMS for a in d["algo"]) or any(v not in VARIANTS for v in d["variant"]):
+        return "an unknown algorithm or variant"
+    if any(k not in ("train", "test", "explore") for k in d["kind"]):
+        return "a kind other than train, test or explore"
+    if any(r is None or not np.isfinite(r) for r in d["return"]):
+        return "a return that is not a finite number"
+    if any(v is None or v < 0 for v in d["seed"] + d["episode"]):
+        return "a negative or missing seed or episode"
+    return ""
 
 
 def read_config(out: Path) -> RunConfig:
@@ -195,12 +259,32 @@ def read_config(out: Path) -> RunConfig:
     return load_config(out / "config.toml")
 
 
-def load_weights(out: Path, spec: RunSpec) -> dict[str, np.ndarray]:
+def load_weights(
+    out: Path, spec: RunSpec, shapes: dict[str, tuple[int, ...]] | None = None
+) -> dict[str, np.ndarray]:
+    """A run's learned weights, checked: readable, finite and (given ``shapes``) of the shapes
+    the run's settings give; anything else is a :class:`RunDirError`."""
     path = out / "weights" / f"{spec.label}.npz"
     if not path.exists():
         raise RunDirError(f"{path}: no weights for {spec.label}")
-    with np.load(path) as npz:
-        return {k: npz[k] for k in npz.files}
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            weights = {k: npz[k] for k in npz.files}
+    except Exception as exc:  # BadZipFile, a truncated member, a pickle, not an npz at all
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunDirError(
+            f"{path}: damaged weights file ({first}); restore it or retrain this run"
+        ) from None
+    for name in ("theta", "w"):
+        a = weights.get(name)
+        if a is None or a.dtype.kind != "f" or not np.isfinite(a).all():
+            raise RunDirError(f"{path}: weights {name} are missing or not finite numbers")
+        if shapes is not None and name in shapes and a.shape != shapes[name]:
+            raise RunDirError(
+                f"{path}: weights {name} have shape {a.shape}, but config.toml gives "
+                f"{shapes[name]}; restore the file or retrain this run"
+            )
+    return weights
 
 
 def remove_tree(path: Path) -> None:

@@ -11,6 +11,7 @@ a checkpoint after every episode.
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import threading
 from collections.abc import Callable
@@ -19,6 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from airsled.config import RunConfig
 from airsled.experiments.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from airsled.rig import Rig, RigError
@@ -26,7 +29,64 @@ from airsled.scheme import EpisodeAborted, EpisodeRecord, Run
 
 
 class Interrupted(RuntimeError):
-    """The grid stopped early (Ctrl-C or a rig fault); checkpoints hold what was completed."""
+    """The grid stopped early (Ctrl-C or a rig fault); checkpoints hold what was completed.
+
+    ``kept`` maps each run's label to the number of its episodes that are in its checkpoint on
+    disk now (runs with none are absent), so a caller can say truthfully what was kept.
+    """
+
+    def __init__(
+        self,
+        reason: str,
+        kept: dict[str, int] | None = None,
+        n_episodes: int = 0,
+        n_runs: int = 0,
+    ):
+        super().__init__(reason)
+        self.kept: dict[str, int] = dict(kept or {})
+        self.n_episodes = n_episodes
+        self.n_runs = n_runs
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """One run whose return or weights stopped being finite."""
+
+    label: str
+    seed: int
+    episode: int
+    what: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"run": self.label, "seed": self.seed, "episode": self.episode, "what": self.what}
+
+
+class Diverged(RuntimeError):
+    """Some runs diverged (non-finite return or weights): each was stopped at that episode, the
+    others ran to the end. ``runs`` holds the finished runs, ``failures`` the diverged ones."""
+
+    def __init__(self, failures: list[Divergence], runs: dict[RunSpec, Run]):
+        first = failures[0]
+        more = f" (and {len(failures) - 1} more runs)" if len(failures) > 1 else ""
+        super().__init__(
+            f"run {first.label} diverged at episode {first.episode}: {first.what}{more}"
+        )
+        self.failures = failures
+        self.runs = runs
+
+
+def check_finite(run: Run, rec: EpisodeRecord) -> str:
+    """Why ``run`` has diverged after the episode ``rec`` ('' when it has not).
+
+    Called once per episode, outside the compiled kernels: 176 weights and one return, about a
+    microsecond against the milliseconds of an episode.
+    """
+    if not math.isfinite(rec.ret):
+        return f"its return is {rec.ret!r}"
+    for name in ("theta", "w"):
+        if not np.isfinite(getattr(run.state, name)).all():
+            return f"its weights {name} are not finite"
+    return ""
 
 
 @dataclass(frozen=True)
@@ -101,6 +161,8 @@ def execute(
     specs = grid(config)
     stop = _Stop()
     runs: dict[RunSpec, Run] = {}
+    kept: dict[str, int] = {}  # label -> episodes in its checkpoint on disk
+    failures: list[Divergence] = []
     if out is not None:
         (out / "checkpoints").mkdir(parents=True, exist_ok=True)
 
@@ -115,30 +177,48 @@ def execute(
                     raise CheckpointError(
                         f"{path}: belongs to run {meta.get('label')!r}, not {spec.label!r}"
                     )
+                try:  # arrays of the wrong shape or a malformed record: refused before any run
+                    make_run(config, spec).set_state(state)
+                except (ValueError, KeyError, TypeError, IndexError) as exc:
+                    raise CheckpointError(
+                        f"{path}: does not fit this run's settings ({exc}); it was left as is"
+                    ) from None
                 saved[spec] = state
+                kept[spec.label] = int(state["episode"])
 
-    def one(spec: RunSpec) -> Run:
+    def checkpoint(spec: RunSpec, run: Run) -> None:
+        if out is None or run.episode == 0 or kept.get(spec.label) == run.episode:
+            return
+        save_checkpoint(checkpoint_path(out, spec), run.get_state(), {"label": spec.label})
+        kept[spec.label] = run.episode
+        if hasattr(rig, "rearm"):
+            rig.rearm()  # the checkpoint's pause is not a control-loop over-run
+
+    def one(spec: RunSpec) -> Run | None:
         run = make_run(config, spec, rig=rig, record_trajectories=record_trajectories)
-        run.should_stop = stop
+        # Only a physical rig is stopped inside an episode (the motor must stop now); a simulated
+        # episode runs to its end, so that Ctrl-C can checkpoint every completed episode.
+        if rig is not None:
+            run.should_stop = stop
         if spec in saved:
             run.set_state(saved[spec])
-        runs[spec] = run
-        meta = {"label": spec.label}
         while not run.done:
             if stop():
+                checkpoint(spec, run)  # the episodes completed so far, whatever checkpoint_every
                 raise Interrupted(stop.reason)
             try:
                 rec = run.run_episode()
             except EpisodeAborted:
                 raise Interrupted(stop.reason) from None
+            why = check_finite(run, rec)
+            if why:
+                failures.append(Divergence(spec.label, spec.seed, rec.episode, why))
+                return None  # this run stops here; the other runs go on
             if on_episode is not None:
                 on_episode(spec, rec)
-            if out is not None and (
-                run.done or (checkpoint_every and run.episode % checkpoint_every == 0)
-            ):
-                save_checkpoint(checkpoint_path(out, spec), run.get_state(), meta)
-                if hasattr(rig, "rearm"):
-                    rig.rearm()  # the checkpoint's pause is not a control-loop over-run
+            if run.done or (checkpoint_every and run.episode % checkpoint_every == 0):
+                checkpoint(spec, run)
+        runs[spec] = run
         return run
 
     def fault(reason: str) -> None:
@@ -178,14 +258,109 @@ def execute(
                     raise
     except KeyboardInterrupt:
         fault("interrupted by Ctrl-C")
-        raise Interrupted(stop.reason) from None
+        raise Interrupted(stop.reason, kept, config.scheme.n_episodes, len(specs)) from None
     except RigError as exc:
         fault(str(exc))
-        raise Interrupted(str(exc)) from None
-    except Interrupted:
+        raise Interrupted(str(exc), kept, config.scheme.n_episodes, len(specs)) from None
+    except Interrupted as exc:
         fault(stop.reason or "interrupted")
-        raise
+        raise Interrupted(str(exc), kept, config.scheme.n_episodes, len(specs)) from None
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
-    return {spec: runs[spec] for spec in specs}
+    finished = {spec: runs[spec] for spec in specs if spec in runs}
+    if failures:
+        order = {s.label: i for i, s in enumerate(specs)}
+        raise Diverged(sorted(failures, key=lambda f: order[f.label]), finished)
+    return finished
+
+
+# ------------------------------------------------------------------------ size estimate
+#: A run whose estimate passes one of these limits is refused unless the user confirms it
+#: (``airsled train --yes``): a typo such as ``--seeds 0-100000`` must not fill a disk.
+LIMIT_DISK_BYTES = 2 * 1024**3
+LIMIT_MEMORY_BYTES = 4 * 1024**3
+LIMIT_SECONDS = 12 * 3600.0
+#: Steps per second assumed for the time estimate (docs/performance.md measured 0.5-1.5 M for
+#: the compiled loop on one core, about 27 000 for the Python-driven one); a physical rig runs
+#: in real time, one step per ``dt``.
+COMPILED_STEPS_PER_S = 1_000_000.0
+PYTHON_STEPS_PER_S = 25_000.0
+_RECORD_BYTES_DISK = 240  # one episode record in a checkpoint (JSON), measured
+_RECORD_BYTES_MEMORY = 1_200  # an EpisodeRecord plus its row in the results table, about
+_STEP_BYTES = 56  # one trajectory step: seven float64
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What a grid will cost before it starts: steps, disk, memory and wall time (about)."""
+
+    runs: int
+    steps: int
+    disk_bytes: float
+    memory_bytes: float
+    seconds: float
+
+    def over_limits(self) -> list[str]:
+        """The limits this estimate passes, as phrases ('' when none)."""
+        over = []
+        if self.disk_bytes > LIMIT_DISK_BYTES:
+            over.append(f"disk over {human_bytes(LIMIT_DISK_BYTES)}")
+        if self.memory_bytes > LIMIT_MEMORY_BYTES:
+            over.append(f"memory over {human_bytes(LIMIT_MEMORY_BYTES)}")
+        if self.seconds > LIMIT_SECONDS:
+            over.append(f"time over {human_seconds(LIMIT_SECONDS)}")
+        return over
+
+    def describe(self) -> str:
+        return (
+            f"{self.runs:,} runs, {self.steps:,} steps, about {human_bytes(self.disk_bytes)} on "
+            f"disk, {human_bytes(self.memory_bytes)} of memory and {human_seconds(self.seconds)}"
+        )
+
+
+def estimate(
+    config: RunConfig, *, physical: bool = False, trajectories: bool = False, jobs: int = 1
+) -> Estimate:
+    """Estimate the size of ``airsled train`` with ``config`` from its settings alone."""
+    s, a, r = config.scheme, config.agent, config.rig
+    n_runs = len(config.algos) * len(config.variants) * len(config.seeds)
+    n_train = (s.n_episodes + 1) // 2
+    n_explore = s.n_episodes // 2
+    steps_per_run = n_train * s.train_steps + n_explore * s.explore_steps
+    steps = n_runs * steps_per_run
+    capacity = s.replay_episodes * s.train_steps
+    n_weights = (r.n_actions + 1) * a.n_features()
+    state_bytes = 48 * capacity + 16 * n_weights
+    checkpoint = state_bytes + _RECORD_BYTES_DISK * s.n_episodes + 2048
+    per_run_disk = checkpoint + 8 * n_weights + 1024 + 60 * s.n_episodes
+    disk = n_runs * per_run_disk + (trajectories * 2 * _STEP_BYTES * steps)
+    memory = n_runs * (2 * state_bytes + _RECORD_BYTES_MEMORY * s.n_episodes) + (
+        trajectories * 3 * _STEP_BYTES * steps
+    )
+    if physical:
+        seconds = steps * r.dt
+    else:
+        rate = COMPILED_STEPS_PER_S if config.loop == "compiled" else PYTHON_STEPS_PER_S
+        seconds = steps / (rate * max(1, min(jobs, n_runs)))
+    return Estimate(n_runs, steps, float(disk), float(memory), float(seconds))
+
+
+def human_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024 or unit == "PiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
+        n /= 1024
+    raise AssertionError  # pragma: no cover
+
+
+def human_seconds(t: float) -> str:
+    if t < 90:
+        return f"{t:.0f} s"
+    if t < 5400:
+        return f"{t / 60:.0f} min"
+    if t < 2 * 86400:
+        return f"{t / 3600:.1f} h"
+    if t < 3 * 365 * 86400:
+        return f"{t / 86400:.0f} days"
+    return f"{t / (365.25 * 86400):.3g} years"
