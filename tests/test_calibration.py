@@ -536,3 +536,96 @@ def test_the_app_mounts_under_the_airsled_cli_as_calibrate(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert load_profile(out).sensor_k == pytest.approx(DEFAULT.sensor_k, rel=0.003)
+
+
+# --------------------------------------------------------------------------------------
+# Issue #11: never overwrite without --overwrite; --base-profile merges
+# --------------------------------------------------------------------------------------
+def test_thrust_onto_an_existing_profile_is_refused_and_base_profile_merges(tmp_path):
+    out = tmp_path / "rig.toml"
+    assert calibrate("sensor", example_path(EXAMPLE_SENSOR), "--out", out).exit_code == 0
+    save_profile(load_profile(out).replace(sensor_k=0.5), out)  # a sensor fit worth keeping
+    before = out.read_bytes()
+    result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out)
+    assert result.exit_code == 2 and f"--base-profile {out}" in result.stderr
+    assert "--overwrite" in result.stderr and out.read_bytes() == before
+    result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--base-profile", out, "--out", out)
+    assert result.exit_code == 0, result.output
+    merged = load_profile(out)
+    assert merged.sensor_k == 0.5 and merged.thrust_a_max == pytest.approx(0.85, rel=0.003)
+    result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out, "--overwrite")
+    assert result.exit_code == 0 and load_profile(out).sensor_k == DEFAULT.sensor_k
+
+
+def test_sensor_refuses_an_existing_header_without_overwrite(tmp_path):
+    out, header = tmp_path / "rig.toml", tmp_path / "airsled_calibration.h"
+    header.write_text("/* mine */\n")
+    result = calibrate("sensor", example_path(EXAMPLE_SENSOR), "--out", out)
+    assert result.exit_code == 2 and str(header) in result.stderr and "--overwrite" in result.stderr
+    assert header.read_text() == "/* mine */\n" and not out.exists()
+    result = calibrate("sensor", example_path(EXAMPLE_SENSOR), "--out", out, "--overwrite")
+    assert result.exit_code == 0 and "AIRSLED" in header.read_text().upper()
+
+
+def test_example_twice_is_refused_without_overwrite(tmp_path):
+    folder = tmp_path / "try"
+    assert calibrate("example", folder).exit_code == 0
+    (folder / EXAMPLE_FORCES).write_text("my edits\n")
+    result = calibrate("example", folder)
+    assert result.exit_code == 2 and "--overwrite" in result.stderr
+    assert (folder / EXAMPLE_FORCES).read_text() == "my edits\n"
+    assert calibrate("example", folder, "--overwrite").exit_code == 0
+    assert (folder / EXAMPLE_FORCES).read_text().startswith("# SYNTHETIC")
+
+
+@pytest.mark.parametrize("name", ["fig.jpg", "fig.tiff", "fig.eps", "fig"])
+def test_figure_types_other_than_png_pdf_svg_are_refused(tmp_path, name):
+    out = tmp_path / "rig.toml"
+    result = calibrate(
+        "thrust", example_path(EXAMPLE_FORCES), "--out", out, "--figure", tmp_path / name
+    )
+    assert result.exit_code == 2 and ".png, .pdf, .svg" in result.stderr
+    assert not out.exists() and not (tmp_path / name).exists()
+
+
+def test_a_fit_that_cannot_hold_the_sled_warns(tmp_path):
+    result = calibrate(
+        "thrust", example_path(EXAMPLE_FORCES), "--out", tmp_path / "r.toml", "--mass", "0.5"
+    )
+    assert result.exit_code == 0 and "no motor value can hold the sled" in result.stderr
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "0", "-1"])
+def test_non_finite_mass_and_motor_scale_are_refused(tmp_path, value):
+    for flag in ("--mass", "--motor-scale"):
+        out = tmp_path / "r.toml"
+        result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out, flag, value)
+        assert result.exit_code == 2 and flag in result.stderr and not out.exists()
+
+
+def test_write_error_names_the_users_file_and_leaves_nothing(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    from airsled import config
+    from airsled.calibration import cli
+
+    def full_disk(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(src), str(dst))
+
+    out, figure = tmp_path / "rig.toml", tmp_path / "fig.png"
+    with monkeypatch.context() as m:
+        m.setattr(config.os, "replace", full_disk)
+        result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out)
+    assert result.exit_code == 2
+    assert f"{out}: cannot write (No space left on device)" in result.stderr
+    assert ".rig.toml." not in result.stderr  # never the temporary file's name
+    assert list(tmp_path.iterdir()) == []  # no temporary file left either
+
+    def no_space(profile, path, source=""):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(cli, "save_profile", no_space)
+    result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out, "--figure", figure)
+    assert result.exit_code == 2 and str(out) in result.stderr
+    assert list(tmp_path.iterdir()) == []  # the figure written first went again

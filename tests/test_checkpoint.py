@@ -138,3 +138,64 @@ def test_resume_refuses_a_corrupted_checkpoint_and_keeps_it(tmp_path):
     assert str(ckpt) in proc.stderr and "corrupted" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     assert ckpt.read_bytes() == before
+
+
+# ------------------------------------------------------------------ issue #11
+def test_a_checkpoint_of_other_settings_is_refused_before_any_run(tmp_path):
+    """A checkpoint whose arrays do not fit (another fourier_order) is a CheckpointError, not a
+    ValueError traceback from deep inside set_state, and it is left as is."""
+    from airsled.config import RunConfig
+    from airsled.experiments.runner import RunSpec, checkpoint_path, execute
+    from airsled.params import AgentParams
+
+    config = RunConfig(
+        seeds=(0,), scheme=SchemeParams(n_episodes=3, train_steps=20, explore_steps=10)
+    )
+    execute(config, tmp_path)
+    path = checkpoint_path(tmp_path, RunSpec("a2c", "base", 0))
+    blob = path.read_bytes()
+    other = RunConfig(seeds=(0,), scheme=config.scheme, agent=AgentParams(fourier_order=2))
+    with pytest.raises(CheckpointError, match="does not fit this run's settings"):
+        execute(other, tmp_path, resume=True)
+    assert path.read_bytes() == blob
+
+
+def test_size_estimate_counts_steps_and_flags_runaway_grids():
+    from airsled.config import RunConfig
+    from airsled.experiments.runner import estimate
+
+    default = estimate(RunConfig(), jobs=2)
+    assert default.steps == 10 * (51 * 400 + 50 * 200) and not default.over_limits()
+    seeds = estimate(RunConfig(seeds=tuple(range(100_001))), jobs=2)
+    assert seeds.runs == 100_001 and "disk over 2 GiB" in seeds.over_limits()
+    # the issue measured 6,787 checkpoints = 691 MB: about 102 kB each; the estimate is close
+    assert 90_000 < seeds.disk_bytes / seeds.runs < 160_000
+    long = estimate(RunConfig(scheme=SchemeParams(n_episodes=10**9)), jobs=2)
+    assert any(o.startswith("time over") for o in long.over_limits())
+    rig = estimate(RunConfig(seeds=(0,)), physical=True)
+    assert rig.seconds == pytest.approx(30_400 * 0.05)
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), float("nan")])
+def test_every_float_parameter_must_be_finite(value):
+    from dataclasses import fields
+
+    from airsled.params import AgentParams, ParameterError
+
+    for cls in (RigProfile, AgentParams, SchemeParams):
+        for f in fields(cls):
+            if type(f.default) is float:
+                with pytest.raises(ParameterError, match=f"{f.name} must be a finite number"):
+                    cls(**{f.name: value})
+
+
+def test_divergence_check_is_per_episode_and_names_what():
+    from airsled.experiments.runner import check_finite
+
+    run = Run("a2c", "base", scheme=SHORT)
+    rec = run.run_episode()
+    assert check_finite(run, rec) == ""
+    run.state.w[3] = np.inf
+    assert "weights w" in check_finite(run, rec)
+    rec.ret = float("nan")
+    assert "return is nan" in check_finite(run, rec)

@@ -189,11 +189,9 @@ def thrust_command(
     console = Console(highlight=False)
     try:
         _check_output(out, "profile")
-        _check_new_profile(out, base_profile, overwrite)
         if figure is not None:
             _check_output(figure, "figure")
             _check_figure_type(figure)
-            _check_new_file(figure, "figure", overwrite)
         for name, value in (("--motor-scale", motor_scale), ("--mass", mass)):
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {value}")
@@ -201,6 +199,9 @@ def thrust_command(
         samples = read_forces(forces, motor_scale=motor_scale)
         cal = fit_thrust(samples, base, mass=mass)
         source = _provenance("thrust", forces, base_profile)
+        _check_new_profile(out, base_profile, overwrite)  # the input's problems come first
+        if figure is not None:
+            _check_new_file(figure, "figure", overwrite)
     except ConfigError as exc:  # CalibrationError is a ConfigError
         raise _fail(str(exc)) from None
 
@@ -277,12 +278,12 @@ def sensor_command(
     try:
         _check_output(out, "profile")
         _check_output(header, "header")
-        _check_new_profile(out, base_profile, overwrite)
-        _check_new_file(header, "firmware header", overwrite)
         base = _base(base_profile)
         data = read_sensor_readings(readings, base)
         cal = fit_sensor(data, base)
         source = _provenance("sensor", readings, base_profile)
+        _check_new_profile(out, base_profile, overwrite)  # the input's problems come first
+        _check_new_file(header, "firmware header", overwrite)
     except ConfigError as exc:
         raise _fail(str(exc)) from None
 
