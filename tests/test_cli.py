@@ -381,7 +381,7 @@ def test_out_in_proc_or_sys_is_one_line(capsys, where):
 def test_missing_parents_are_created_and_said_so(tmp_path, capsys):
     out = tmp_path / "deep" / "er" / "run"
     code, _, err = run_cli(capsys, "train", "--seeds", "0", "--episodes", "3", "--out", str(out))
-    assert code == 0 and "created the missing folders" in err and str(tmp_path / "deep") in err
+    assert code == 0 and "created the missing folder(s)" in err and str(tmp_path / "deep") in err
 
 
 def test_a_failed_run_removes_the_parents_it_created(tmp_path, capsys):
@@ -485,3 +485,28 @@ def test_write_errors_name_the_users_file_not_the_temporary(tmp_path):
     with pytest.raises(OSError) as info:
         atomic_write_text(locked, "{}")
     assert info.value.filename == str(locked)
+
+
+def test_a_failed_overwrite_leaves_the_previous_run_byte_for_byte(small_run, tmp_path, capsys):
+    run = _copy(small_run, tmp_path)
+    before = _tree(run)
+    code, _, err = run_cli(
+        capsys,
+        "train",
+        "--alpha",
+        "1e300",
+        "--seeds",
+        "0",
+        "--episodes",
+        "3",
+        "--out",
+        str(run),
+        "--overwrite",
+    )
+    assert code == 2 and "diverged" in err
+    assert _tree(run) == before and sorted(p.name for p in tmp_path.iterdir()) == ["copy"]
+    code, _, err = run_cli(
+        capsys, "train", "--seeds", "0", "--episodes", "3", "--out", str(run), "--overwrite"
+    )
+    assert code == 0 and _tree(run) != before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy"]

@@ -320,10 +320,11 @@ def train(
     if checkpoint_every is None:
         checkpoint_every = 1 if physical is not None else 0
     created: Path | None = None  # the top folder this command created (removed on failure)
+    replaced: Path | None = None  # an --overwrite'n run, set aside until this one succeeds
     ok = False
     try:
         if resume is None:
-            created = _make_run_dir(out_dir, config)
+            created, replaced = _make_run_dir(out_dir, config)
         try:
             runs = run_grid_with_progress(
                 config,
@@ -360,13 +361,23 @@ def train(
             physical.close()
         if not ok and created is not None:
             rundir.remove_tree(created)
+        if replaced is not None:
+            if ok:
+                rundir.remove_tree(replaced)
+            else:  # a failed --overwrite leaves the previous run as it was
+                rundir.remove_tree(out_dir)
+                replaced.rename(out_dir)
     _print_table(doc)
     out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
 
 
-def _make_run_dir(out_dir: Path, config: Any) -> Path:
-    """Create ``out_dir`` (and any missing parents, said so) with its config.toml; returns the
-    top folder it created, which a failure removes again."""
+def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]:
+    """Create ``out_dir`` (and any missing parents, said so) with its config.toml.
+
+    Returns the top folder it created (a failure removes it again; None when ``out_dir`` is
+    replaced) and, for ``--overwrite``, the previous run directory renamed aside: the caller
+    deletes it once the new run succeeds and renames it back when it fails.
+    """
     from airsled.config import save_config
     from airsled.experiments import rundir
 
@@ -374,9 +385,12 @@ def _make_run_dir(out_dir: Path, config: Any) -> Path:
     top = absolute
     while not top.parent.exists():
         top = top.parent
+    replaced = None
+    existed = out_dir.exists()
     try:
-        if out_dir.exists():
-            rundir.remove_tree(out_dir)  # --overwrite of an airsled run directory
+        if existed:  # --overwrite of an airsled run directory
+            replaced = absolute.parent / f".{absolute.name}.replaced-{os.getpid()}"
+            out_dir.rename(replaced)
         out_dir.mkdir(parents=True)
         save_config(
             config,
@@ -385,16 +399,21 @@ def _make_run_dir(out_dir: Path, config: Any) -> Path:
             command=shlex.join(["airsled", *sys.argv[1:]]),
         )
     except OSError as exc:
-        if top.exists():
+        if replaced is not None:
+            rundir.remove_tree(out_dir)
+            if replaced.exists():
+                replaced.rename(out_dir)
+        elif not existed and top.exists():
             rundir.remove_tree(top)
         fail(f"cannot create {out_dir} ({exc.strerror or exc}); choose a writable --out")
     if top != absolute:
+        folders = f"{top}" if top == absolute.parent else f"{top} ... {absolute.parent}"
         err.print(
-            f"airsled: created the missing folders {top} ... {absolute.parent}",
+            f"airsled: created the missing folder(s) {folders} for --out",
             soft_wrap=True,
             markup=False,
         )
-    return top
+    return (None if replaced is not None else top), replaced
 
 
 def _print_interrupted(exc: Any, target: Path, on_rig: bool, rig: str | None) -> None:
