@@ -594,6 +594,10 @@ def params(
 
 
 # ----------------------------------------------------------------------------- reproduce
+#: seeds × episodes per study above which reproduce asks for --yes (10 × the paper's 10 × 101)
+REPRODUCE_MAX_SEED_EPISODES = 10 * 10 * 101
+
+
 @app.command()
 def reproduce(
     out_dir: Annotated[
@@ -624,12 +628,26 @@ def reproduce(
     overwrite: Annotated[
         bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
     ] = False,
+    yes: Annotated[
+        bool,
+        typer.Option(
+            "--yes", help="Start even when --seeds × --episodes is over 10 × the paper's 10 × 101."
+        ),
+    ] = False,
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
     from airsled.experiments.runner import Diverged, Interrupted
 
     t0 = time.perf_counter()
+    n_seeds = seeds if seeds is not None else 10
+    n_episodes = episodes if episodes is not None else 101
+    if n_seeds * n_episodes > REPRODUCE_MAX_SEED_EPISODES and not yes:
+        fail(
+            f"--seeds {n_seeds} × --episodes {n_episodes} is over {REPRODUCE_MAX_SEED_EPISODES:,} "
+            "seed-episodes per study (10 × the paper's 10 × 101); check them, or pass --yes to "
+            "start it anyway"
+        )
     try:
         options = rp.Options(
             quick=quick,
