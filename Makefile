@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 # pip never downloads a multi-GB CUDA build.
 TORCH  ?= torch==2.13.0
 
-.PHONY: venv venv-test test lint reproduce firmware firmware-test simavr firmware-in-loop bench clean
+.PHONY: venv venv-test test lint reproduce firmware firmware-test simavr firmware-in-loop bench fuzz clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +45,12 @@ firmware-in-loop: venv-test
 
 bench: venv
 	$(BIN)/python benchmarks/bench_core.py
+
+# A longer campaign of the CLI fuzzer (tests/test_fuzz_cli.py): FUZZ_EXAMPLES per command
+FUZZ_EXAMPLES ?= 500
+fuzz: venv-test
+	AIRSLED_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(BIN)/python -m pytest -q tests/test_fuzz_cli.py \
+		--hypothesis-show-statistics
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache firmware/build sim/simavr/build

@@ -10,15 +10,27 @@ CUDA one::
 
     pip install torch==2.13.0
     pip install -e '.[sb3]'
-    python examples/sb3_ppo.py            # 10 000 steps, about 10 s on one CPU core
+    python examples/sb3_ppo.py            # 10 000 steps, 10-11 s of training on one CPU core
 
 The return is the sum of the 400 rewards of one episode, r = -(x' - 0.6)^2, as the paper counts
-it (§3.3); higher is better and 0 would mean sitting on the target throughout. With the
-defaults below (seeds 0-2, ideal model, uniform starts) the untrained policy scores about -130
-and the trained one between about -6 and -0.5, in about 10 s of training on one CPU core. The
-hyper-parameters that differ from SB3's defaults (rollout 512, γ 0.98, learning rate 2e-3) were
-picked so that a few thousand steps are enough: with SB3's γ 0.99 and learning rate 3e-4,
-seed 0 is still near -20 after 20 000 steps.
+it (§3.3); higher is better and 0 would mean sitting on the target throughout. What it does,
+measured with ``python examples/sb3_ppo.py --seed S`` (defaults: 10 000 steps, ideal model,
+uniform starts, mean of 5 evaluation episodes) on the project's 2-core machine, 2026-12-16:
+
+=====  ===============  ==============  ==============
+seed   before training  after 10 000    training time
+=====  ===============  ==============  ==============
+0      -138.3 ± 4.0     -21.9 ± 5.0     9.7 s
+1      -130.4 ± 8.3     -4.1 ± 2.6      11.2 s
+2      -125.9 ± 6.0     -1.5 ± 2.0      10.0 s
+=====  ===============  ==============  ==============
+
+So 10 000 steps take every seed from about -130 to well above it, but not every seed to the
+target: seed 0 needs more steps (``--seed 0 --timesteps 30000`` reached -3.4 ± 2.2; its 81 s
+were measured while other jobs shared the two cores). The hyper-parameters that differ from
+SB3's defaults (rollout 512, γ 0.98, learning rate 2e-3) were picked so that a few thousand
+steps make a difference: with SB3's γ 0.99 and learning rate 3e-4, seed 0 is still near -20
+after 20 000 steps.
 """
 
 from __future__ import annotations

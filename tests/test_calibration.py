@@ -592,7 +592,7 @@ def test_a_fit_that_cannot_hold_the_sled_warns(tmp_path):
     result = calibrate(
         "thrust", example_path(EXAMPLE_FORCES), "--out", tmp_path / "r.toml", "--mass", "0.5"
     )
-    assert result.exit_code == 0 and "no motor value can hold the sled" in result.stderr
+    assert result.exit_code == 0 and "cannot hold the sled" in " ".join(result.output.split())
 
 
 @pytest.mark.parametrize("value", ["inf", "nan", "0", "-1"])

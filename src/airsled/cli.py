@@ -648,6 +648,14 @@ def reproduce(
             "seed-episodes per study (10 × the paper's 10 × 101); check them, or pass --yes to "
             "start it anyway"
         )
+    if rig_profile is not None and rig_profile.is_file():
+        from airsled.config import ConfigError, load_profile, profile_warnings
+
+        try:
+            for warning in profile_warnings(load_profile(rig_profile)):
+                err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
+        except ConfigError:
+            pass  # reproduce reports a bad profile itself, in its own words
     try:
         options = rp.Options(
             quick=quick,

@@ -117,13 +117,6 @@ def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
         raise ConfigError(f"{path}: the {what} exists; pass --overwrite to replace it")
 
 
-def _warn(profile: RigProfile) -> None:
-    from airsled.config import profile_warnings
-
-    for warning in profile_warnings(profile):
-        print(f"airsled: warning: {warning}", file=sys.stderr)
-
-
 def _write_all(writes: list[tuple[Path, object]]) -> None:
     """Run each (path, write) in turn; when one fails, remove the files this call created, so a
     failure leaves nothing new behind."""
@@ -229,7 +222,6 @@ def thrust_command(
     for line in lines + [f"note: {n}" for n in cal.notes]:
         console.print(line, markup=False)
 
-    _warn(cal.profile)
     writes: list[tuple[Path, object]] = []
     if figure is not None:
         title = f"Thrust calibration of {forces.name} (cf. paper Fig. 2)"
@@ -304,7 +296,6 @@ def sensor_command(
     ]
     for line in lines + [f"note: {n}" for n in cal.notes]:
         console.print(line, markup=False)
-    _warn(cal.profile)
     try:
         _write_all(
             [
