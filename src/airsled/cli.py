@@ -280,7 +280,7 @@ def train(
                 ("--selection", selection),
                 ("--rig-profile", rig_profile),
             )
-            if v is not None and v != []
+            if v is not None and not (isinstance(v, list | tuple) and not v)
         ]
         if given:
             fail(f"--resume takes its settings from {resume}/config.toml; drop {given[0]}")
@@ -311,20 +311,29 @@ def train(
             f"this run would take {size.describe()} ({', '.join(over)}); check --seeds and "
             "--episodes, or pass --yes to start it anyway"
         )
-    if over or size.seconds > 60:
-        err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
-    for warning in profile_warnings(config.rig):
-        err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
 
-    physical = _open_rig(rig, config.rig)
-    if checkpoint_every is None:
-        checkpoint_every = 1 if physical is not None else 0
+    physical = None
     created: Path | None = None  # the top folder this command created (removed on failure)
     replaced: Path | None = None  # an --overwrite'n run, set aside until this one succeeds
     ok = False
     try:
         if resume is None:
             created, replaced = _make_run_dir(out_dir, config)
+        try:  # a failure removes what _make_run_dir made
+            physical = _open_rig(rig, config.rig)
+        except OSError as exc:  # a device error, not a file one
+            from airsled.rig import RigError
+
+            raise RigError(f"{rig}: {exc.strerror or exc}") from None
+        if checkpoint_every is None:
+            checkpoint_every = 1 if physical is not None else 0
+        if created is not None and created != out_dir.absolute():
+            err.print(f"airsled: created the missing folder(s) {created} for --out", soft_wrap=True,
+                      markup=False)  # fmt: skip
+        if over or size.seconds > 60:  # only once all can start: an error stays one line
+            err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
+        for warning in profile_warnings(config.rig):
+            err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
         try:
             runs = run_grid_with_progress(
                 config,
@@ -406,13 +415,6 @@ def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]
         elif not existed and top.exists():
             rundir.remove_tree(top)
         fail(f"cannot create {out_dir} ({exc.strerror or exc}); choose a writable --out")
-    if top != absolute:
-        folders = f"{top}" if top == absolute.parent else f"{top} ... {absolute.parent}"
-        err.print(
-            f"airsled: created the missing folder(s) {folders} for --out",
-            soft_wrap=True,
-            markup=False,
-        )
     return (None if replaced is not None else top), replaced
 
 

@@ -78,8 +78,9 @@ class Diverged(RuntimeError):
 def check_finite(run: Run, rec: EpisodeRecord) -> str:
     """Why ``run`` has diverged after the episode ``rec`` ('' when it has not).
 
-    Called once per episode, outside the compiled kernels: 176 weights and one return, about a
-    microsecond against the milliseconds of an episode.
+    Called once per episode, outside the compiled kernels: 192 weights and one return. Measured
+    15 us against 2.1 ms for a 400-step A2C episode (0.7 %, on the busy 2-core machine; the
+    command is in CHANGELOG.md's issue #11 entry).
     """
     if not math.isfinite(rec.ret):
         return f"its return is {rec.ret!r}"
