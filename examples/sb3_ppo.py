@@ -28,9 +28,10 @@ seed   before training  after 10 000    training time
 So 10 000 steps take every seed from about -130 to well above it, but not every seed to the
 target: seed 0 needs more steps (``--seed 0 --timesteps 30000`` reached -3.4 ± 2.2; its 81 s
 were measured while other jobs shared the two cores). The hyper-parameters that differ from
-SB3's defaults (rollout 512, γ 0.98, learning rate 2e-3) were picked so that a few thousand
-steps make a difference: with SB3's γ 0.99 and learning rate 3e-4, seed 0 is still near -20
-after 20 000 steps.
+SB3's defaults (rollout 512, γ 0.98, learning rate 2e-3) were picked for short runs of a few
+thousand steps. For comparison, SB3's γ 0.99 and learning rate 3e-4
+(``--seed 0 --gamma 0.99 --learning-rate 3e-4 --timesteps 20000``) took seed 0 from -138.3 to
+-6.5 ± 7.3 in 20 000 steps.
 """
 
 from __future__ import annotations

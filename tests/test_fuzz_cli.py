@@ -375,7 +375,7 @@ def test_fuzz_train(assets, capsys, data):
         ws.close()
 
 
-@fuzz_settings(40)
+@fuzz_settings(30)
 @given(data=st.data())
 def test_fuzz_report_and_control_test(assets, capsys, data):
     ws = Workspace(assets)

@@ -193,9 +193,10 @@ def metrics_problem(out: Path, doc: dict[str, Any]) -> str:
         return "not valid JSON"
     except OSError as exc:
         return f"unreadable ({exc.strerror})"
-    if not isinstance(saved, dict) or saved.get("variants") != json.loads(
-        json.dumps(doc["variants"])
-    ):
+    same = isinstance(saved, dict) and json.dumps(saved.get("variants"), sort_keys=True) == (
+        json.dumps(json.loads(json.dumps(doc["variants"])), sort_keys=True)
+    )  # compared as text, so that a NaN equals a NaN
+    if not same:
         return "out of date (it does not match episodes.parquet)"
     return ""
 
