@@ -510,3 +510,21 @@ def test_a_failed_overwrite_leaves_the_previous_run_byte_for_byte(small_run, tmp
     )
     assert code == 0 and _tree(run) != before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy"]
+
+
+def test_reproduce_asks_yes_before_a_runaway_size(tmp_path, capsys):
+    out = tmp_path / "rep"
+    code, _, err = run_cli(capsys, "reproduce", "--seeds", "100000", "--out", str(out))
+    assert code == 2 and "--yes" in err and "100000" in err and not out.exists()
+
+
+def test_yes_starts_a_run_over_the_limits_and_prints_the_estimate(tmp_path, capsys, monkeypatch):
+    from airsled.experiments import runner
+
+    monkeypatch.setattr(runner, "LIMIT_DISK_BYTES", 1)
+    out = tmp_path / "run"
+    args = ["train", "--seeds", "0", "--episodes", "1", "--out", str(out)]
+    code, _, err = run_cli(capsys, *args)
+    assert code == 2 and "disk over 1 B" in err and not out.exists()
+    code, _, err = run_cli(capsys, *args, "--yes")
+    assert code == 0 and "airsled: estimate: 1 runs, 400 steps" in err
