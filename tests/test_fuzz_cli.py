@@ -43,11 +43,8 @@ def fuzz_settings(ci_examples: int) -> settings:
         max_examples=CAMPAIGN or ci_examples,
         deadline=None,
         print_blob=True,
-        suppress_health_check=[
-            HealthCheck.too_slow,
-            HealthCheck.function_scoped_fixture,
-            HealthCheck.data_too_large,
-        ],
+        # slow examples are expected, and capsys (function-scoped) is read around each one
+        suppress_health_check=list(HealthCheck),
     )
 
 

@@ -375,7 +375,10 @@ def train(
                 rundir.remove_tree(replaced)
             else:  # a failed --overwrite leaves the previous run as it was
                 rundir.remove_tree(out_dir)
-                replaced.rename(out_dir)
+                try:
+                    replaced.rename(out_dir)
+                except OSError:
+                    err.print(f"airsled: the previous run is in {replaced}", markup=False)
     _print_table(doc)
     out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
 
@@ -398,8 +401,9 @@ def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]
     existed = out_dir.exists()
     try:
         if existed:  # --overwrite of an airsled run directory
-            replaced = absolute.parent / f".{absolute.name}.replaced-{os.getpid()}"
-            out_dir.rename(replaced)
+            aside = absolute.parent / f".{absolute.name}.replaced-{os.getpid()}"
+            out_dir.rename(aside)
+            replaced = aside  # only once the rename succeeded: the except below restores it
         out_dir.mkdir(parents=True)
         save_config(
             config,
