@@ -528,3 +528,12 @@ def test_yes_starts_a_run_over_the_limits_and_prints_the_estimate(tmp_path, caps
     assert code == 2 and "disk over 1 B" in err and not out.exists()
     code, _, err = run_cli(capsys, *args, "--yes")
     assert code == 0 and "airsled: estimate: 1 runs, 400 steps" in err
+
+
+def test_config_toml_records_this_invocations_command(tmp_path, capsys):
+    import tomllib
+
+    out = tmp_path / "run"
+    assert run_cli(capsys, "train", "--seeds", "0", "--episodes", "1", "--out", str(out))[0] == 0
+    command = tomllib.loads((out / "config.toml").read_text())["command"]
+    assert command == f"airsled train --seeds 0 --episodes 1 --out {out}"

@@ -47,6 +47,9 @@ err = Console(stderr=True, highlight=False)
 out = Console(highlight=False)
 
 
+_ARGV: list[str] = sys.argv[1:]  # the arguments of this invocation (main(argv) sets them)
+
+
 class UserError(Exception):
     """Raised for anything the user can fix; main() prints it as one line and exits 2."""
 
@@ -409,7 +412,7 @@ def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]
             config,
             out_dir / "config.toml",
             airsled_version=__version__,
-            command=shlex.join(["airsled", *sys.argv[1:]]),
+            command=shlex.join(["airsled", *_ARGV]),
         )
     except OSError as exc:
         if replaced is not None:
@@ -719,6 +722,8 @@ def main(argv: list[str] | None = None) -> None:
     from airsled.params import ParameterError
     from airsled.rig import RigError
 
+    global _ARGV
+    _ARGV = list(argv) if argv is not None else sys.argv[1:]
     _mount_subcommands()
     try:
         # without standalone mode, click returns the code of a typer.Exit instead of raising
