@@ -629,3 +629,17 @@ def test_write_error_names_the_users_file_and_leaves_nothing(tmp_path, monkeypat
     result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out, "--figure", figure)
     assert result.exit_code == 2 and str(out) in result.stderr
     assert list(tmp_path.iterdir()) == []  # the figure written first went again
+
+
+def test_a_failed_write_puts_a_replaced_header_back(tmp_path):
+    """Found by tests/test_fuzz_cli.py: with --overwrite the header was replaced, then the
+    profile could not be written, and the old header was lost."""
+    header = tmp_path / "cal.h"
+    header.write_text("/* mine */\n")
+    result = calibrate(
+        "sensor", example_path(EXAMPLE_SENSOR), "--header", header, "--overwrite",
+        "--out", "/proc/airsled-test.toml",
+    )  # fmt: skip
+    assert result.exit_code == 2 and "/proc/airsled-test.toml" in result.stderr
+    assert header.read_text() == "/* mine */\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.h"]

@@ -11,6 +11,7 @@ status 2; nothing is written then (an existing ``--out`` file is left as it was)
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
@@ -118,18 +119,21 @@ def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
 
 
 def _write_all(writes: list[tuple[Path, object]]) -> None:
-    """Run each (path, write) in turn; when one fails, remove the files this call created, so a
-    failure leaves nothing new behind."""
-    created: list[Path] = []
+    """Run each (path, write) in turn; when one fails, put every file back as it was (remove the
+    new ones, restore the replaced ones), so a failure changes nothing."""
+    done: list[tuple[Path, bytes | None]] = []
     try:
         for path, write in writes:
-            existed = path.exists()
+            previous = path.read_bytes() if path.is_file() else None
+            done.append((path, previous))
             write()  # type: ignore[operator]
-            if not existed:
-                created.append(path)
     except BaseException:
-        for path in created:
-            path.unlink(missing_ok=True)
+        for path, previous in reversed(done):
+            with contextlib.suppress(OSError):
+                if previous is None:
+                    path.unlink(missing_ok=True)
+                else:
+                    atomic_write_bytes(path, previous)
         raise
 
 
