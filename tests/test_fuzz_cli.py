@@ -264,7 +264,12 @@ def invoke(capsys, argv: list[str]) -> tuple[int, str, str]:
 
 def check(capsys, ws: Workspace, argv: list[str]) -> tuple[int, str]:
     before = _snapshot(ws.root)
-    code, stdout, stderr = invoke(capsys, argv)
+    cwd = os.getcwd()
+    os.chdir(ws.root)  # an empty path means '.': it must land in the workspace, not the repo
+    try:
+        code, stdout, stderr = invoke(capsys, argv)
+    finally:
+        os.chdir(cwd)
     shown = f"argv={argv}\nrc={code}\nstderr={stderr[-2000:]}"
     # pytest --hypothesis-show-statistics lists how often each outcome came up
     event(f"{argv[0]} rc={code}: {stderr.strip().split(';')[0][:60]}")
@@ -508,7 +513,11 @@ def test_fuzz_sample_as_a_real_process(assets, tokens):
         before = _snapshot(ws.root)
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
         proc = subprocess.run(
-            [sys.executable, "-m", "airsled.cli", *argv], capture_output=True, text=True, env=env
+            [sys.executable, "-m", "airsled.cli", *argv],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=ws.root,
         )
         shown = f"{argv}: rc={proc.returncode}\n{proc.stderr[-2000:]}"
         assert proc.returncode in (0, 2, 3) and "Traceback" not in proc.stderr, shown
