@@ -33,7 +33,7 @@ def _mount_subcommands() -> None:
     if any(g.name == "calibrate" for g in app.registered_groups):
         return
     from airsled.calibration.cli import app as calibrate_app
-    from airsled.hardware.virtual_rig import virtual_rig_command
+    from airsled.hardware.virtual_rig_cli import virtual_rig_command
 
     app.command("virtual-rig")(virtual_rig_command)
     app.add_typer(
@@ -239,11 +239,11 @@ def train(
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
     from airsled.config import save_config
-    from airsled.experiments import rundir
-    from airsled.experiments.runner import Interrupted
 
     t0 = time.perf_counter()
     if resume is not None:
+        from airsled.experiments import rundir  # pyarrow: after the flags' checks
+
         if out_dir is not None and out_dir != resume:
             fail("--resume DIR continues DIR; do not give a different --out")
         given = [
@@ -277,6 +277,9 @@ def train(
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
+    from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
+    from airsled.experiments.runner import Interrupted
+
     physical = _open_rig(rig, config.rig)
     if checkpoint_every is None:
         checkpoint_every = 1 if physical is not None else 0
@@ -366,10 +369,10 @@ def report(
     """Print a Table 2-like summary of a run directory and redraw its figures."""
     import json
 
-    from airsled.experiments import rundir
-
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
+    from airsled.experiments import rundir
+
     table = rundir.read_episodes(run_dir)
     doc = rundir.compute_metrics(table)
     mpath = run_dir / "metrics.json"
@@ -391,12 +394,12 @@ def control_test(
     steps: Annotated[int, typer.Option(help="Steps per start (paper: 400 = 20 s).")] = 400,
 ) -> None:
     """Run the paper's control test (Fig. 6) on every variant's learned policies."""
-    from airsled.experiments.control import control_test_dir
-
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
     if steps <= 0:
         fail(f"--steps must be positive, got {steps}")
+    from airsled.experiments.control import control_test_dir
+
     result = control_test_dir(run_dir, steps=steps)
     out.print(result["table"])
     out.print(f"figure: {result['figure']}")
@@ -521,40 +524,50 @@ def reproduce(
 
 
 # ----------------------------------------------------------------------------- entry point
+# The exceptions that are the user's to fix (exit 2) or the rig's (exit 3), by module and name:
+# main() looks them up only in modules already imported (an exception of a module never
+# imported cannot have been raised), so that the command line imports none of them up front.
+_USER_ERRORS = (
+    ("airsled.config", "ConfigError"),
+    ("airsled.experiments.checkpoint", "CheckpointError"),
+    ("airsled.experiments.rundir", "RunDirError"),
+    ("airsled.params", "ParameterError"),
+    ("airsled.hardware.firmware_rig", "FirmwareRigError"),
+)
+_RIG_ERRORS = (("airsled.rig.base", "RigError"),)
+
+
+def _is_one_of(exc: BaseException, names: tuple[tuple[str, str], ...]) -> bool:
+    for module, name in names:
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type) and isinstance(exc, cls):
+            return True
+    return False
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: user errors become one line and exit code 2."""
-    from airsled.config import ConfigError
-    from airsled.experiments.checkpoint import CheckpointError
-    from airsled.experiments.rundir import RunDirError
-    from airsled.hardware.firmware_rig import FirmwareRigError
-    from airsled.params import ParameterError
-    from airsled.rig import RigError
-
     _mount_subcommands()
     try:
         # without standalone mode, click returns the code of a typer.Exit instead of raising
         code = app(args=argv, prog_name="airsled", standalone_mode=False)
         if isinstance(code, int) and code != 0:
             sys.exit(code)
-    except (
-        UserError,
-        ConfigError,
-        CheckpointError,
-        RunDirError,
-        ParameterError,
-        FirmwareRigError,
-    ) as exc:
+    except UserError as exc:
         err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
         sys.exit(2)
-    except RigError as exc:
-        err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
-        sys.exit(3)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except typer.Abort:
         err.print("airsled: aborted")
         sys.exit(130)
     except Exception as exc:
+        if _is_one_of(exc, _USER_ERRORS):
+            err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
+            sys.exit(2)
+        if _is_one_of(exc, _RIG_ERRORS):
+            err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
+            sys.exit(3)
         # click's (or typer's vendored click's) usage errors: bad option names, types, counts
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             err.print(f"airsled: error: {exc.format_message()}", soft_wrap=True, markup=False)

@@ -13,15 +13,13 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from airsled._gym import ENV_ID, MAX_EPISODE_STEPS, register_envs
 from airsled.params import MODELS, RigProfile
 from airsled.rig import kernels
 from airsled.rig.simulated import SimulatedRig
 
 __all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "STARTS", "AirSledEnv", "register_envs"]
 
-ENV_ID = "airsled/AirSled-v0"
-# A training episode of the paper is 400 steps (20 s at 20 Hz, paper §3.1 / SPEC §3).
-MAX_EPISODE_STEPS = 400
 STARTS = ("rest", "uniform")
 
 
@@ -259,14 +257,3 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
         left, right = max(sx - 12, 0), min(sx + 12, width)
         img[track_row - 16 : track_row, left:right] = (30, 80, 200)
         return img
-
-
-def register_envs() -> None:
-    """Register ``airsled/AirSled-v0`` with Gymnasium; calling it again does nothing."""
-    if ENV_ID in gymnasium.registry:
-        return
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="airsled.env:AirSledEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )

@@ -29,7 +29,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
 
 from airsled.params import ALGORITHMS, VARIANTS
 
@@ -261,6 +260,8 @@ def bootstrap_ci(
     ``seed`` (int, Generator or None) makes the result reproducible; the default is
     :data:`BOOTSTRAP_SEED`.
     """
+    from scipy import stats  # imported here: the CLI starts without scipy
+
     arr = _as_returns(returns)
     n_seeds, n_tests = arr.shape
     low = np.full(n_tests, np.nan)
@@ -321,6 +322,8 @@ def bootstrap_statistic(
     is ``(point, point)``; with fewer than 2 seeds it is ``(nan, nan)``; where BCa fails
     otherwise, the percentile interval (see :func:`bootstrap_ci`).
     """
+    from scipy import stats  # imported here: the CLI starts without scipy
+
     arr = np.asarray(samples, dtype=float)
     if arr.ndim < 1 or arr.shape[0] < 1:
         raise ValueError(f"samples need the seeds along axis 0, got shape {arr.shape}")

@@ -8,32 +8,28 @@
 docs/calibration.md says how to take the measurements and what each fitted number means.
 """
 
-from airsled.calibration.csvtable import CalibrationError
-from airsled.calibration.sensor import (
-    SensorCalibration,
-    SensorReadings,
-    firmware_header,
-    fit_sensor,
-    read_sensor_readings,
-)
-from airsled.calibration.thrust import (
-    ForceSamples,
-    ThrustCalibration,
-    fit_thrust,
-    plot_thrust,
-    read_forces,
-)
+from typing import Any
 
-__all__ = [
-    "CalibrationError",
-    "ForceSamples",
-    "SensorCalibration",
-    "SensorReadings",
-    "ThrustCalibration",
-    "firmware_header",
-    "fit_sensor",
-    "fit_thrust",
-    "plot_thrust",
-    "read_forces",
-    "read_sensor_readings",
-]
+# Imported on first use (numpy, scipy): ``airsled calibrate --help`` imports this package.
+_WHERE = {
+    "CalibrationError": "csvtable",
+    "SensorCalibration": "sensor",
+    "SensorReadings": "sensor",
+    "firmware_header": "sensor",
+    "fit_sensor": "sensor",
+    "read_sensor_readings": "sensor",
+    "ForceSamples": "thrust",
+    "ThrustCalibration": "thrust",
+    "fit_thrust": "thrust",
+    "plot_thrust": "thrust",
+    "read_forces": "thrust",
+}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        import importlib
+
+        return getattr(importlib.import_module(f"airsled.calibration.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'airsled.calibration' has no attribute {name!r}")

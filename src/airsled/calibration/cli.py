@@ -22,25 +22,17 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
-from airsled.calibration.sensor import (
-    MIN_DISTANCES,
-    SENSOR_HEADER,
-    firmware_header,
-    fit_sensor,
-    read_sensor_readings,
-    sensor_table,
-)
-from airsled.calibration.thrust import (
+from airsled.calibration.formats import (
     FORCES_HEADER,
+    MIN_DISTANCES,
     MIN_SAMPLES_PER_MOTOR,
-    fit_thrust,
-    plot_thrust,
-    read_forces,
-    thrust_table,
+    SENSOR_HEADER,
 )
 from airsled.config import ConfigError, atomic_write_text, load_profile, save_profile
 from airsled.params import RigProfile
+
+# The fitting code (numpy, scipy, matplotlib) is imported by the commands that run it, so that
+# ``airsled --help`` and ``airsled calibrate --help`` start at once.
 
 __all__ = ["app", "example_command", "sensor_command", "thrust_command"]
 
@@ -135,6 +127,8 @@ def thrust_command(
     ] = None,
 ) -> None:
     """Fit the thrust curve a(m) = a_max (1 − exp(−m/τ)) and the triangular force noise."""
+    from airsled.calibration.thrust import fit_thrust, plot_thrust, read_forces, thrust_table
+
     console = Console(highlight=False)
     try:
         _check_output(out, "profile")
@@ -211,6 +205,13 @@ def sensor_command(
     ] = None,
 ) -> None:
     """Fit the IR sensor curve V(d) = k/d + V0; write the profile and the firmware's C header."""
+    from airsled.calibration.sensor import (
+        firmware_header,
+        fit_sensor,
+        read_sensor_readings,
+        sensor_table,
+    )
+
     console = Console(highlight=False)
     header = header if header is not None else out.parent / HEADER_NAME
     try:
@@ -255,6 +256,8 @@ def example_command(
     out_dir: Annotated[Path, typer.Argument(help="folder to copy the synthetic examples into")],
 ) -> None:
     """Copy the shipped SYNTHETIC example files (drawn from the default profile) to try it out."""
+    from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
+
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         for name in (EXAMPLE_FORCES, EXAMPLE_SENSOR):

@@ -26,6 +26,7 @@ import numpy as np
 from scipy import optimize
 
 from airsled.calibration.csvtable import CalibrationError, read_table
+from airsled.calibration.formats import MIN_DISTANCES, SENSOR_HEADER
 from airsled.hardware.device import NANO
 from airsled.params import ParameterError, RigProfile
 
@@ -43,8 +44,6 @@ __all__ = [
     "sensor_table",
 ]
 
-SENSOR_HEADER = "distance_m,adc (or distance_m,volts; position_m in place of distance_m)"
-
 #: Distances from the sensor face where its readings are valid (m): the firmware's range
 #: (hardware/device.py, config.h: rated 20-150 cm, 5 cm allowance at the near end) at the
 #: default offset. The header shifts it to track coordinates with the calibrated offset.
@@ -52,9 +51,6 @@ SENSOR_RANGE_M: tuple[float, float] = (
     round(NANO.range_min_m + RigProfile().sensor_offset, 6),
     round(NANO.range_max_m + RigProfile().sensor_offset, 6),
 )
-
-#: Fewest distinct distances: the position form has three parameters; one more checks the shape.
-MIN_DISTANCES = 4
 
 
 def adc_to_volts(code: np.ndarray | float, profile: RigProfile) -> np.ndarray | float:

@@ -31,6 +31,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from airsled.calibration.csvtable import CalibrationError, read_table
+from airsled.calibration.formats import FORCES_HEADER, MIN_SAMPLES_PER_MOTOR
 from airsled.config import atomic_write_bytes
 from airsled.params import ParameterError, RigProfile
 
@@ -48,14 +49,6 @@ __all__ = [
     "thrust_table",
 ]
 
-FORCES_HEADER = "motor,force_n[,time_s]"
-
-#: Fewest force samples per motor value (0.2 s at 1 kHz). With 200 samples at the paper's noise
-#: (5 mN) the raw std is known to about 4 % (1 sd) and the mean to 0.35 mN (2 mm/s^2, half a
-#: step's std), and the three-parameter triangular fit is stable. Telling a triangle from a normal
-#: distribution by KS distance needs more: a symmetric one (c = 0.5) has the smaller D in about
-#: half the fits at 200 samples and 9 in 10 at 1000. The paper logged 5000 (5 s at 1 kHz).
-MIN_SAMPLES_PER_MOTOR = 200
 
 #: Fewest distinct motor values: the curve has two parameters, a third point checks the shape.
 MIN_MOTOR_VALUES = 3

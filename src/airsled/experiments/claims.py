@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from airsled import metrics
 from airsled.metrics import (
@@ -501,6 +500,8 @@ def bootstrap_margin(
     vectorised). Fewer than 2 seeds in any sample: ``(point, nan, nan)``. A constant bootstrap
     distribution gives ``(point, point)``; where BCa fails otherwise, the percentile interval.
     """
+    from scipy import stats  # imported here: the CLI starts without scipy
+
     arrays = [np.asarray(s, dtype=float) for s in samples]
     point = float(margin([a[np.newaxis] for a in arrays])[0])
     if any(a.shape[0] < 2 for a in arrays):

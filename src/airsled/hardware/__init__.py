@@ -9,7 +9,23 @@ virtual rig.
 * :mod:`~airsled.hardware.device` -- the firmware's constants (firmware/airsled/config.h).
 """
 
-from airsled.hardware.serial_rig import SerialRig, open_rig, parse_rig_spec
-from airsled.hardware.timing import StepTiming, TimingLog, plot_timing
+from typing import Any
 
-__all__ = ["SerialRig", "StepTiming", "TimingLog", "open_rig", "parse_rig_spec", "plot_timing"]
+# Imported on first use (pyserial, numpy): ``airsled virtual-rig --help`` imports this package.
+_WHERE = {
+    "SerialRig": "serial_rig",
+    "open_rig": "serial_rig",
+    "parse_rig_spec": "serial_rig",
+    "StepTiming": "timing",
+    "TimingLog": "timing",
+    "plot_timing": "timing",
+}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        import importlib
+
+        return getattr(importlib.import_module(f"airsled.hardware.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'airsled.hardware' has no attribute {name!r}")

@@ -1,0 +1,133 @@
+"""``airsled virtual-rig``: the command's options and body, import-light.
+
+The emulation itself (:mod:`airsled.hardware.virtual_rig`: numba, numpy) is imported when the
+command runs, so that ``airsled --help`` and ``airsled virtual-rig --help`` start at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+if TYPE_CHECKING:
+    from airsled.hardware.virtual_rig import VirtualRig
+
+__all__ = ["virtual_rig_command"]
+
+
+def _opt(help_text: str) -> Any:
+    return typer.Option(help=help_text)
+
+
+def virtual_rig_command(
+    speed: Annotated[
+        float,
+        _opt(
+            "Physical time per wall-clock time (K): the device runs "
+            "K times faster and advertises its periods divided by K."
+        ),
+    ] = 1.0,
+    seed: Annotated[int | None, _opt("Seed of the physics noise and the faults.")] = None,
+    start_x: Annotated[float, _opt("Where the sled rests at start (m).")] = 0.0,
+    boot_delay: Annotated[float, _opt("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
+    byte_drop: Annotated[float, _opt("Probability that a byte on the line is lost.")] = 0.0,
+    byte_corrupt: Annotated[float, _opt("Probability that a byte has a bit flipped.")] = 0.0,
+    dropout_prob: Annotated[
+        float, _opt("Chance, per ADC sample, that a sensor dropout begins.")
+    ] = 0.0,
+    dropout_after: Annotated[
+        float | None, _opt("A sensor dropout begins this long after the host connects (s).")
+    ] = None,
+    dropout_for: Annotated[float, _opt("Length of each sensor dropout (s).")] = 0.5,
+    disconnect_after: Annotated[
+        float | None, _opt("The line goes dead this long after the host connects (s).")
+    ] = None,
+    reboot_after: Annotated[
+        float | None, _opt("The device resets this long after the host connects (s).")
+    ] = None,
+    link: Annotated[str | None, _opt("Also create this symlink to the device path.")] = None,
+    duration: Annotated[float | None, _opt("Stop after this many wall-clock seconds.")] = None,
+    rig_profile: Annotated[
+        Path | None, _opt("Rig profile TOML (airsled calibrate writes one); its realistic model.")
+    ] = None,
+    firmware: Annotated[
+        Path | None,
+        _opt("Run this firmware ELF in simavr instead of the Python emulation (docs/firmware.md)."),
+    ] = None,
+) -> None:
+    """Emulate the rig's Arduino Nano on a pseudo-terminal, the realistic model behind it.
+
+    Prints the device path first, on its own line: open it like any serial port.
+
+    Example: airsled train --rig serial:/dev/pts/N
+
+    Fault times are the rig's physical seconds after the host first opens the port.
+    """
+    if not speed > 0 or boot_delay < 0:  # checked before the emulation (numba) is imported
+        raise typer.BadParameter("speed must be > 0 and boot-delay >= 0")
+    from airsled.config import load_profile
+    from airsled.hardware.virtual_rig import Faults, run_virtual_rig
+
+    try:
+        faults = Faults(
+            byte_drop=byte_drop,
+            byte_corrupt=byte_corrupt,
+            dropout_prob=dropout_prob,
+            dropout_after=dropout_after,
+            dropout_for=dropout_for,
+            disconnect_after=disconnect_after,
+            reboot_after=reboot_after,
+        )
+        if not speed > 0 or boot_delay < 0:
+            raise ValueError("speed must be > 0 and boot-delay >= 0")
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+
+    def ready(rig: VirtualRig) -> None:
+        print(rig.path, flush=True)
+        extra = f", link {link}" if link else ""
+        print(
+            f"virtual airsled rig: speed {speed:g}x, control period "
+            f"{rig.hello.control_period_us / 1000:g} ms{extra}; Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    if firmware is not None:
+        if faults != Faults():
+            raise typer.BadParameter(
+                "--firmware runs the real firmware in simavr; fault injection is the Python "
+                "emulation's (drop the fault options)"
+            )
+        from airsled.hardware.firmware_rig import firmware_rig_command
+
+        firmware_rig_command(
+            firmware,
+            speed=speed,
+            seed=seed,
+            start_x=start_x,
+            boot_delay=boot_delay,
+            link=link,
+            duration=duration,
+            rig_profile=rig_profile,
+        )
+        return
+    profile = None
+    if rig_profile is not None:
+        profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
+    reason = run_virtual_rig(
+        profile,
+        speed=speed,
+        seed=seed,
+        faults=faults,
+        start_x=start_x,
+        boot_delay=boot_delay,
+        symlink=link,
+        duration=duration,
+        on_ready=ready,
+    )
+    print(f"virtual airsled rig stopped: {reason}", file=sys.stderr, flush=True)
