@@ -12,13 +12,13 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from airsled import __version__
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 app = typer.Typer(
     add_completion=False,
@@ -73,15 +73,10 @@ def _check_new_dir(path: Path, overwrite: bool) -> None:
 
 
 def _progress() -> Progress:
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        transient=False,
-        disable=not err.is_terminal,
-    )
+    """The shared progress bar on stderr (airsled.progress.progress_bar; off when piped)."""
+    from airsled.progress import progress_bar
+
+    return progress_bar(err)
 
 
 def run_grid_with_progress(
@@ -97,9 +92,11 @@ def run_grid_with_progress(
 ) -> dict:
     """Execute a grid with two progress bars (runs, episodes); returns the finished runs."""
     from airsled.experiments.runner import execute, grid
+    from airsled.progress import warm_kernels
 
     specs = grid(config)
     n_ep = config.scheme.n_episodes
+    warm_kernels(config, err, loop="python" if rig is not None else None)
     with _progress() as progress:
         runs_task = progress.add_task(f"{description}runs", total=len(specs))
         ep_task = progress.add_task(f"{description}episodes", total=len(specs) * n_ep)
@@ -178,11 +175,15 @@ def _build_config(
     return dataclasses.replace(cfg, **changes)
 
 
+def _check_rig_spec(spec: str | None) -> None:
+    if spec is not None and spec != "sim" and not spec.startswith("serial:"):
+        fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
+
+
 def _open_rig(spec: str | None, profile: Any) -> Any:
     if spec is None or spec == "sim":
         return None
-    if not spec.startswith("serial:"):
-        fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
+    _check_rig_spec(spec)
     from airsled.hardware.serial_rig import open_rig
 
     return open_rig(spec, profile)
@@ -238,6 +239,7 @@ def train(
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
+    from airsled import __version__
     from airsled.config import save_config
 
     t0 = time.perf_counter()
@@ -277,6 +279,7 @@ def train(
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
+    _check_rig_spec(rig)
     from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
     from airsled.experiments.runner import Interrupted
 
@@ -473,7 +476,6 @@ def reproduce(
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
-    from airsled.experiments.runner import Interrupted
 
     t0 = time.perf_counter()
     try:
@@ -490,17 +492,13 @@ def reproduce(
         total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
     except rp.ReproduceError as exc:
         fail(str(exc))
-    from rich.progress import TaskProgressColumn
+    from airsled.experiments.runner import Interrupted  # numba: after the options' checks
+    from airsled.progress import progress_bar, warm_kernels
 
-    bar = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TaskProgressColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        disable=not err.is_terminal,
-    )
-    with bar as progress:  # one bar over the whole job: training episodes, then the stages
+    warm_kernels(rp.plan_studies(options)[0].config, err)
+    with progress_bar(
+        err, percent=True
+    ) as progress:  # one bar over the whole job: training episodes, then the stages
         task = progress.add_task("reproduce", total=total)
 
         def advance(description: str, units: float) -> None:
