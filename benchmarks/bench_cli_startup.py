@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
     env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     times: dict[str, list[float]] = {name: [] for name in CASES}
-    for name, case in CASES.items():  # warm the file cache (and the .pyc files) once
+    for case in CASES.values():  # warm the file cache (and the .pyc files) once
         time_once(case, env)
     rng = random.Random(0)
     for _ in range(args.rounds):
