@@ -89,14 +89,26 @@ def run_grid_with_progress(
     rig: Any = None,
     trajectories: bool = False,
     description: str = "",
+    tensorboard: Path | None = None,
 ) -> dict:
-    """Execute a grid with two progress bars (runs, episodes); returns the finished runs."""
+    """Execute a grid with two progress bars (runs, episodes); returns the finished runs.
+
+    ``tensorboard``: a folder checked by :func:`airsled.tensorboard.check_logdir`; each run's
+    episodes (and, on a rig, its step timing) go there as TensorBoard event files.
+    """
     from airsled.experiments.runner import execute, grid
     from airsled.progress import warm_kernels
 
     specs = grid(config)
     n_ep = config.scheme.n_episodes
     warm_kernels(config, err, loop="python" if rig is not None else None)
+    board = None
+    if tensorboard is not None:
+        from airsled.tensorboard import GridLogger
+
+        board = GridLogger(tensorboard, config)
+    timing = getattr(rig, "timing", None)
+    seen = [len(timing) if timing is not None else 0]  # the rig's steps logged so far
     with _progress() as progress:
         runs_task = progress.add_task(f"{description}runs", total=len(specs))
         ep_task = progress.add_task(f"{description}episodes", total=len(specs) * n_ep)
@@ -105,17 +117,27 @@ def run_grid_with_progress(
             progress.advance(ep_task)
             if rec.episode == n_ep - 1:
                 progress.advance(runs_task)
+            if board is not None:
+                steps = None
+                if timing is not None:
+                    steps = timing.records[seen[0] :]
+                    seen[0] = len(timing.records)
+                board.episode(spec, rec, steps)
 
-        runs = execute(
-            config,
-            out_dir,
-            jobs=jobs,
-            checkpoint_every=checkpoint_every,
-            resume=resume,
-            rig=rig,
-            record_trajectories=trajectories,
-            on_episode=on_episode,
-        )
+        try:
+            runs = execute(
+                config,
+                out_dir,
+                jobs=jobs,
+                checkpoint_every=checkpoint_every,
+                resume=resume,
+                rig=rig,
+                record_trajectories=trajectories,
+                on_episode=on_episode,
+            )
+        finally:
+            if board is not None:
+                board.close()
         progress.update(runs_task, completed=len(specs))
         progress.update(ep_task, completed=len(specs) * n_ep)
     return runs
@@ -237,6 +259,13 @@ def train(
         Path | None, typer.Option(help="Continue the run directory DIR from its checkpoints.")
     ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also write TensorBoard event files here, one run per algorithm × variant × "
+            "seed (needs the tensorboard extra); watch with tensorboard --logdir DIR."
+        ),
+    ] = None,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
     from airsled import __version__
@@ -280,6 +309,10 @@ def train(
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
     _check_rig_spec(rig)
+    if tensorboard is not None:
+        from airsled.tensorboard import check_logdir
+
+        check_logdir(tensorboard)
     from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
     from airsled.experiments.runner import Interrupted
 
@@ -307,6 +340,7 @@ def train(
             checkpoint_every=checkpoint_every,
             rig=physical,
             trajectories=trajectories,
+            tensorboard=tensorboard,
         )
     except Interrupted as exc:
         resume_rig = f" --rig {rig}" if physical is not None else ""
@@ -473,6 +507,13 @@ def reproduce(
     overwrite: Annotated[
         bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
     ] = False,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also write TensorBoard event files here: STUDY/ALGO-VARIANT-seedN per run "
+            "(needs the tensorboard extra)."
+        ),
+    ] = None,
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
@@ -492,8 +533,25 @@ def reproduce(
         total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
     except rp.ReproduceError as exc:
         fail(str(exc))
+    if tensorboard is not None:
+        from airsled.tensorboard import check_logdir
+
+        check_logdir(tensorboard)
     from airsled.experiments.runner import Interrupted  # numba: after the options' checks
     from airsled.progress import progress_bar, warm_kernels
+
+    import threading
+
+    boards: dict[str, Any] = {}
+    boards_lock = threading.Lock()  # episodes end in the grid's pool threads
+
+    def on_episode(study: Any, spec: Any, rec: Any) -> None:
+        from airsled.tensorboard import GridLogger
+
+        with boards_lock:
+            if study.name not in boards:
+                boards[study.name] = GridLogger(tensorboard, study.config, prefix=f"{study.name}/")
+        boards[study.name].episode(spec, rec)
 
     warm_kernels(rp.plan_studies(options)[0].config, err)
     with progress_bar(
@@ -505,12 +563,21 @@ def reproduce(
             progress.update(task, advance=units, description=description)
 
         try:
-            result = rp.reproduce(out_dir, options, progress=advance, started=t0)
+            result = rp.reproduce(
+                out_dir,
+                options,
+                progress=advance,
+                started=t0,
+                on_episode=on_episode if tensorboard is not None else None,
+            )
         except rp.ReproduceError as exc:
             fail(str(exc))
         except Interrupted as exc:
             err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
             raise typer.Exit(3) from None
+        finally:
+            for board in boards.values():
+                board.close()
         progress.update(task, completed=total, description="done")
     verdicts = [c.verdict for c in result.claims]
     out.print(
@@ -531,6 +598,7 @@ _USER_ERRORS = (
     ("airsled.experiments.rundir", "RunDirError"),
     ("airsled.params", "ParameterError"),
     ("airsled.hardware.firmware_rig", "FirmwareRigError"),
+    ("airsled.tensorboard", "TensorBoardError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)
 

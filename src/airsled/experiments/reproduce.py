@@ -420,7 +420,12 @@ class Reproduction:
 
 
 def _run_study(
-    study: Study, root: Path, jobs: int, progress: Progress, rig_profile: Path | None
+    study: Study,
+    root: Path,
+    jobs: int,
+    progress: Progress,
+    rig_profile: Path | None,
+    on_episode: Callable[[Study, Any, Any], None] | None = None,
 ) -> tuple[Path, dict[Any, Any]]:
     from airsled.experiments.runner import execute
 
@@ -433,10 +438,12 @@ def _run_study(
         command=study.train_command(rig_profile),
     )
 
-    def on_episode(spec: Any, rec: Any) -> None:
+    def episode_done(spec: Any, rec: Any) -> None:
         progress(f"training: {study.name}", 1.0)
+        if on_episode is not None:
+            on_episode(study, spec, rec)
 
-    runs = execute(study.config, None, jobs=jobs, on_episode=on_episode)
+    runs = execute(study.config, None, jobs=jobs, on_episode=episode_done)
     return path, runs
 
 
@@ -482,8 +489,12 @@ def reproduce(
     *,
     progress: Progress | None = None,
     started: float | None = None,
+    on_episode: Callable[[Study, Any, Any], None] | None = None,
 ) -> Reproduction:
-    """Run every study, the control tests, the ceiling and the claims; write DIR (see module)."""
+    """Run every study, the control tests, the ceiling and the claims; write DIR (see module).
+
+    ``on_episode(study, spec, record)`` is called after every training episode (TensorBoard).
+    """
     from airsled.experiments import rundir
     from airsled.experiments.control import CONTROL_STEPS, control_test_dir
 
@@ -514,7 +525,7 @@ def reproduce(
         for study in studies:
             t = time.perf_counter()
             runs_by_study[study.name] = _run_study(
-                study, staging, options.n_jobs, progress, options.rig_profile
+                study, staging, options.n_jobs, progress, options.rig_profile, on_episode
             )
             rep.timings[f"training: {study.name}"] = time.perf_counter() - t
 
