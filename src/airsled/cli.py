@@ -537,10 +537,10 @@ def reproduce(
         from airsled.tensorboard import check_logdir
 
         check_logdir(tensorboard)
+    import threading
+
     from airsled.experiments.runner import Interrupted  # numba: after the options' checks
     from airsled.progress import progress_bar, warm_kernels
-
-    import threading
 
     boards: dict[str, Any] = {}
     boards_lock = threading.Lock()  # episodes end in the grid's pool threads
