@@ -58,11 +58,7 @@ def imported(tmp_path: Path, *args: str) -> tuple[int, set[str], str]:
 
 
 def heavy_in(modules: set[str], allowed: tuple[str, ...] = ()) -> list[str]:
-    return sorted(
-        m
-        for m in modules
-        if m.split(".")[0] in HEAVY and m.split(".")[0] not in allowed
-    )
+    return sorted(m for m in modules if m.split(".")[0] in HEAVY and m.split(".")[0] not in allowed)
 
 
 def all_commands() -> list[list[str]]:
