@@ -72,11 +72,11 @@ def _check_new_dir(path: Path, overwrite: bool) -> None:
         fail(f"cannot write into {probe}; choose a writable --out")
 
 
-def _progress() -> Progress:
+def _progress(disable: bool = False) -> Progress:
     """The shared progress bar on stderr (airsled.progress.progress_bar; off when piped)."""
     from airsled.progress import progress_bar
 
-    return progress_bar(err)
+    return progress_bar(err, disable=disable)
 
 
 def run_grid_with_progress(
@@ -90,18 +90,39 @@ def run_grid_with_progress(
     trajectories: bool = False,
     description: str = "",
     tensorboard: Path | None = None,
+    live: bool = False,
 ) -> dict:
     """Execute a grid with two progress bars (runs, episodes); returns the finished runs.
 
     ``tensorboard``: a folder checked by :func:`airsled.tensorboard.check_logdir`; each run's
     episodes (and, on a rig, its step timing) go there as TensorBoard event files.
+    ``live``: on a rig, the full-terminal live view (:mod:`airsled.hardware.live`) instead of
+    the bars.
     """
+    import contextlib
+
     from airsled.experiments.runner import execute, grid
     from airsled.progress import warm_kernels
 
     specs = grid(config)
     n_ep = config.scheme.n_episodes
     warm_kernels(config, err, loop="python" if rig is not None else None)
+    view: Any = contextlib.nullcontext()
+    tracker = None
+    if live and rig is not None:
+        from airsled.hardware.live import GridTracker, LiveRig, LiveView
+
+        info = rig.info() if hasattr(rig, "info") else {}
+        view = LiveView(
+            err,
+            profile=rig.profile,
+            scheme=config.scheme,
+            title=f"airsled train · {out_dir}",
+            device=f"{info.get('port', '')} {info.get('device', '')} "
+            f"firmware {info.get('firmware_version', '?')}".strip(),
+        )
+        rig = LiveRig(rig, view)
+        tracker = GridTracker(view, specs, config.scheme, rig, resume=resume)
     board = None
     if tensorboard is not None:
         from airsled.tensorboard import GridLogger
@@ -109,7 +130,7 @@ def run_grid_with_progress(
         board = GridLogger(tensorboard, config)
     timing = getattr(rig, "timing", None)
     seen = [len(timing) if timing is not None else 0]  # the rig's steps logged so far
-    with _progress() as progress:
+    with view, _progress(disable=tracker is not None) as progress:
         runs_task = progress.add_task(f"{description}runs", total=len(specs))
         ep_task = progress.add_task(f"{description}episodes", total=len(specs) * n_ep)
 
@@ -117,6 +138,8 @@ def run_grid_with_progress(
             progress.advance(ep_task)
             if rec.episode == n_ep - 1:
                 progress.advance(runs_task)
+            if tracker is not None:
+                tracker.on_episode(spec, rec)
             if board is not None:
                 steps = None
                 if timing is not None:
@@ -266,6 +289,13 @@ def train(
             "seed (needs the tensorboard extra); watch with tensorboard --logdir DIR."
         ),
     ] = None,
+    live: Annotated[
+        bool,
+        typer.Option(
+            help="With --rig: a full-terminal live view of the sled, the episode, the test "
+            "returns and the loop's timing (needs a terminal)."
+        ),
+    ] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
     from airsled import __version__
@@ -309,6 +339,15 @@ def train(
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
     _check_rig_spec(rig)
+    if live and (rig is None or rig == "sim"):
+        fail("--live shows a rig run: give --rig serial:PORT (a physical rig or a virtual-rig)")
+    if live and not err.is_terminal:
+        err.print(
+            "airsled: --live needs a terminal (stderr is not one); running without the live view",
+            soft_wrap=True,
+            markup=False,
+        )
+        live = False
     if tensorboard is not None:
         from airsled.tensorboard import check_logdir
 
@@ -341,6 +380,7 @@ def train(
             rig=physical,
             trajectories=trajectories,
             tensorboard=tensorboard,
+            live=live,
         )
     except Interrupted as exc:
         resume_rig = f" --rig {rig}" if physical is not None else ""

@@ -46,10 +46,13 @@ def stderr_console() -> Console:
     return _stderr
 
 
-def progress_bar(console: Console | None = None, *, percent: bool = False) -> Progress:
+def progress_bar(
+    console: Console | None = None, *, percent: bool = False, disable: bool = False
+) -> Progress:
     """A rich Progress: description, bar, done/total (or percent), elapsed time.
 
-    Disabled (prints nothing) when ``console`` is not a terminal.
+    Disabled (prints nothing) when ``console`` is not a terminal, or with ``disable`` (e.g.
+    while another live display, such as the rig's live view, holds the terminal).
     """
     from rich.progress import (
         BarColumn,
@@ -68,7 +71,7 @@ def progress_bar(console: Console | None = None, *, percent: bool = False) -> Pr
         TimeElapsedColumn(),
         console=console,
         transient=False,
-        disable=not console.is_terminal,
+        disable=disable or not console.is_terminal,
     )
 
 
