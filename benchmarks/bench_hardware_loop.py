@@ -4,6 +4,7 @@ over-runs at real time (20 Hz), over the virtual rig. Figures go to docs/perform
     python benchmarks/bench_hardware_loop.py                 # 2,000 steps at 20 Hz (~100 s)
     python benchmarks/bench_hardware_loop.py --steps 200     # a quick look
     python benchmarks/bench_hardware_loop.py --realtime-priority 20   # SCHED_FIFO (Linux)
+    python benchmarks/bench_hardware_loop.py --live          # with the live view drawing
 
 The virtual rig runs in its own process (as the Nano is its own hardware), at --speed 1. The
 host runs the real scheme (Algorithm 1, PPO with experience replay, deterministic selection:
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from airsled.hardware import SerialRig, plot_timing
 from airsled.params import AgentParams, SchemeParams
@@ -66,6 +68,26 @@ def start_virtual_rig(speed: float, seed: int) -> tuple[subprocess.Popen[str], s
     return proc, path
 
 
+def live_view(run: Run, rig: SerialRig) -> tuple[Any, Any, str]:
+    """The live view of ``airsled train --live`` over ``run``: (view, on_episode, where)."""
+    from rich.console import Console
+
+    from airsled.experiments.runner import RunSpec
+    from airsled.hardware.live import GridTracker, LiveRig, LiveView
+
+    if sys.stderr.isatty():
+        console, where = Console(stderr=True), "this terminal"
+    else:
+        sink = open(os.devnull, "w")  # noqa: SIM115 - lives as long as the process
+        console = Console(file=sink, force_terminal=True, width=120, height=30)
+        where = "/dev/null as a 120x30 terminal"
+    view = LiveView(console, profile=rig.profile, scheme=run.scheme, device=rig.port_name)
+    run.rig = LiveRig(rig, view)
+    spec = RunSpec(run.algo, run.variant, run.seed)
+    tracker = GridTracker(view, [spec], run.scheme, run.rig)
+    return view, lambda _run, rec: tracker.on_episode(spec, rec), where
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=2000, help="control steps to time")
@@ -82,6 +104,12 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=None,
         help="run the host loop (and the virtual rig) under SCHED_FIFO at this priority",
+    )
+    parser.add_argument(
+        "--live",
+        action="store_true",
+        help="draw the live view (airsled train --live) while timing: on this terminal, or, "
+        "when stderr is not one, rendered in full to /dev/null as to a 120x30 terminal",
     )
     args = parser.parse_args(argv)
 
@@ -103,9 +131,12 @@ def main(argv: list[str] | None = None) -> int:
                 loop="python",
             )
             run.should_stop = lambda: len(rig.timing) >= args.steps
+            view, on_episode, sink = contextlib.nullcontext(), None, "off"
+            if args.live:
+                view, on_episode, sink = live_view(run, rig)
             start = time.perf_counter()
-            with contextlib.suppress(EpisodeAborted):  # should_stop ends it mid-episode
-                run.run()
+            with view, contextlib.suppress(EpisodeAborted):  # should_stop ends it mid-episode
+                run.run(on_episode=on_episode)
             wall = time.perf_counter() - start
             realtime = rig.realtime  # close() restores normal scheduling
         finally:
@@ -116,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
 
     summary = rig.timing.summary()
     summary.update(
+        live_view=sink,
+        live_frames=getattr(view, "frames", 0),
         wall_s=wall,
         algo=args.algo,
         variant=args.variant,
@@ -134,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{summary['steps']} steps of {args.algo}/{args.variant}/{args.selection} at "
         f"{1 / rig.period:g} Hz over the virtual rig, {sched} ({wall:.1f} s)"
     )
+    if args.live:
+        print(f"  live view drawn on {sink}: {summary['live_frames']} frames")
     print(
         f"  host compute per step  p50 {summary['compute_p50_s'] * ms:.3f} ms   "
         f"p99 {summary['compute_p99_s'] * ms:.3f} ms   max {summary['compute_max_s'] * ms:.3f} ms"
