@@ -475,9 +475,16 @@ def control_test(
         fail(f"{run_dir}: no such run directory")
     if steps <= 0:
         fail(f"--steps must be positive, got {steps}")
+    from airsled.experiments import rundir
     from airsled.experiments.control import control_test_dir
+    from airsled.experiments.runner import grid
 
-    result = control_test_dir(run_dir, steps=steps)
+    n_policies = len(grid(rundir.read_config(run_dir)))
+    with _progress() as progress:  # a bar over the policies (a large grid takes a while)
+        task = progress.add_task("control tests", total=n_policies)
+        result = control_test_dir(
+            run_dir, steps=steps, on_policy=lambda spec: progress.advance(task)
+        )
     out.print(result["table"])
     out.print(f"figure: {result['figure']}")
 

@@ -11,6 +11,7 @@ status 2; nothing is written then (an existing ``--out`` file is left as it was)
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
@@ -84,6 +85,23 @@ def _check_figure_type(path: Path) -> None:
         )
 
 
+LARGE_INPUT_BYTES = 1_000_000
+"""A measurement file at least this large (about 50,000 rows) is read and fitted under a
+labelled phase (a spinner on a terminal, one plain line when piped)."""
+
+
+def _phase(path: Path, label: str) -> contextlib.AbstractContextManager[None]:
+    try:
+        large = path.stat().st_size >= LARGE_INPUT_BYTES
+    except OSError:
+        large = False  # the reader says what is wrong with the file
+    if not large:
+        return contextlib.nullcontext()
+    from airsled.progress import phase
+
+    return phase(label)
+
+
 def _provenance(command: str, data: Path, base: Path | None) -> str:
     digest = hashlib.sha256(data.read_bytes()).hexdigest()[:12]
     on = f"base profile {base}" if base else "default profile"
@@ -136,8 +154,9 @@ def thrust_command(
             _check_output(figure, "figure")
             _check_figure_type(figure)
         base = _base(base_profile)
-        samples = read_forces(forces, motor_scale=motor_scale)
-        cal = fit_thrust(samples, base, mass=mass)
+        with _phase(forces, f"reading and fitting {forces.name}"):
+            samples = read_forces(forces, motor_scale=motor_scale)
+            cal = fit_thrust(samples, base, mass=mass)
         source = _provenance("thrust", forces, base_profile)
     except ConfigError as exc:  # CalibrationError is a ConfigError
         raise _fail(str(exc)) from None
@@ -218,8 +237,9 @@ def sensor_command(
         _check_output(out, "profile")
         _check_output(header, "header")
         base = _base(base_profile)
-        data = read_sensor_readings(readings, base)
-        cal = fit_sensor(data, base)
+        with _phase(readings, f"reading and fitting {readings.name}"):
+            data = read_sensor_readings(readings, base)
+            cal = fit_sensor(data, base)
         source = _provenance("sensor", readings, base_profile)
     except ConfigError as exc:
         raise _fail(str(exc)) from None

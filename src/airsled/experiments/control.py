@@ -9,6 +9,7 @@ policy is its best seed: the one with the highest combined control-test reward (
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,14 +47,20 @@ def control_test_policy(
 
 
 def control_test_runs(
-    config: RunConfig, weights: dict[RunSpec, dict[str, Any]], steps: int = CONTROL_STEPS
+    config: RunConfig,
+    weights: dict[RunSpec, dict[str, Any]],
+    steps: int = CONTROL_STEPS,
+    on_policy: Callable[[RunSpec], None] | None = None,
 ) -> dict[tuple[str, str], dict[str, Any]]:
-    """Per (algo, variant): every seed's control test and the best seed's."""
+    """Per (algo, variant): every seed's control test and the best seed's. ``on_policy(spec)``
+    is called after each run's policy is tested (progress)."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
         res = control_test_policy(w["theta"], config.rig, config.agent.fourier_order, steps)
         entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
         entry["seeds"][spec.seed] = res
+        if on_policy is not None:
+            on_policy(spec)
     for entry in out.values():
         best = max(entry["seeds"], key=lambda s: entry["seeds"][s]["combined"])
         entry["best_seed"] = best
@@ -81,13 +88,18 @@ def format_control_table(results: dict[tuple[str, str], dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def control_test_dir(run_dir: Path, steps: int = CONTROL_STEPS) -> dict[str, Any]:
-    """Run the control test on a run directory; writes control_test.json and the figure."""
+def control_test_dir(
+    run_dir: Path,
+    steps: int = CONTROL_STEPS,
+    on_policy: Callable[[RunSpec], None] | None = None,
+) -> dict[str, Any]:
+    """Run the control test on a run directory; writes control_test.json and the figure.
+    ``on_policy`` as in :func:`control_test_runs` (there are ``len(grid(config))`` calls)."""
     from airsled.experiments.figures import plot_control_test
 
     config = rundir.read_config(run_dir)
     weights = {spec: rundir.load_weights(run_dir, spec) for spec in grid(config)}
-    results = control_test_runs(config, weights, steps)
+    results = control_test_runs(config, weights, steps, on_policy)
     doc = {
         f"{a}/{v}": {
             "best_seed": e["best_seed"],
