@@ -111,6 +111,7 @@ BAD_INPUT = [
     ["train", "--out", "run", "--jobs", "-1"],
     ["train", "--out", "run", "--rig", "usb"],
     ["train", "--out", "run", "--tensorboard", "/proc/airsled-tb"],
+    ["train", "--out", "run", "--live"],
     ["train", "--out", "run", "--bogus-flag"],
     ["report", "no-such-run"],
     ["control-test", "no-such-run"],
