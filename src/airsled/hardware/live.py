@@ -9,9 +9,9 @@ status.
 The 20 Hz loop never waits for the display. :class:`LiveRig` wraps the rig: after each step it
 builds a small immutable :class:`StepSnapshot` and swaps it into :attr:`LiveView.step`, a plain
 attribute assignment (atomic under the GIL); at the end of each episode the grid's callback
-swaps in a :class:`RunSnapshot`. The display thread only reads those two references and draws
-while the loop sleeps toward its next deadline (it renders just after a step, when the loop has
-the most idle time ahead), so the loop takes no lock and does no formatting. While the view is
+swaps in a :class:`RunSnapshot`. The display thread only reads those two references, and draws
+while the loop sleeps toward its next deadline (woken as a step begins, so never during the
+learner's compute between steps); the loop takes no lock and does no formatting. While the view is
 shown, the interpreter's thread switch interval is lowered (:data:`SWITCH_INTERVAL`), so that a
 frame being drawn delays the loop's wake-up by at most that much.
 """
@@ -172,6 +172,9 @@ class LiveView:
     # -- publishing (the loop's thread) --------------------------------------------------
     def publish_step(self, snap: StepSnapshot) -> None:
         self.step = snap
+
+    def loop_idle(self) -> None:
+        """The loop is about to sleep toward its next deadline: a good moment to draw."""
         self._stepped.set()
 
     def publish_run(self, snap: RunSnapshot) -> None:
@@ -209,8 +212,10 @@ class LiveView:
         period = 1.0 / self.refresh_hz
         next_frame = time.perf_counter()
         while not self._stop.is_set():
-            # Draw right after a step: the loop then has most of its period of sleep ahead.
-            # Without steps (opening, a checkpoint), draw on the clock.
+            # Draw when the loop enters a step: it then sleeps most of a period toward the
+            # step's deadline, so the frame is drawn while the loop has nothing to do (never
+            # during the learner's compute between steps). Without steps (opening, a
+            # checkpoint), draw on the clock.
             self._stepped.wait(timeout=period)
             self._stepped.clear()
             now = time.perf_counter()
@@ -326,6 +331,7 @@ class LiveRig:
         return getattr(self._rig, name)
 
     def step(self, action: int) -> tuple[float, float]:
+        self._view.loop_idle()  # an Event.set(): wakes the display thread, never waits
         x, v = self._rig.step(action)
         c = self._c
         now = time.perf_counter()
