@@ -192,3 +192,15 @@ def test_grid_logger_prefixes_reproduce_studies(tmp_path):
     board.close()
     assert (tmp_path / "rig" / "ppo-er-seed2").is_dir()
     assert hparams_of_run(read_run(tmp_path / "rig" / "ppo-er-seed2"))["seed"] == 2
+
+
+def test_reproduce_checks_tensorboard_before_writing(tmp_path, capsys):
+    target = tmp_path / "events"
+    target.write_text("")
+    code, _, err = run_cli(
+        capsys, "reproduce", "--quick", "--out", str(tmp_path / "repro"), "--tensorboard",
+        str(target),
+    )  # fmt: skip
+    assert code == 2
+    assert err.count("\n") == 1 and "--tensorboard" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["events"]
