@@ -70,18 +70,12 @@ def start_virtual_rig(speed: float, seed: int) -> tuple[subprocess.Popen[str], s
 
 def live_view(run: Run, rig: SerialRig) -> tuple[Any, Any, str]:
     """The live view of ``airsled train --live`` over ``run``: (view, on_episode, where)."""
-    from rich.console import Console
-
     from airsled.experiments.runner import RunSpec
     from airsled.hardware.live import GridTracker, LiveRig, LiveView
 
-    if sys.stderr.isatty():
-        console, where = Console(stderr=True), "this terminal"
-    else:
-        sink = open(os.devnull, "w")  # noqa: SIM115 - lives as long as the process
-        console = Console(file=sink, force_terminal=True, width=120, height=30)
-        where = "/dev/null as a 120x30 terminal"
-    view = LiveView(console, profile=rig.profile, scheme=run.scheme, device=rig.port_name)
+    sink = "stderr" if sys.stderr.isatty() else "devnull"
+    where = "this terminal" if sink == "stderr" else "/dev/null as a 120x30 terminal"
+    view = LiveView(profile=rig.profile, scheme=run.scheme, device=rig.port_name, sink=sink)
     run.rig = LiveRig(rig, view)
     spec = RunSpec(run.algo, run.variant, run.seed)
     tracker = GridTracker(view, [spec], run.scheme, run.rig)
@@ -149,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     summary.update(
         live_view=sink,
         live_frames=getattr(view, "frames", 0),
+        live_snapshots_dropped=getattr(view, "dropped", 0),
         wall_s=wall,
         algo=args.algo,
         variant=args.variant,
@@ -168,7 +163,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{1 / rig.period:g} Hz over the virtual rig, {sched} ({wall:.1f} s)"
     )
     if args.live:
-        print(f"  live view drawn on {sink}: {summary['live_frames']} frames")
+        print(
+            f"  live view drawn on {sink} by its own process: {summary['live_frames']} frames, "
+            f"{summary['live_snapshots_dropped']} snapshots dropped"
+        )
     print(
         f"  host compute per step  p50 {summary['compute_p50_s'] * ms:.3f} ms   "
         f"p99 {summary['compute_p99_s'] * ms:.3f} ms   max {summary['compute_max_s'] * ms:.3f} ms"

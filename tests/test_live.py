@@ -16,6 +16,7 @@ import pytest
 from rich.console import Console
 
 from airsled.hardware.live import (
+    Display,
     GridTracker,
     LiveRig,
     LiveView,
@@ -48,9 +49,8 @@ def test_track_bar_places_sled_target_and_safety_zones() -> None:
 
 def _step(**kw) -> StepSnapshot:
     base = dict(
-        steps=123, x=0.45, v=-0.1, motor=60, period=0.0501, jitter=1e-4, overruns=2,
-        missing=1, recent_abs_jitter=(1e-4, 3e-4, 5e-4), failsafe=False, failsafe_trips=0,
-        rx_errors=0, readings_lost=3, wall=0.0,
+        steps=123, x=0.45, v=-0.1, motor=60, period=0.0501, jitter=1e-4, first=False,
+        overruns=2, missing=1, failsafe=False, failsafe_trips=0, rx_errors=0, readings_lost=3,
     )  # fmt: skip
     base.update(kw)
     return StepSnapshot(**base)
@@ -58,8 +58,10 @@ def _step(**kw) -> StepSnapshot:
 
 def test_render_shows_episode_kind_half_motor_returns_timing_and_device() -> None:
     console = Console(record=True, width=120, force_terminal=False)
-    view = LiveView(console, profile=RigProfile(), scheme=SchemeParams(), device="/dev/pts/9")
-    view.publish_step(_step())
+    view = Display(console, profile=RigProfile(), scheme=SchemeParams(), device="/dev/pts/9")
+    for j in (1e-4, 3e-4, 5e-4):
+        view.publish_step(_step(jitter=j))
+    view.publish_step(_step(jitter=9.0, first=True))  # a session's first step: no jitter
     view.publish_run(
         RunSnapshot(
             run="ppo-er-seed0",
@@ -142,7 +144,7 @@ class FakeRig:
 
 
 def test_live_rig_publishes_a_snapshot_per_step_and_forwards_the_rest() -> None:
-    view = LiveView(Console(file=io.StringIO()), profile=RigProfile(), scheme=SchemeParams())
+    view = Display(Console(file=io.StringIO()), profile=RigProfile(), scheme=SchemeParams())
     inner = FakeRig()
     rig = LiveRig(inner, view)
     for a in (3, 5, 7):
@@ -150,17 +152,42 @@ def test_live_rig_publishes_a_snapshot_per_step_and_forwards_the_rest() -> None:
     snap = view.step
     assert snap is not None and snap.steps == 3 and snap.motor == 70
     assert snap.overruns == 1 and snap.x == pytest.approx(0.3)
-    assert snap.recent_abs_jitter == pytest.approx((0.0, 0.01))  # step 0 (from opening) left out
+    assert list(view.abs_jitter) == pytest.approx([0.0, 0.01])  # step 0 (from opening) left out
     assert snap.failsafe is True and snap.failsafe_trips == 4 and snap.readings_lost == 7
     rig.rearm()
     assert inner.rearmed and rig.timing is inner.timing and rig.profile is inner.profile
+
+
+def test_live_view_process_draws_the_snapshots_it_is_sent() -> None:
+    view = LiveView(profile=RigProfile(), scheme=SchemeParams(), refresh_hz=20.0, sink="devnull")
+    with view:
+        for i in range(40):
+            view.publish_step(_step(steps=i, first=i == 0))
+            time.sleep(0.01)
+        view.publish_run(
+            RunSnapshot(
+                run="a2c-base-seed0",
+                run_index=0,
+                n_runs=1,
+                episode=1,
+                n_episodes=5,
+                kind="explore",
+                half="low",
+                n_steps=10,
+                steps_at_start=0,
+            )  # fmt: skip
+        )
+        time.sleep(0.3)
+    assert view.sent == 42 and view.dropped == 0  # the configuration, 40 steps, 1 run
+    assert view.frames >= 3
+    view.publish_step(_step())  # after the view closed: ignored, never raises
 
 
 def test_grid_tracker_follows_episodes_and_runs() -> None:
     from airsled.experiments.runner import RunSpec
 
     scheme = SchemeParams(n_episodes=5)
-    view = LiveView(Console(file=io.StringIO()), profile=RigProfile(), scheme=scheme)
+    view = Display(Console(file=io.StringIO()), profile=RigProfile(), scheme=scheme)
     specs = [RunSpec("a2c", "er", 0), RunSpec("a2c", "er", 1)]
     tracker = GridTracker(view, specs, scheme, LiveRig(FakeRig(), view))
     assert view.run.episode == 0 and view.run.kind == "test"
@@ -195,7 +222,7 @@ def virtual_rig():
     if sys.platform != "linux":
         pytest.skip("the virtual rig needs a Linux pty")
     proc = subprocess.Popen(
-        _cli("virtual-rig", "--speed", "10", "--seed", "1", "--duration", "240"),
+        _cli("virtual-rig", "--speed", "2", "--seed", "1", "--duration", "240"),
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -238,7 +265,7 @@ def test_live_without_a_terminal_says_so_and_runs_without_it(tmp_path, virtual_r
             "--seeds",
             "0",
             "--rig",
-            f"serial:{virtual_rig}",
+            f"serial:{virtual_rig}?max_missing_steps=20",
             "--out",
             str(tmp_path / "run"),
             "--live",
@@ -298,7 +325,7 @@ def test_live_view_under_tmux_against_the_virtual_rig_and_ctrl_c(tmp_path, virtu
             "--seeds",
             "0",
             "--rig",
-            f"serial:{virtual_rig}",
+            f"serial:{virtual_rig}?max_missing_steps=20",
             "--out",
             str(out),
             "--live",

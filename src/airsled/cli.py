@@ -114,7 +114,6 @@ def run_grid_with_progress(
 
         info = rig.info() if hasattr(rig, "info") else {}
         view = LiveView(
-            err,
             profile=rig.profile,
             scheme=config.scheme,
             title=f"airsled train · {out_dir}",

@@ -6,34 +6,41 @@ kind and exploration half; the motor value; the last and best test returns with 
 the learning curve; the loop's period, jitter, over-runs and missing readings; the device's
 status.
 
-The 20 Hz loop never waits for the display. :class:`LiveRig` wraps the rig: after each step it
-builds a small immutable :class:`StepSnapshot` and swaps it into :attr:`LiveView.step`, a plain
-attribute assignment (atomic under the GIL); at the end of each episode the grid's callback
-swaps in a :class:`RunSnapshot`. The display thread only reads those two references, and draws
-while the loop sleeps toward its next deadline (woken as a step begins, so never during the
-learner's compute between steps); the loop takes no lock and does no formatting. While the view is
-shown, the interpreter's thread switch interval is lowered (:data:`SWITCH_INTERVAL`), so that a
-frame being drawn delays the loop's wake-up by at most that much.
+The 20 Hz loop never waits for the display, and never shares an interpreter lock with it: the
+display is drawn by a child process (:func:`display_main`) at normal scheduling priority (the
+loop's own may be real-time). :class:`LiveRig` wraps the rig; after each step it builds a small
+immutable :class:`StepSnapshot` (a named tuple) and writes it, pickled, to a non-blocking pipe
+(a few microseconds; when the pipe is full, because the display lags, the snapshot is dropped,
+never waited for). At the end of each episode the grid's callback sends a
+:class:`RunSnapshot` the same way. The child keeps the newest of each and draws them; it ignores
+Ctrl-C (the loop handles it: motor safe, checkpoint) and restores the screen when the pipe
+closes.
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
+import errno
 import math
+import os
+import pickle
+import signal
+import struct
+import subprocess
 import sys
-import threading
 import time
 import types
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from rich.console import Console, Group
-from rich.live import Live
 from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
 __all__ = [
+    "Display",
     "GridTracker",
     "LiveRig",
     "LiveView",
@@ -46,18 +53,15 @@ __all__ = [
 REFRESH_HZ = 4.0
 """Frames per second of the view."""
 
-SWITCH_INTERVAL = 0.0005
-"""The thread switch interval (s) while the view is shown (Python's default: 0.005)."""
-
 JITTER_WINDOW = 400
 """Steps over which the view's |jitter| percentiles are taken (20 s at 20 Hz)."""
 
 _SPARK = "▁▂▃▄▅▆▇█"
+_LEN = struct.Struct("<I")
 
 
-@dataclass(frozen=True, slots=True)
-class StepSnapshot:
-    """What the loop publishes after each step (built in the loop thread, never mutated)."""
+class StepSnapshot(NamedTuple):
+    """What the loop publishes after each step (built in the loop thread, immutable)."""
 
     steps: int
     x: float
@@ -65,18 +69,17 @@ class StepSnapshot:
     motor: int
     period: float
     jitter: float
+    first: bool
+    """The first step of a session (its period runs from the opening: no jitter)."""
     overruns: int
     missing: int
-    recent_abs_jitter: tuple[float, ...]
     failsafe: bool | None
     failsafe_trips: int
     rx_errors: int
     readings_lost: int
-    wall: float
 
 
-@dataclass(frozen=True, slots=True)
-class RunSnapshot:
+class RunSnapshot(NamedTuple):
     """What the grid publishes after each episode."""
 
     run: str
@@ -139,94 +142,29 @@ def track_bar(x: float, track_length: float, target: float, safety: float, width
     return text
 
 
-class LiveView:
-    """The display: a daemon thread drawing the latest snapshots with rich's Live (alternate
-    screen). Use as a context manager around the grid's execution."""
+class Display:
+    """The view's state and drawing: the newest snapshots, and a window of |jitter|."""
 
     def __init__(
-        self,
-        console: Console,
-        *,
-        profile: Any,
-        scheme: Any,
-        title: str = "airsled train",
+        self, console: Console, *, profile: Any, scheme: Any, title: str = "airsled train",
         device: str = "",
-        refresh_hz: float = REFRESH_HZ,
-    ) -> None:
+    ) -> None:  # fmt: skip
         self.console = console
         self.profile = profile
         self.scheme = scheme
         self.title = title
         self.device = device
-        self.refresh_hz = refresh_hz
         self.step: StepSnapshot | None = None
         self.run: RunSnapshot | None = None
-        self.frames = 0
-        self._stepped = threading.Event()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._switch: float | None = None
-        self._live: Live | None = None
-        self.best_test: float | None = None
+        self.abs_jitter: collections.deque[float] = collections.deque(maxlen=JITTER_WINDOW)
 
-    # -- publishing (the loop's thread) --------------------------------------------------
     def publish_step(self, snap: StepSnapshot) -> None:
         self.step = snap
-
-    def loop_idle(self) -> None:
-        """The loop is about to sleep toward its next deadline: a good moment to draw."""
-        self._stepped.set()
+        if not snap.first and math.isfinite(snap.jitter):
+            self.abs_jitter.append(abs(snap.jitter))
 
     def publish_run(self, snap: RunSnapshot) -> None:
         self.run = snap
-
-    # -- the display thread ----------------------------------------------------------------
-    def __enter__(self) -> LiveView:
-        self._live = Live(
-            self.render(),
-            console=self.console,
-            screen=True,
-            auto_refresh=False,
-            redirect_stdout=False,
-            redirect_stderr=False,
-            transient=True,
-        )
-        self._live.start()
-        self._switch = sys.getswitchinterval()
-        sys.setswitchinterval(min(self._switch, SWITCH_INTERVAL))
-        self._thread = threading.Thread(target=self._draw_loop, name="airsled-live", daemon=True)
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._stepped.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        if self._live is not None:
-            self._live.stop()
-        if self._switch is not None:
-            sys.setswitchinterval(self._switch)
-
-    def _draw_loop(self) -> None:
-        period = 1.0 / self.refresh_hz
-        next_frame = time.perf_counter()
-        while not self._stop.is_set():
-            # Draw when the loop enters a step: it then sleeps most of a period toward the
-            # step's deadline, so the frame is drawn while the loop has nothing to do (never
-            # during the learner's compute between steps). Without steps (opening, a
-            # checkpoint), draw on the clock.
-            self._stepped.wait(timeout=period)
-            self._stepped.clear()
-            now = time.perf_counter()
-            if now < next_frame or self._stop.is_set():
-                continue
-            next_frame = now + period
-            try:
-                self._live.update(self.render(), refresh=True)  # type: ignore[union-attr]
-                self.frames += 1
-            except Exception:  # a display problem must never stop the run
-                pass
 
     # -- drawing -----------------------------------------------------------------------------
     def render(self) -> Panel:
@@ -275,7 +213,7 @@ class LiveView:
             extra = f"   safety overrides {r.overrides}" if r.last_kind == "explore" else ""
             grid.add_row("last", Text(f"{r.last_kind} return {r.last_return:8.2f}{extra}"))
         if s is not None:
-            jit = sorted(s.recent_abs_jitter)
+            jit = sorted(self.abs_jitter)
             p99 = jit[min(int(0.99 * len(jit)), len(jit) - 1)] if jit else math.nan
             jmax = jit[-1] if jit else math.nan
             bad = s.overruns > 0 or (math.isfinite(p99) and p99 > 2e-3)
@@ -308,6 +246,176 @@ class LiveView:
         return Panel(Group(grid, Text(""), footer), title=self.title, border_style="blue")
 
 
+class LiveView:
+    """The parent's end of the view: starts the display process, sends it snapshots, stops it.
+    Use as a context manager around the grid's execution.
+
+    ``sink``: ``"stderr"`` (the terminal the command runs in) or ``"devnull"`` (draw in full
+    into /dev/null as to a 120x30 terminal: for benchmarks).
+    """
+
+    def __init__(
+        self,
+        *,
+        profile: Any,
+        scheme: Any,
+        title: str = "airsled train",
+        device: str = "",
+        refresh_hz: float = REFRESH_HZ,
+        sink: str = "stderr",
+    ) -> None:
+        self.config = {
+            "profile": profile,
+            "scheme": scheme,
+            "title": title,
+            "device": device,
+            "refresh_hz": refresh_hz,
+            "sink": sink,
+        }
+        self.sent = 0
+        self.dropped = 0
+        self.frames = 0
+        """Frames the display drew (known after the view is closed)."""
+        self._fd: int | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+
+    def __enter__(self) -> LiveView:
+        read, write = os.pipe()
+        try:
+            self._proc = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-c",
+                    "from airsled.hardware.live import display_main; display_main()",
+                ],  # fmt: skip
+                stdin=read,
+                stdout=subprocess.PIPE,  # the frame count, at the end
+                close_fds=True,
+            )
+        finally:
+            os.close(read)
+        self._fd = write
+        self._send(("config", self.config), block=True)
+        os.set_blocking(write, False)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # end of file: the display restores the screen and exits
+            self._fd = None
+        if self._proc is not None:
+            try:
+                out, _ = self._proc.communicate(timeout=5)
+                self.frames = int(out.strip() or 0)
+            except (subprocess.TimeoutExpired, ValueError):
+                self._proc.kill()
+                self._proc.wait()
+            self._proc = None
+
+    def _send(self, message: Any, block: bool = False) -> None:
+        if self._fd is None:
+            return
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        frame = _LEN.pack(len(data)) + data
+        try:
+            if block:  # the configuration, before the pipe is made non-blocking
+                view = memoryview(frame)
+                while view:
+                    view = view[os.write(self._fd, view) :]
+            elif os.write(self._fd, frame) != len(frame):
+                # a snapshot is far below PIPE_BUF (4 KiB), which a pipe writes whole or not
+                raise OSError(errno.EIO, "partial write to the live view")
+        except BlockingIOError:
+            self.dropped += 1  # the display lags: drop this one, never wait
+            return
+        except OSError:  # the display has gone: carry on without it
+            os.close(self._fd)
+            self._fd = None
+            return
+        self.sent += 1
+
+    # -- publishing (the loop's thread) --------------------------------------------------
+    def publish_step(self, snap: StepSnapshot) -> None:
+        self._send(("step", tuple(snap)))
+
+    def publish_run(self, snap: RunSnapshot) -> None:
+        self._send(("run", tuple(snap)))
+
+
+def _read_exact(fd: int, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        chunk = os.read(fd, n - len(buf))
+        if not chunk:
+            return None
+        buf += chunk
+    return buf
+
+
+def display_main() -> None:
+    """The display process: read snapshots from stdin, draw them, until end of file."""
+    import select
+
+    from rich.live import Live
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's to handle
+    if hasattr(os, "sched_setscheduler"):
+        # a child of a real-time loop inherits its policy: the display must not have it
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    fd = sys.stdin.fileno()
+    header = _read_exact(fd, _LEN.size)
+    if header is None:
+        return
+    _, config = pickle.loads(_read_exact(fd, _LEN.unpack(header)[0]) or b"")
+    if config["sink"] == "devnull":
+        sink = open(os.devnull, "w")  # noqa: SIM115 - as long as the process
+        console = Console(file=sink, force_terminal=True, width=120, height=30)
+    else:
+        console = Console(stderr=True)
+    display = Display(
+        console,
+        profile=config["profile"],
+        scheme=config["scheme"],
+        title=config["title"],
+        device=config["device"],
+    )
+    period = 1.0 / config["refresh_hz"]
+    frames = 0
+    open_ = True
+    with Live(
+        display.render(), console=console, screen=True, auto_refresh=False,
+        redirect_stdout=False, redirect_stderr=False, transient=True,
+    ) as live:  # fmt: skip
+        next_frame = time.perf_counter()
+        while open_:
+            timeout = max(next_frame - time.perf_counter(), 0.0)
+            ready, _, _ = select.select([fd], [], [], timeout)
+            while ready:  # take every waiting snapshot; keep the newest
+                header = _read_exact(fd, _LEN.size)
+                if header is None:
+                    open_ = False
+                    break
+                data = _read_exact(fd, _LEN.unpack(header)[0])
+                if data is None:
+                    open_ = False
+                    break
+                kind, values = pickle.loads(data)
+                if kind == "step":
+                    display.publish_step(StepSnapshot(*values))
+                elif kind == "run":
+                    display.publish_run(RunSnapshot(*values))
+                ready, _, _ = select.select([fd], [], [], 0)
+            if open_ and time.perf_counter() >= next_frame:
+                next_frame = time.perf_counter() + period
+                try:
+                    live.update(display.render(), refresh=True)
+                    frames += 1
+                except Exception:  # a drawing problem must never end the view
+                    pass
+    print(frames, flush=True)
+
+
 @dataclass
 class _Counters:
     steps: int = 0
@@ -318,20 +426,19 @@ class _Counters:
 
 class LiveRig:
     """A rig that publishes a :class:`StepSnapshot` to ``view`` after every step; everything
-    else is the wrapped rig's (attributes are forwarded)."""
+    else is the wrapped rig's (attributes are forwarded). ``view``: anything with
+    ``publish_step`` (a :class:`LiveView`, or a :class:`Display` in the same process)."""
 
-    def __init__(self, rig: Any, view: LiveView) -> None:
+    def __init__(self, rig: Any, view: Any) -> None:
         self._rig = rig
         self._view = view
         self._c = _Counters()
-        self._abs_jitter: collections.deque[float] = collections.deque(maxlen=JITTER_WINDOW)
         self._nominal = float(getattr(rig, "period", rig.profile.dt))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._rig, name)
 
     def step(self, action: int) -> tuple[float, float]:
-        self._view.loop_idle()  # an Event.set(): wakes the display thread, never waits
         x, v = self._rig.step(action)
         c = self._c
         now = time.perf_counter()
@@ -350,26 +457,23 @@ class LiveRig:
             motor = int(self._rig.motor_value(action)) if hasattr(self._rig, "motor_value") else 0
             first = c.steps == 1
         c.last_step_at = now
-        if not first and math.isfinite(jitter):
-            self._abs_jitter.append(abs(jitter))
         link = getattr(self._rig, "link", None)
         status = getattr(link, "status", None)
         self._view.publish_step(
             StepSnapshot(
-                steps=c.steps,
-                x=float(x),
-                v=float(v),
-                motor=int(motor),
-                period=period,
-                jitter=jitter,
-                overruns=c.overruns,
-                missing=c.missing,
-                recent_abs_jitter=tuple(self._abs_jitter),
-                failsafe=None if status is None else status.failsafe,
-                failsafe_trips=-1 if status is None else status.failsafe_trips,
-                rx_errors=-1 if status is None else status.rx_errors,
-                readings_lost=int(getattr(link, "readings_lost", 0)),
-                wall=now,
+                c.steps,
+                float(x),
+                float(v),
+                int(motor),
+                period,
+                jitter,
+                first,
+                c.overruns,
+                c.missing,
+                None if status is None else status.failsafe,
+                -1 if status is None else status.failsafe_trips,
+                -1 if status is None else status.rx_errors,
+                int(getattr(link, "readings_lost", 0)),
             )
         )
         return x, v
@@ -387,7 +491,7 @@ class GridTracker:
     """Turns the grid's per-episode callback into :class:`RunSnapshot` s for the view."""
 
     def __init__(
-        self, view: LiveView, specs: list[Any], scheme: Any, rig: LiveRig, resume: bool = False
+        self, view: Any, specs: list[Any], scheme: Any, rig: LiveRig, resume: bool = False
     ) -> None:
         self.view = view
         self.specs = specs
