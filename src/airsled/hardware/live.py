@@ -9,12 +9,12 @@ status.
 The 20 Hz loop never waits for the display, and never shares an interpreter lock with it: the
 display is drawn by a child process (:func:`display_main`) at normal scheduling priority (the
 loop's own may be real-time). :class:`LiveRig` wraps the rig; after each step it builds a small
-immutable :class:`StepSnapshot` (a named tuple) and writes it, pickled, to a non-blocking pipe
-(a few microseconds; when the pipe is full, because the display lags, the snapshot is dropped,
-never waited for). At the end of each episode the grid's callback sends a
-:class:`RunSnapshot` the same way. The child keeps the newest of each and draws them; it ignores
-Ctrl-C (the loop handles it: motor safe, checkpoint) and restores the screen when the pipe
-closes.
+immutable :class:`StepSnapshot` (a named tuple) and writes it, packed with ``struct``, to a
+non-blocking pipe (microseconds; when the pipe is full, because the display lags, the snapshot
+is dropped, never waited for). At the end of each episode the grid's callback sends a
+:class:`RunSnapshot` (pickled) the same way. The child keeps the newest of each and draws
+them; it ignores Ctrl-C (the loop handles it: motor safe, checkpoint) and restores the screen
+when the pipe closes.
 """
 
 from __future__ import annotations
@@ -58,6 +58,9 @@ JITTER_WINDOW = 400
 
 _SPARK = "▁▂▃▄▅▆▇█"
 _LEN = struct.Struct("<I")
+# A step snapshot on the pipe: packed, not pickled (about a microsecond in the loop's thread).
+_STEP = struct.Struct("<qddiddBqqbiiq")
+_STEP_TAG, _PICKLE_TAG = b"S", b"P"
 
 
 class StepSnapshot(NamedTuple):
@@ -313,9 +316,11 @@ class LiveView:
             self._proc = None
 
     def _send(self, message: Any, block: bool = False) -> None:
+        self._write(_PICKLE_TAG + pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL), block)
+
+    def _write(self, data: bytes, block: bool = False) -> None:
         if self._fd is None:
             return
-        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         frame = _LEN.pack(len(data)) + data
         try:
             if block:  # the configuration, before the pipe is made non-blocking
@@ -336,7 +341,25 @@ class LiveView:
 
     # -- publishing (the loop's thread) --------------------------------------------------
     def publish_step(self, snap: StepSnapshot) -> None:
-        self._send(("step", tuple(snap)))
+        fs = snap.failsafe
+        self._write(
+            _STEP_TAG
+            + _STEP.pack(
+                snap.steps,
+                snap.x,
+                snap.v,
+                snap.motor,
+                snap.period,
+                snap.jitter,
+                snap.first,
+                snap.overruns,
+                snap.missing,
+                -1 if fs is None else int(fs),
+                snap.failsafe_trips,
+                snap.rx_errors,
+                snap.readings_lost,
+            )  # fmt: skip
+        )
 
     def publish_run(self, snap: RunSnapshot) -> None:
         self._send(("run", tuple(snap)))
@@ -367,7 +390,7 @@ def display_main() -> None:
     header = _read_exact(fd, _LEN.size)
     if header is None:
         return
-    _, config = pickle.loads(_read_exact(fd, _LEN.unpack(header)[0]) or b"")
+    _, config = pickle.loads((_read_exact(fd, _LEN.unpack(header)[0]) or b"P")[1:])
     if config["sink"] == "devnull":
         sink = open(os.devnull, "w")  # noqa: SIM115 - as long as the process
         console = Console(file=sink, force_terminal=True, width=120, height=30)
@@ -400,11 +423,15 @@ def display_main() -> None:
                 if data is None:
                     open_ = False
                     break
-                kind, values = pickle.loads(data)
-                if kind == "step":
-                    display.publish_step(StepSnapshot(*values))
-                elif kind == "run":
-                    display.publish_run(RunSnapshot(*values))
+                if data[:1] == _STEP_TAG:
+                    v = list(_STEP.unpack(data[1:]))
+                    v[6] = bool(v[6])
+                    v[9] = None if v[9] < 0 else bool(v[9])
+                    display.publish_step(StepSnapshot(*v))
+                else:
+                    kind, values = pickle.loads(data[1:])
+                    if kind == "run":
+                        display.publish_run(RunSnapshot(*values))
                 ready, _, _ = select.select([fd], [], [], 0)
             if open_ and time.perf_counter() >= next_frame:
                 next_frame = time.perf_counter() + period
