@@ -412,8 +412,10 @@ def display_main() -> None:
     ) as live:  # fmt: skip
         next_frame = time.perf_counter()
         while open_:
-            timeout = max(next_frame - time.perf_counter(), 0.0)
-            ready, _, _ = select.select([fd], [], [], timeout)
+            # Sleep on this process's own clock rather than wait on the pipe: no reader is
+            # ever blocked on it, so the loop's writes wake nobody (no context switch for it).
+            time.sleep(max(next_frame - time.perf_counter(), 0.0))
+            ready, _, _ = select.select([fd], [], [], 0)
             while ready:  # take every waiting snapshot; keep the newest
                 header = _read_exact(fd, _LEN.size)
                 if header is None:
