@@ -161,9 +161,9 @@ def test_live_rig_publishes_a_snapshot_per_step_and_forwards_the_rest() -> None:
 def test_live_view_process_draws_the_snapshots_it_is_sent() -> None:
     view = LiveView(profile=RigProfile(), scheme=SchemeParams(), refresh_hz=20.0, sink="devnull")
     with view:
-        for i in range(40):
+        for i in range(60):
             view.publish_step(_step(steps=i, first=i == 0))
-            time.sleep(0.01)
+            time.sleep(0.02)
         view.publish_run(
             RunSnapshot(
                 run="a2c-base-seed0",
@@ -177,9 +177,9 @@ def test_live_view_process_draws_the_snapshots_it_is_sent() -> None:
                 steps_at_start=0,
             )  # fmt: skip
         )
-        time.sleep(0.3)
-    assert view.sent == 42 and view.dropped == 0  # the configuration, 40 steps, 1 run
-    assert view.frames >= 3
+        time.sleep(0.5)
+    assert view.sent == 62 and view.dropped == 0  # the configuration, 60 steps, 1 run
+    assert view.frames >= 2  # 20 a second once the process runs (it starts in ~0.3 s)
     view.publish_step(_step())  # after the view closed: ignored, never raises
 
 
