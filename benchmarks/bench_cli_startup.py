@@ -6,7 +6,8 @@
 
 Each round runs every case once, in a fresh interpreter, in an order shuffled per round, so that
 the machine's load (other processes) falls on all of them alike; the figure that matters is
-each case's median minus the baseline's median of the same run.
+each case's median minus the baseline's median of the same run. Both the wall-clock time and
+the CPU time (user + system, which a loaded machine inflates far less) are reported.
 
 Targets: every airsled case <= 0.5 s, and within 0.15 s of the baseline. The minimal typer app
 is a reference: what typer alone adds to the baseline for a command's --help.
@@ -52,13 +53,23 @@ BASELINE = next(iter(CASES))
 TARGET_S, MARGIN_S = 0.5, 0.15
 
 
-def time_once(args: list[str], env: dict[str, str]) -> float:
+def time_once(args: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """(wall-clock, CPU) seconds of one run in a fresh interpreter. CPU time (user + system,
+    from wait4) is what the start-up costs; the wall clock adds the waits of a loaded machine."""
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, *args], env=env, capture_output=True)
+    proc = subprocess.Popen(
+        [sys.executable, *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - start
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read() if proc.stderr else b""
     if proc.returncode not in (0, 2):
-        raise SystemExit(f"{args} failed ({proc.returncode}): {proc.stderr.decode()[-500:]}")
-    return wall
+        raise SystemExit(f"{args} failed ({proc.returncode}): {err.decode()[-500:]}")
+    return wall, usage.ru_utime + usage.ru_stime
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    times: dict[str, list[float]] = {name: [] for name in CASES}
+    walls: dict[str, list[float]] = {name: [] for name in CASES}
+    cpus: dict[str, list[float]] = {name: [] for name in CASES}
     for case in CASES.values():  # warm the file cache (and the .pyc files) once
         time_once(case, env)
     rng = random.Random(0)
@@ -77,27 +89,29 @@ def main(argv: list[str] | None = None) -> int:
         order = list(CASES)
         rng.shuffle(order)
         for name in order:
-            times[name].append(time_once(CASES[name], env))
+            wall, cpu = time_once(CASES[name], env)
+            walls[name].append(wall)
+            cpus[name].append(cpu)
 
-    medians = {name: statistics.median(t) for name, t in times.items()}
-    base = medians[BASELINE]
+    wall_med = {name: statistics.median(t) for name, t in walls.items()}
+    cpu_med = {name: statistics.median(t) for name, t in cpus.items()}
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
         f"{args.rounds} rounds, Python {platform.python_version()}, {os.cpu_count()} CPUs, "
-        f"load average {load:.1f}"
+        f"load average {load:.1f}; medians (s)"
     )
-    print(f"  {'case':<40} {'median':>8} {'p90':>8} {'- baseline':>11}")
+    print(f"  {'case':<40} {'wall':>7} {'- base':>7} {'CPU':>7} {'- base':>7}")
     missed = []
-    for name, t in times.items():
-        p90 = statistics.quantiles(t, n=10)[-1] if len(t) > 1 else t[0]
-        over = medians[name] - base
-        print(f"  {name:<40} {medians[name]:7.3f}s {p90:7.3f}s {over:+10.3f}s")
-        if name.startswith("airsled") and (medians[name] > TARGET_S or over > MARGIN_S):
+    for name in CASES:
+        dw, dc = wall_med[name] - wall_med[BASELINE], cpu_med[name] - cpu_med[BASELINE]
+        print(f"  {name:<40} {wall_med[name]:7.3f} {dw:+7.3f} {cpu_med[name]:7.3f} {dc:+7.3f}")
+        if name.startswith("airsled") and (wall_med[name] > TARGET_S or dw > MARGIN_S):
             missed.append(name)
     print(
-        f"  targets (<= {TARGET_S} s, <= baseline + {MARGIN_S} s): "
+        f"  targets (wall <= {TARGET_S} s, <= baseline + {MARGIN_S} s): "
         + ("met" if not missed else f"MISSED {', '.join(missed)}")
     )
+    medians = {"wall_s": wall_med, "cpu_s": cpu_med}
     if args.json:
         args.json.write_text(
             json.dumps({"medians_s": medians, "rounds": args.rounds, "load": load}, indent=1)
