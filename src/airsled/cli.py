@@ -354,6 +354,10 @@ def train(
     from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
     from airsled.experiments.runner import Interrupted
 
+    if rig is not None and rig != "sim":
+        from airsled.progress import warm_kernels
+
+        warm_kernels(config, err, loop="python")  # before the rig opens: its clock runs then
     physical = _open_rig(rig, config.rig)
     if checkpoint_every is None:
         checkpoint_every = 1 if physical is not None else 0

@@ -36,6 +36,7 @@ COMPILING = "compiling kernels, first run only"
 LOADING = "loading compiled kernels"
 
 _stderr: Console | None = None
+_warmed: set[str] = set()  # the loops whose kernels this process has compiled or loaded
 
 
 def stderr_console() -> Console:
@@ -118,11 +119,14 @@ def kernels_cold(loop: str = "compiled") -> bool:
 
 def warm_kernels(config: Any, console: Console | None = None, *, loop: str | None = None) -> float:
     """Compile (or load) the kernels a grid of ``config`` runs, as a labelled phase, by a run of
-    two episodes of two steps on a simulated rig. Returns the seconds it took."""
+    two episodes of two steps on a simulated rig. Returns the seconds it took (0 when this
+    process has done it already)."""
     from airsled.params import SchemeParams
     from airsled.scheme import Run
 
     loop = loop or config.loop
+    if loop in _warmed:  # already compiled or loaded in this process
+        return 0.0
     cold = kernels_cold(loop)
     start = time.perf_counter()
     with phase(COMPILING if cold else LOADING, console, announce=cold):
@@ -135,4 +139,5 @@ def warm_kernels(config: Any, console: Console | None = None, *, loop: str | Non
             profile=config.rig,
             loop=loop,
         ).run()
+    _warmed.add(loop)
     return time.perf_counter() - start
