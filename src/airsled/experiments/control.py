@@ -26,14 +26,25 @@ CONTROL_SEED = 0  # the rig-noise stream of every control test
 
 
 def control_test_policy(
-    theta: Any, profile: RigProfile, order: int = 3, steps: int = CONTROL_STEPS
+    theta: Any,
+    profile: RigProfile,
+    order: int = 3,
+    steps: int = CONTROL_STEPS,
+    feature_clip: bool = True,
 ) -> dict[str, Any]:
-    """Both starts of the control test for one actor; rewards, combined, settling times."""
+    """Both starts of the control test for one actor; rewards, combined, settling times.
+    ``feature_clip``: the learner's AgentParams.feature_clip == "clip"."""
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
         total, traj = run_control_test(
-            theta, profile, x0=x0, steps=steps, seed=CONTROL_SEED, order=order
+            theta,
+            profile,
+            x0=x0,
+            steps=steps,
+            seed=CONTROL_SEED,
+            order=order,
+            feature_clip=feature_clip,
         )
         xs = traj[:, 5]
         result[f"x0={x0:.1f}"] = {
@@ -56,7 +67,13 @@ def control_test_runs(
     is called after each run's policy is tested (progress)."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
-        res = control_test_policy(w["theta"], config.rig, config.agent.fourier_order, steps)
+        res = control_test_policy(
+            w["theta"],
+            config.rig,
+            config.agent.fourier_order,
+            steps,
+            feature_clip=config.agent.feature_clip == "clip",
+        )
         entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
         entry["seeds"][spec.seed] = res
         if on_policy is not None:
