@@ -23,22 +23,11 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
-from airsled.calibration.sensor import (
-    MIN_DISTANCES,
-    SENSOR_HEADER,
-    firmware_header,
-    fit_sensor,
-    read_sensor_readings,
-    sensor_table,
-)
-from airsled.calibration.thrust import (
+from airsled.calibration.formats import (
     FORCES_HEADER,
+    MIN_DISTANCES,
     MIN_SAMPLES_PER_MOTOR,
-    fit_thrust,
-    plot_thrust,
-    read_forces,
-    thrust_table,
+    SENSOR_HEADER,
 )
 from airsled.config import (
     ConfigError,
@@ -48,6 +37,9 @@ from airsled.config import (
     save_profile,
 )
 from airsled.params import RigProfile
+
+# The fitting code (numpy, scipy, matplotlib) is imported by the commands that run it, so that
+# ``airsled --help`` and ``airsled calibrate --help`` start at once.
 
 __all__ = ["app", "example_command", "sensor_command", "thrust_command"]
 
@@ -137,6 +129,23 @@ def _write_all(writes: list[tuple[Path, object]]) -> None:
         raise
 
 
+LARGE_INPUT_BYTES = 1_000_000
+"""A measurement file at least this large (about 50,000 rows) is read and fitted under a
+labelled phase (a spinner on a terminal, one plain line when piped)."""
+
+
+def _phase(path: Path, label: str) -> contextlib.AbstractContextManager[None]:
+    try:
+        large = path.stat().st_size >= LARGE_INPUT_BYTES
+    except OSError:
+        large = False  # the reader says what is wrong with the file
+    if not large:
+        return contextlib.nullcontext()
+    from airsled.progress import phase
+
+    return phase(label)
+
+
 def _provenance(command: str, data: Path, base: Path | None) -> str:
     digest = hashlib.sha256(data.read_bytes()).hexdigest()[:12]
     on = f"base profile {base}" if base else "default profile"
@@ -183,6 +192,8 @@ def thrust_command(
     ] = False,
 ) -> None:
     """Fit the thrust curve a(m) = a_max (1 − exp(−m/τ)) and the triangular force noise."""
+    from airsled.calibration.thrust import fit_thrust, plot_thrust, read_forces, thrust_table
+
     console = Console(highlight=False)
     try:
         _check_output(out, "profile")
@@ -193,8 +204,9 @@ def thrust_command(
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {value}")
         base = _base(base_profile)
-        samples = read_forces(forces, motor_scale=motor_scale)
-        cal = fit_thrust(samples, base, mass=mass)
+        with _phase(forces, f"reading and fitting {forces.name}"):
+            samples = read_forces(forces, motor_scale=motor_scale)
+            cal = fit_thrust(samples, base, mass=mass)
         source = _provenance("thrust", forces, base_profile)
         _check_new_profile(out, base_profile, overwrite)  # the input's problems come first
         if figure is not None:
@@ -269,14 +281,22 @@ def sensor_command(
     ] = False,
 ) -> None:
     """Fit the IR sensor curve V(d) = k/d + V0; write the profile and the firmware's C header."""
+    from airsled.calibration.sensor import (
+        firmware_header,
+        fit_sensor,
+        read_sensor_readings,
+        sensor_table,
+    )
+
     console = Console(highlight=False)
     header = header if header is not None else out.parent / HEADER_NAME
     try:
         _check_output(out, "profile")
         _check_output(header, "header")
         base = _base(base_profile)
-        data = read_sensor_readings(readings, base)
-        cal = fit_sensor(data, base)
+        with _phase(readings, f"reading and fitting {readings.name}"):
+            data = read_sensor_readings(readings, base)
+            cal = fit_sensor(data, base)
         source = _provenance("sensor", readings, base_profile)
         _check_new_profile(out, base_profile, overwrite)  # the input's problems come first
         _check_new_file(header, "firmware header", overwrite)
@@ -322,6 +342,8 @@ def example_command(
     ] = False,
 ) -> None:
     """Copy the shipped SYNTHETIC example files (drawn from the default profile) to try it out."""
+    from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
+
     names = (EXAMPLE_FORCES, EXAMPLE_SENSOR)
     if out_dir.exists() and not out_dir.is_dir():
         raise _fail(f"{out_dir}: not a folder; give a folder for the example files")
