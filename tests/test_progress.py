@@ -141,6 +141,6 @@ def test_calibrate_on_a_large_file_is_a_labelled_phase(tmp_path) -> None:
     assert "reading and fitting forces.csv ..." in err
     for ch in CONTROL:
         assert ch not in out + err, repr(ch)
-    code, out = in_pty(_cli(*args), tmp_path)
+    code, out = in_pty(_cli(*args, "--overwrite"), tmp_path)  # rig.toml exists now
     assert code == 0, out
     assert "reading and fitting forces.csv" in out and "done in" in out
