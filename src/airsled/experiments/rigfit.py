@@ -78,14 +78,15 @@ PROFILE_NAME = "paper-rig-fitted.toml"
 LABEL = "FITTED TO THE PAPER'S PUBLISHED RESULTS, NOT MEASURED"
 
 #: One-at-a-time sensitivity: (RigProfile field, alternative values). Low = the effect off,
-#: high = about 3x the default (wire_zone: +-50 %). A field the profile lacks is skipped.
-FACTORS: tuple[tuple[str, tuple[Any, ...]], ...] = (
+#: high = about 3x the default (wire_zone: +-50 %); None = every other choice of a named option.
+#: A field the profile lacks is skipped.
+FACTORS: tuple[tuple[str, tuple[Any, ...] | None], ...] = (
     ("sensor_noise_std", (0.0, 0.02)),
     ("wire_accel", (0.0, 0.45)),
     ("wire_accel_std", (0.0, 0.15)),
     ("wire_zone", (0.10, 0.30)),
     ("latency_steps", (0,)),
-    ("velocity_estimate", ("true",)),  # [rig] velocity_estimate, where the profile has it
+    ("velocity_estimate", None),  # where the profile has it: every other choice
 )
 
 #: The grid of the fit (docs/rig-fit.md says why these). The response surface is quadratic in
@@ -782,11 +783,37 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
         raise RigFitError(f"cannot write into {probe}; choose a writable --out")
 
 
+def sensitivity_plan(profile: Any) -> tuple[list[tuple[str, Any]], list[str]]:
+    """The one-at-a-time changes of :data:`FACTORS` that apply to ``profile`` (a value equal to
+    the profile's own is left out), and the factors the profile lacks."""
+    from airsled.params import ParameterError
+
+    by_name = {f.name: f for f in fields(profile)}
+    plan: list[tuple[str, Any]] = []
+    skipped: list[str] = []
+    for name, values in FACTORS:
+        if name not in by_name:
+            skipped.append(name)
+            continue
+        if values is None:
+            values = tuple(by_name[name].metadata.get("choices", ()))
+        for value in values:
+            if value == getattr(profile, name):
+                continue
+            try:
+                profile.replace(**{name: value})
+            except ParameterError as exc:
+                raise RigFitError(f"sensitivity {name} = {value!r}: {exc}") from None
+            plan.append((name, value))
+    return plan, skipped
+
+
 def prepare(options: Options) -> tuple[Setting, dict[str, tuple[float, ...]]]:
     """Everything that can be wrong with the options, checked before anything runs."""
     setting = build_setting(options)
     grid = options.grid()
     _check_grid(grid, setting.profile)
+    sensitivity_plan(setting.profile)
     return setting, grid
 
 
@@ -809,34 +836,14 @@ def rig_fit(out: Path, options: Options, progress: Progress | None = None) -> St
     default = table2_stats(default_returns)
     progress(f"default profile: {eval_seconds:.1f} s, RMSE {rmse(default.expected, paper):.2f}")
     sens: list[Sensitivity] = []
-    skipped: list[str] = []
-    names = {f.name for f in fields(base)}
+    plan, skipped = sensitivity_plan(base)
     if options.sensitivity:
-        for name, values in FACTORS:
-            if name not in names:
-                skipped.append(name)
-                continue
-            for value in values:
-                try:
-                    profile = base.replace(**{name: value})
-                except Exception as exc:  # a value the profile's rules refuse
-                    raise RigFitError(f"sensitivity {name} = {value!r}: {exc}") from None
-                if profile == base:
-                    continue
-                returns = evaluator.returns(profile, seeds)
-                delta, low, high = paired_delta_ci(default_returns, returns)
-                sens.append(
-                    Sensitivity(
-                        name,
-                        value,
-                        getattr(base, name),
-                        table2_stats(returns),
-                        delta,
-                        low,
-                        high,
-                    )
-                )
-                progress(f"sensitivity {name} = {value}: Δ mean {delta[-1]:+.2f}")
+        for name, value in plan:
+            returns = evaluator.returns(base.replace(**{name: value}), seeds)
+            delta, low, high = paired_delta_ci(default_returns, returns)
+            stats = table2_stats(returns)
+            sens.append(Sensitivity(name, value, getattr(base, name), stats, delta, low, high))
+            progress(f"sensitivity {name} = {value}: Δ mean {delta[-1]:+.2f}")
     timings["sensitivity"] = time.perf_counter() - t
 
     t = time.perf_counter()
