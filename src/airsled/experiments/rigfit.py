@@ -87,7 +87,10 @@ FACTORS: tuple[tuple[str, tuple[Any, ...] | None], ...] = (
     ("wire_zone", (0.10, 0.30)),
     ("latency_steps", (0,)),
     ("velocity_estimate", None),  # where the profile has it: every other choice
+    ("restitution", (0.25, 1.0)),  # only under track_ends = "bounce" (no effect otherwise)
 )
+#: Factors that matter only under one reading: (field, reading field, its value).
+_ONLY_UNDER = {"restitution": ("track_ends", "bounce")}
 
 #: The grid of the fit (docs/rig-fit.md says why these). The response surface is quadratic in
 #: the continuous ones, one per value of the integer ones; the fit stays inside the grid's range.
@@ -785,7 +788,8 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
 
 def sensitivity_plan(profile: Any) -> tuple[list[tuple[str, Any]], list[str]]:
     """The one-at-a-time changes of :data:`FACTORS` that apply to ``profile`` (a value equal to
-    the profile's own is left out), and the factors the profile lacks."""
+    the profile's own is left out), and the factors the profile lacks or whose reading is not
+    in force."""
     from airsled.params import ParameterError
 
     by_name = {f.name: f for f in fields(profile)}
@@ -795,6 +799,11 @@ def sensitivity_plan(profile: Any) -> tuple[list[tuple[str, Any]], list[str]]:
         if name not in by_name:
             skipped.append(name)
             continue
+        if name in _ONLY_UNDER:
+            reading, value = _ONLY_UNDER[name]
+            if getattr(profile, reading, None) != value:
+                skipped.append(name)
+                continue
         if values is None:
             values = tuple(by_name[name].metadata.get("choices", ()))
         for value in values:

@@ -441,7 +441,7 @@ def render(study: Study) -> str:
     if study.skipped:
         lines += [
             "",
-            "Not in this profile, so not varied: "
+            "Not in this profile or without effect under its readings, so not varied: "
             + ", ".join(f"`{n}`" for n in study.skipped)
             + ".",
         ]
