@@ -119,6 +119,29 @@ def test_readings_reach_the_setting():
     assert setting.readings["agent.replay_critic"] is True
 
 
+def test_sensitivity_plan_follows_the_profile():
+    from dataclasses import fields
+
+    from airsled.params import RigProfile
+
+    profile = RigProfile(model="realistic")
+    plan, skipped = rf.sensitivity_plan(profile)
+    assert ("latency_steps", 0) in plan and ("wire_accel", 0.0) in plan
+    assert all(value != getattr(profile, name) for name, value in plan)
+    names = {f.name for f in fields(RigProfile)}
+    if "velocity_estimate" in names:  # every other choice of a named option
+        assert ("velocity_estimate", "true") in plan
+    else:
+        assert "velocity_estimate" in skipped
+    if "track_ends" in names:  # restitution only matters under the bounce
+        assert "restitution" not in {n for n, _ in plan} or profile.track_ends == "bounce"
+        bounce, _ = rf.sensitivity_plan(profile.replace(track_ends="bounce"))
+        assert ("restitution", 1.0) in bounce
+    # a profile whose own value is an alternative is not run twice
+    plan, _ = rf.sensitivity_plan(profile.replace(wire_accel=0.45))
+    assert ("wire_accel", 0.45) not in plan
+
+
 # ------------------------------------------------------------------ the command
 def test_rig_fit_quick_end_to_end(tmp_path, capsys):
     out = tmp_path / "fit"
