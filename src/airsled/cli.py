@@ -49,6 +49,9 @@ err = Console(stderr=True, highlight=False)
 out = Console(highlight=False)
 
 
+_ARGV: list[str] = sys.argv[1:]  # the arguments of this invocation (main(argv) sets them)
+
+
 class UserError(Exception):
     """Raised for anything the user can fix; main() prints it as one line and exits 2."""
 
@@ -139,6 +142,7 @@ def _build_config(
     rig_profile: Path | None,
 ) -> Any:
     import dataclasses
+    import math
 
     from airsled.config import (
         RunConfig,
@@ -169,8 +173,8 @@ def _build_config(
             fail(f"--episodes must be a positive number of episodes, got {episodes}")
         changes["scheme"] = cfg.scheme.replace(n_episodes=episodes)
     if alpha is not None:
-        if not alpha > 0:
-            fail(f"--alpha must be > 0, got {alpha}")
+        if not alpha > 0 or not math.isfinite(alpha):
+            fail(f"--alpha must be a finite number > 0, got {alpha}")
         changes["agent"] = cfg.agent.replace(alpha=alpha)
     if model is not None:
         if model not in MODELS:
@@ -180,11 +184,19 @@ def _build_config(
     return dataclasses.replace(cfg, **changes)
 
 
-def _open_rig(spec: str | None, profile: Any) -> Any:
+def _check_rig_spec(spec: str | None) -> None:
     if spec is None or spec == "sim":
-        return None
+        return
     if not spec.startswith("serial:"):
         fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
+    if not spec[len("serial:") :].strip():
+        fail("--rig serial: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
+
+
+def _open_rig(spec: str | None, profile: Any) -> Any:
+    _check_rig_spec(spec)
+    if spec is None or spec == "sim":
+        return None
     from airsled.hardware.serial_rig import open_rig
 
     return open_rig(spec, profile)
@@ -210,7 +222,9 @@ def train(
     alpha: Annotated[float | None, typer.Option(help="Common learning rate α.")] = None,
     config_file: Annotated[
         Path | None,
-        typer.Option("--config", help="TOML file: the flags' keys plus [agent], [scheme], [rig]."),
+        typer.Option(
+            "--config", help="TOML file: the flags' keys plus \\[agent], \\[scheme], \\[rig]."
+        ),
     ] = None,
     rig_profile: Annotated[
         Path | None,
@@ -238,16 +252,26 @@ def train(
         Path | None, typer.Option(help="Continue the run directory DIR from its checkpoints.")
     ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
+    yes: Annotated[
+        bool,
+        typer.Option(
+            "--yes",
+            help="Start even when the size estimate passes a limit (2 GiB of disk, 4 GiB of "
+            "memory or 12 h).",
+        ),
+    ] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
-    from airsled.config import save_config
+    from airsled.config import profile_warnings
     from airsled.experiments import rundir
-    from airsled.experiments.runner import Interrupted
+    from airsled.experiments.runner import Diverged, Interrupted, estimate
 
     t0 = time.perf_counter()
     if resume is not None:
         if out_dir is not None and out_dir != resume:
             fail("--resume DIR continues DIR; do not give a different --out")
+        if overwrite:
+            fail(f"--resume continues {resume} and --overwrite would replace it; drop one of them")
         given = [
             n
             for n, v in (
@@ -261,10 +285,12 @@ def train(
                 ("--selection", selection),
                 ("--rig-profile", rig_profile),
             )
-            if v
+            if v is not None and not (isinstance(v, list | tuple) and not v)
         ]
         if given:
             fail(f"--resume takes its settings from {resume}/config.toml; drop {given[0]}")
+        if not resume.is_dir():
+            fail(f"{resume}: no such run directory to resume")
         config = rundir.read_config(resume)
         target = resume
     else:
@@ -279,48 +305,162 @@ def train(
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
-    physical = _open_rig(rig, config.rig)
-    if checkpoint_every is None:
-        checkpoint_every = 1 if physical is not None else 0
+    _check_rig_spec(rig)
     n_jobs = jobs or os.cpu_count() or 1
+    size = estimate(
+        config, physical=rig not in (None, "sim"), trajectories=trajectories, jobs=n_jobs
+    )
+    over = size.over_limits()
+    if over and not yes:
+        fail(
+            f"this run would take {size.describe()} ({', '.join(over)}); check --seeds and "
+            "--episodes, or pass --yes to start it anyway"
+        )
 
-    if resume is None:
-        if out_dir.exists():
-            rundir.remove_tree(out_dir)
+    physical = None
+    created: Path | None = None  # the top folder this command created (removed on failure)
+    replaced: Path | None = None  # an --overwrite'n run, set aside until this one succeeds
+    ok = False
+    try:
+        if resume is None:
+            created, replaced = _make_run_dir(out_dir, config)
+        try:  # a failure removes what _make_run_dir made
+            physical = _open_rig(rig, config.rig)
+        except OSError as exc:  # a device error, not a file one
+            from airsled.rig import RigError
+
+            raise RigError(f"{rig}: {exc.strerror or exc}") from None
+        if checkpoint_every is None:
+            checkpoint_every = 1 if physical is not None else 0
+        if created is not None and created != out_dir.absolute():
+            err.print(f"airsled: created the missing folder(s) {created} for --out", soft_wrap=True,
+                      markup=False)  # fmt: skip
+        if over or size.seconds > 60:  # only once all can start: an error stays one line
+            err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
+        for warning in profile_warnings(config.rig):
+            err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
+        try:
+            runs = run_grid_with_progress(
+                config,
+                target,
+                jobs=n_jobs,
+                resume=resume is not None,
+                checkpoint_every=checkpoint_every,
+                rig=physical,
+                trajectories=trajectories,
+            )
+        except Interrupted as exc:
+            ok = True  # what was checkpointed stays: it is what --resume continues
+            _print_interrupted(exc, target, physical is not None, rig)
+            raise typer.Exit(3) from None
+        except Diverged as exc:
+            if exc.runs:
+                rundir.write_results(
+                    target, config, exc.runs, trajectories=trajectories, diverged=exc.failures
+                )
+                ok = True
+            fail(_diverged_message(exc, config, target))
+        finally:
+            if physical is not None:
+                physical.safe()
+                _write_rig_timing(physical, target)
+        doc = rundir.write_results(target, config, runs, trajectories=trajectories)
+        ok = True
+    except OSError as exc:
+        name = exc.filename or target
+        kept = "" if resume is not None else "; nothing was kept"
+        fail(f"{name}: cannot write ({exc.strerror or exc}){kept}")
+    finally:
+        if physical is not None:
+            physical.close()
+        if not ok and created is not None:
+            rundir.remove_tree(created)
+        if replaced is not None:
+            if ok:
+                rundir.remove_tree(replaced)
+            else:  # a failed --overwrite leaves the previous run as it was
+                rundir.remove_tree(out_dir)
+                try:
+                    replaced.rename(out_dir)
+                except OSError:
+                    err.print(f"airsled: the previous run is in {replaced}", markup=False)
+    _print_table(doc)
+    out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
+
+
+def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]:
+    """Create ``out_dir`` (and any missing parents, said so) with its config.toml.
+
+    Returns the top folder it created (a failure removes it again; None when ``out_dir`` is
+    replaced) and, for ``--overwrite``, the previous run directory renamed aside: the caller
+    deletes it once the new run succeeds and renames it back when it fails.
+    """
+    from airsled.config import save_config
+    from airsled.experiments import rundir
+
+    absolute = out_dir.absolute()
+    top = absolute
+    while not top.parent.exists():
+        top = top.parent
+    replaced = None
+    existed = out_dir.exists()
+    try:
+        if existed:  # --overwrite of an airsled run directory
+            aside = absolute.parent / f".{absolute.name}.replaced-{os.getpid()}"
+            out_dir.rename(aside)
+            replaced = aside  # only once the rename succeeded: the except below restores it
         out_dir.mkdir(parents=True)
         save_config(
             config,
             out_dir / "config.toml",
             airsled_version=__version__,
-            command=shlex.join(["airsled", *sys.argv[1:]]),
+            command=shlex.join(["airsled", *_ARGV]),
         )
-    try:
-        runs = run_grid_with_progress(
-            config,
-            target,
-            jobs=n_jobs,
-            resume=resume is not None,
-            checkpoint_every=checkpoint_every,
-            rig=physical,
-            trajectories=trajectories,
+    except OSError as exc:
+        if replaced is not None:
+            rundir.remove_tree(out_dir)
+            if replaced.exists():
+                replaced.rename(out_dir)
+        elif not existed and top.exists():
+            rundir.remove_tree(top)
+        fail(f"cannot create {out_dir} ({exc.strerror or exc}); choose a writable --out")
+    return (None if replaced is not None else top), replaced
+
+
+def _print_interrupted(exc: Any, target: Path, on_rig: bool, rig: str | None) -> None:
+    """Say truthfully what an interrupted run kept."""
+    kept = exc.kept
+    finished = sum(1 for n in kept.values() if n >= exc.n_episodes)
+    if kept:
+        n = sum(kept.values())
+        what = (
+            f"{n} completed episode{'s' * (n != 1)} ({len(kept)} of {exc.n_runs} runs, "
+            f"{finished} of them finished) are checkpointed in {target / 'checkpoints'}"
         )
-    except Interrupted as exc:
-        resume_rig = f" --rig {rig}" if physical is not None else ""
-        err.print(
-            f"airsled: stopped: {exc}. Motor set safe; completed episodes are "
-            f"checkpointed in {target}/checkpoints. Resume with: "
-            f"airsled train --resume {target}{resume_rig}",
-            soft_wrap=True,
-        )
-        raise typer.Exit(3) from None
-    finally:
-        if physical is not None:
-            physical.safe()
-            _write_rig_timing(physical, target)
-            physical.close()
-    doc = rundir.write_results(target, config, runs, trajectories=trajectories)
-    _print_table(doc)
-    out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
+    else:
+        what = f"no episode was completed, so nothing was checkpointed in {target}"
+    motor = "Motor set safe; " if on_rig else ""
+    resume_rig = f" --rig {rig}" if on_rig else ""
+    err.print(
+        f"airsled: stopped: {exc}. {motor}{what}. Resume with: "
+        f"airsled train --resume {target}{resume_rig}",
+        soft_wrap=True,
+        markup=False,
+    )
+
+
+def _diverged_message(exc: Any, config: Any, target: Path) -> str:
+    runs = ", ".join(f"{f.label} at episode {f.episode} ({f.what})" for f in exc.failures)
+    kept = (
+        f"the other {len(exc.runs)} runs' results are in {target} (metrics.json lists the "
+        "diverged runs)"
+        if exc.runs
+        else "no run finished, so nothing was kept"
+    )
+    return (
+        f"{len(exc.failures)} run(s) diverged: {runs}; lower the learning rate (alpha = "
+        f"{config.agent.alpha:g}) or check the [agent] and [rig] numbers; {kept}"
+    )
 
 
 def _write_rig_timing(rig: Any, target: Path) -> None:
@@ -368,25 +508,46 @@ def report(
     """Print a Table 2-like summary of a run directory and redraw its figures."""
     import json
 
+    from airsled.config import atomic_write_text
     from airsled.experiments import rundir
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
     table = rundir.read_episodes(run_dir)
     doc = rundir.compute_metrics(table)
-    mpath = run_dir / "metrics.json"
-    if mpath.exists():
+    problem = rundir.metrics_problem(run_dir, doc)
+    if problem:  # metrics.json is derived from episodes.parquet: rebuild it, and say so
+        old = run_dir / "metrics.json"
+        if old.exists():
+            try:  # keep what train recorded beside the metrics (the diverged runs)
+                previous = json.loads(old.read_text())
+                if isinstance(previous, dict) and isinstance(previous.get("diverged"), list):
+                    doc["diverged"] = previous["diverged"]
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+                pass
         try:
-            json.loads(mpath.read_text())
-        except json.JSONDecodeError:
-            fail(f"{mpath}: not valid JSON; delete it and rerun airsled report to rebuild it")
-    paths = rundir.draw_figures(run_dir, doc)
+            atomic_write_text(old, json.dumps(doc, indent=1))
+        except OSError as exc:
+            fail(f"{old}: cannot write ({exc.strerror}); metrics.json stays {problem}")
+        err.print(
+            f"airsled: {old} was {problem}; rebuilt it from episodes.parquet",
+            soft_wrap=True,
+            markup=False,
+        )
+    try:
+        paths = rundir.draw_figures(run_dir, doc)
+    except OSError as exc:
+        fail(f"{exc.filename or run_dir / 'figures'}: cannot write ({exc.strerror})")
     _print_table(doc, paper=paper)
     for p in paths:
         out.print(f"figure: {p}")
 
 
 # ----------------------------------------------------------------------------- control test
+#: the longest control test: 10^6 steps (about 14 simulated hours) take ~56 MB per start
+MAX_CONTROL_STEPS = 1_000_000
+
+
 @app.command("control-test")
 def control_test(
     run_dir: Annotated[Path, typer.Argument(help="A directory written by airsled train.")],
@@ -397,9 +558,12 @@ def control_test(
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
-    if steps <= 0:
-        fail(f"--steps must be positive, got {steps}")
-    result = control_test_dir(run_dir, steps=steps)
+    if not 0 < steps <= MAX_CONTROL_STEPS:
+        fail(f"--steps must be in 1..{MAX_CONTROL_STEPS:,} (paper: 400 = 20 s), got {steps}")
+    try:
+        result = control_test_dir(run_dir, steps=steps)
+    except OSError as exc:
+        fail(f"{exc.filename or run_dir}: cannot write ({exc.strerror})")
     out.print(result["table"])
     out.print(f"figure: {result['figure']}")
 
@@ -412,6 +576,8 @@ def params(
     ),
 ) -> None:
     """List every parameter with its default, unit and source (paper section or SPEC default)."""
+    from rich.markup import escape
+
     from airsled.params import AgentParams, RigProfile, SchemeParams, describe
 
     sections = (
@@ -430,7 +596,7 @@ def params(
                     f"{r['doc']} |"
                 )
         else:
-            out.print(f"\n[bold]{title}[/bold]")
+            out.print(f"\n[bold]{escape(title)}[/bold]")
             for r in rows:
                 out.print(
                     f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['source']}",
@@ -439,6 +605,10 @@ def params(
 
 
 # ----------------------------------------------------------------------------- reproduce
+#: seeds × episodes per study above which reproduce asks for --yes (10 × the paper's 10 × 101)
+REPRODUCE_MAX_SEED_EPISODES = 10 * 10 * 101
+
+
 @app.command()
 def reproduce(
     out_dir: Annotated[
@@ -469,12 +639,34 @@ def reproduce(
     overwrite: Annotated[
         bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
     ] = False,
+    yes: Annotated[
+        bool,
+        typer.Option(
+            "--yes", help="Start even when --seeds × --episodes is over 10 × the paper's 10 × 101."
+        ),
+    ] = False,
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
-    from airsled.experiments.runner import Interrupted
+    from airsled.experiments.runner import Diverged, Interrupted
 
     t0 = time.perf_counter()
+    n_seeds = seeds if seeds is not None else 10
+    n_episodes = episodes if episodes is not None else 101
+    if n_seeds * n_episodes > REPRODUCE_MAX_SEED_EPISODES and not yes:
+        fail(
+            f"--seeds {n_seeds} × --episodes {n_episodes} is over {REPRODUCE_MAX_SEED_EPISODES:,} "
+            "seed-episodes per study (10 × the paper's 10 × 101); check them, or pass --yes to "
+            "start it anyway"
+        )
+    if rig_profile is not None and rig_profile.is_file():
+        from airsled.config import ConfigError, load_profile, profile_warnings
+
+        try:
+            for warning in profile_warnings(load_profile(rig_profile)):
+                err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
+        except ConfigError:
+            pass  # reproduce reports a bad profile itself, in its own words
     try:
         options = rp.Options(
             quick=quick,
@@ -507,7 +699,7 @@ def reproduce(
 
         try:
             result = rp.reproduce(out_dir, options, progress=advance, started=t0)
-        except rp.ReproduceError as exc:
+        except (rp.ReproduceError, Diverged) as exc:
             fail(str(exc))
         except Interrupted as exc:
             err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
@@ -532,6 +724,8 @@ def main(argv: list[str] | None = None) -> None:
     from airsled.params import ParameterError
     from airsled.rig import RigError
 
+    global _ARGV
+    _ARGV = list(argv) if argv is not None else sys.argv[1:]
     _mount_subcommands()
     try:
         # without standalone mode, click returns the code of a typer.Exit instead of raising
@@ -553,6 +747,12 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(3)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
+    except OSError as exc:  # a file the command could not read or write (disk full, a folder)
+        where = f"{exc.filename}: " if exc.filename else ""
+        device = type(exc).__module__.split(".")[0] == "serial"  # pyserial's errors are OSErrors
+        kind = "rig error" if device else "error"
+        err.print(f"airsled: {kind}: {where}{exc.strerror or exc}", soft_wrap=True, markup=False)
+        sys.exit(3 if device else 2)
     except typer.Abort:
         err.print("airsled: aborted")
         sys.exit(130)
