@@ -34,8 +34,10 @@ def _mount_subcommands() -> None:
         return
     from airsled.calibration.cli import app as calibrate_app
     from airsled.hardware.virtual_rig import virtual_rig_command
+    from airsled.tune.cli import tune_command
 
     app.command("virtual-rig")(virtual_rig_command)
+    app.command("tune")(tune_command)
     app.add_typer(
         calibrate_app,
         name="calibrate",

@@ -1,0 +1,327 @@
+"""``airsled tune``: hyperparameter search with Optuna, from one laptop to many machines.
+
+Mounted on the ``airsled`` app by one line in :func:`airsled.cli._mount_subcommands`. Optuna
+(the ``tune`` extra) is imported only when the command runs.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+MARKER = "tune.toml"  # marks a directory written by airsled tune
+
+
+def _need_optuna() -> None:
+    from airsled.cli import fail
+
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        fail("airsled tune needs Optuna; install the tune extra: pip install 'airsled[tune]'")
+
+
+def _check_out(out_dir: Path, overwrite: bool) -> bool:
+    """True when ``out_dir`` is an existing tune directory to continue."""
+    from airsled.cli import fail
+
+    if not out_dir.exists():
+        probe = out_dir.absolute().parent
+        while not probe.exists():
+            probe = probe.parent
+        if not probe.is_dir() or not os.access(probe, os.W_OK):
+            fail(f"cannot write into {probe}; choose a writable --out")
+        return False
+    if not (out_dir / MARKER).exists():
+        fail(
+            f"{out_dir} exists and is not an airsled tune directory; choose another --out "
+            "(a tune directory is continued, anything else is never replaced)"
+        )
+    return not overwrite
+
+
+def _fmt(v: float | None) -> str:
+    return "–" if v is None else f"{v:.3f}"
+
+
+def _eta(p: Any, timeout: float | None) -> str:
+    if p.target:
+        left = (p.target - p.finished) * p.elapsed / max(p.finished, 1)
+    elif timeout:
+        left = max(0.0, timeout - p.elapsed)
+    else:
+        return "–"
+    return f"{left:.0f} s"
+
+
+def tune_command(
+    out_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Directory for the study file (embedded storage), best.toml and TUNING.md; "
+            "an existing one continues.",
+        ),
+    ] = None,
+    trials: Annotated[
+        int | None, typer.Option(help="Trials this process runs (0: only write the report).")
+    ] = None,
+    timeout: Annotated[
+        float | None, typer.Option(help="Stop starting trials after this many seconds.")
+    ] = None,
+    objective: Annotated[
+        str, typer.Option(help="max-avg, final (mean of the last 5 tests), control or auc.")
+    ] = "max-avg",
+    aggregate: Annotated[
+        str, typer.Option(help="Over a trial's seeds: median, mean or min.")
+    ] = "median",
+    across: Annotated[
+        str, typer.Option(help="Over the variants of a trial: mean, min or median.")
+    ] = "mean",
+    space_file: Annotated[
+        Path | None, typer.Option("--space", help="Search-space TOML (default: docs/tuning.md).")
+    ] = None,
+    study_name: Annotated[
+        str, typer.Option("--study", help="Study name; the same name continues it.")
+    ] = "airsled",
+    storage: Annotated[
+        str | None,
+        typer.Option(
+            help="postgresql://USER:PASSWORD@HOST/DB for many workers (default: a file in --out)."
+        ),
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="Trials at once in this process (0 = all cores).")] = 0,
+    pruner: Annotated[str, typer.Option(help="median, halving or none.")] = "median",
+    heldout_seeds: Annotated[
+        str, typer.Option(help="Seeds of the held-out evaluation (never searched).")
+    ] = "100-109",
+    report: Annotated[
+        bool, typer.Option(help="Write best.toml and TUNING.md (held-out evaluation) at the end.")
+    ] = True,
+    sampler_seed: Annotated[
+        int | None, typer.Option(help="Seed of the TPE sampler (a new study).")
+    ] = 0,
+    algo: Annotated[
+        list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
+    ] = None,
+    variant: Annotated[
+        list[str] | None, typer.Option("--variant", help="base, offpac, er or all (repeatable).")
+    ] = None,
+    selection: Annotated[
+        str | None,
+        typer.Option(help="The paper's selection for the baseline: stochastic or deterministic."),
+    ] = None,
+    seeds: Annotated[str | None, typer.Option(help="Search seeds of every trial, e.g. 0-9.")] = (
+        None
+    ),
+    episodes: Annotated[int | None, typer.Option(help="Episodes per run (paper: 101).")] = None,
+    model: Annotated[str | None, typer.Option(help="Rig model: ideal or realistic.")] = None,
+    alpha: Annotated[float | None, typer.Option(help="α of the baseline configuration.")] = None,
+    config_file: Annotated[
+        Path | None,
+        typer.Option("--config", help="Baseline config TOML (as airsled train --config)."),
+    ] = None,
+    rig_profile: Annotated[
+        Path | None,
+        typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
+    ] = None,
+    overwrite: Annotated[bool, typer.Option(help="Start the tune directory --out afresh.")] = False,
+) -> None:
+    """Search the learner's hyperparameters with Optuna; report the best on held-out seeds.
+
+    The flags and --config set the baseline (the paper's settings by default), which is the
+    first trial of a new study and the comparison of the held-out evaluation; --space sets what
+    varies.
+    """
+    from airsled.cli import _build_config, err, fail, out
+    from airsled.config import ConfigError, atomic_write_text, parse_seeds
+
+    t0 = time.perf_counter()
+    _need_optuna()
+    from airsled.tune import objective as obj
+    from airsled.tune import report as rep
+    from airsled.tune import study as st
+    from airsled.tune.space import SpaceError, default_space, load_space
+
+    if trials is not None and trials < 0:
+        fail(f"--trials must be >= 0, got {trials}")
+    if timeout is not None and not timeout > 0:
+        fail(f"--timeout must be > 0 seconds, got {timeout}")
+    if trials is None and timeout is None:
+        fail("give --trials N and/or --timeout SECONDS")
+    if jobs < 0:
+        fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+    if pruner not in st.PRUNERS:
+        fail(f"unknown --pruner {pruner!r}; choose from {', '.join(st.PRUNERS)}")
+    try:
+        settings = obj.Settings(objective=objective, aggregate=aggregate, across=across)
+    except ValueError as exc:
+        fail(f"--{str(exc).split()[1]}: {exc}")
+    if out_dir is None and (storage is None or report):
+        fail(
+            "--out DIR is required (the study file and the report go there; with --storage and "
+            "--no-report a worker needs none)"
+        )
+    base = _build_config(
+        config_file, algo, variant, selection, seeds, episodes, model, alpha, None, rig_profile
+    )
+    if base.loop != "compiled":
+        fail("airsled tune trains in simulation only: drop loop = 'python' from --config")
+    try:
+        space = load_space(space_file, base) if space_file is not None else default_space(base)
+    except SpaceError as exc:
+        fail(str(exc))
+    held = parse_seeds(heldout_seeds)
+    common = sorted(set(held) & set(base.seeds))
+    if common:
+        fail(
+            f"held-out seeds {common} are also search seeds; choose disjoint --seeds and "
+            "--heldout-seeds"
+        )
+    continuing = _check_out(out_dir, overwrite) if out_dir is not None else False
+
+    n_jobs = jobs or os.cpu_count() or 1
+    label = "embedded study file " + str(out_dir / st.JOURNAL) if storage is None else ""
+    try:
+        store = st.open_storage(storage, None if storage else out_dir) if storage else None
+    except st.StorageError as exc:
+        fail(str(exc))
+    if storage is not None:
+        label = st.masked_url(storage)
+    # from here on files are written
+    if out_dir is not None:
+        from airsled.experiments import rundir
+
+        if out_dir.exists() and not continuing:
+            rundir.remove_tree(out_dir)  # --overwrite of a tune directory
+        out_dir.mkdir(parents=True, exist_ok=True)
+    if store is None:
+        store = st.open_storage(None, out_dir)
+    try:
+        ts = st.open_study(
+            study_name,
+            store,
+            base,
+            space,
+            settings,
+            pruner=pruner,
+            sampler_seed=sampler_seed,
+            storage_label=label,
+        )
+    except st.StudyMismatch as exc:
+        fail(str(exc))
+    command = rep.command_line(sys.argv[1:]) if sys.argv[1:] else "airsled tune"
+    if out_dir is not None:
+        import tomli_w
+
+        marker = {
+            "study": study_name,
+            "storage": label,
+            "command": command,
+            "settings": settings.to_dict(),
+        }
+        atomic_write_text(out_dir / MARKER, tomli_w.dumps(marker))
+
+    stop = threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            if stop.is_set():
+                raise KeyboardInterrupt
+            stop.set()
+
+        previous = signal.signal(signal.SIGINT, on_sigint)
+    counts: dict[str, int] = {}
+    wall = 0.0
+    try:
+        counts, wall = _run(ts, trials, timeout, n_jobs, stop, err)
+    except obj.Stopped:
+        pass
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    if stop.is_set():
+        err.print(
+            f"airsled: stopped by Ctrl-C; the study keeps its finished trials. Continue with: "
+            f"{command}",
+            soft_wrap=True,
+            markup=False,
+        )
+        raise typer.Exit(130)
+    done = ", ".join(f"{n} {k.lower()}" for k, n in counts.items() if n)
+    if trials != 0:
+        out.print(f"{sum(counts.values())} trials ({done or 'none'}) in {wall:.1f} s", markup=False)
+    if report and out_dir is not None:
+        if not st.finished_trials(ts.study):
+            fail(f"study {study_name!r} has no complete trial to report yet; run trials first")
+        try:
+            path = rep.write_report(
+                ts, out_dir, heldout=held, jobs=n_jobs, command=command, wall_s=wall
+            )
+        except ConfigError as exc:
+            fail(str(exc))
+        out.print(f"best: {out_dir / 'best.toml'}", markup=False)
+        out.print(f"wrote {path} in {time.perf_counter() - t0:.1f} s", markup=False)
+
+
+def _run(
+    ts: Any, trials: int | None, timeout: float | None, jobs: int, stop: threading.Event, err: Any
+) -> tuple[dict[str, int], float]:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from airsled.tune import study as st
+
+    t0 = time.perf_counter()
+    if trials == 0:
+        return {}, 0.0
+    if err.is_terminal:
+        bar = Progress(
+            TextColumn("[bold]trials"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("best {task.fields[best]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=err,
+        )
+        with bar:
+            task = bar.add_task("trials", total=trials, best="–")
+
+            def on_trial(p: Any) -> None:
+                bar.update(task, advance=1, best=_fmt(p.best))
+
+            counts = st.optimize(
+                ts, n_trials=trials, timeout=timeout, jobs=jobs, on_trial=on_trial, stop=stop
+            )
+    else:
+
+        def on_trial(p: Any) -> None:
+            of = f"/{p.target}" if p.target else ""
+            err.print(
+                f"trial {p.number} {p.state.lower()} {_fmt(p.value)}; best {_fmt(p.best)} "
+                f"(trial {p.best_number}); {p.finished}{of} done, ETA {_eta(p, timeout)}",
+                markup=False,
+                highlight=False,
+                soft_wrap=True,
+            )
+
+        counts = st.optimize(
+            ts, n_trials=trials, timeout=timeout, jobs=jobs, on_trial=on_trial, stop=stop
+        )
+    return counts, time.perf_counter() - t0

@@ -1,0 +1,336 @@
+"""The results of a study: the best configuration as a TOML file, and TUNING.md.
+
+``DIR/best.toml``       the best trial's configuration, which ``airsled train --config``
+                        accepts unchanged; its seeds are the held-out seeds
+``DIR/TUNING.md``       optimisation history, parameter importances, the best parameters, and
+                        the held-out evaluation
+``DIR/figures/``        ``history.png``, ``importances.png``
+``DIR/heldout/tuned``   the best configuration retrained on the held-out seeds (a run directory)
+``DIR/heldout/paper``   the study's base configuration (the paper's settings) on the same seeds
+``DIR/trials.csv``      every trial: number, state, value, parameters
+
+The search seeds' values choose the configuration; every number TUNING.md prints about it comes
+from the held-out seeds, which no trial saw.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import shlex
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from airsled import __version__
+from airsled.config import RunConfig, atomic_write_text, save_config
+from airsled.tune.study import TuneStudy, config_of, finished_trials
+
+__all__ = ["write_report", "write_best_config", "heldout_evaluation"]
+
+
+def write_best_config(
+    ts: TuneStudy, out_dir: Path, heldout: tuple[int, ...], command: str
+) -> tuple[Any, RunConfig]:
+    """``DIR/best.toml``: the best trial's configuration on the held-out seeds."""
+    best = ts.study.best_trial
+    config = dataclasses.replace(config_of(ts, best.params), seeds=heldout)
+    path = out_dir / "best.toml"
+    save_config(config, path, airsled_version=__version__)
+    header = (
+        f"# The best configuration of study {ts.study.study_name!r} (trial {best.number} of "
+        f"{len(ts.study.trials)}), found by:\n#   {command}\n# Its seeds are the held-out "
+        "seeds; train it with: airsled train --config FILE --out DIR\n"
+    )
+    atomic_write_text(path, header + path.read_text())
+    return best, config
+
+
+def _control_by_variant(config: RunConfig, runs: dict[Any, Any]) -> dict[str, dict[str, Any]]:
+    from airsled.experiments.control import control_test_runs
+
+    weights = {spec: run.weights() for spec, run in runs.items()}
+    res = control_test_runs(config, weights)
+    return {
+        f"{a}/{v}": {
+            "seeds": {s: r["combined"] for s, r in e["seeds"].items()},
+            "best_seed": e["best_seed"],
+        }
+        for (a, v), e in res.items()
+    }
+
+
+def _median_ci(values: np.ndarray) -> tuple[float, float, float]:
+    from airsled.metrics import bootstrap_statistic
+
+    return bootstrap_statistic(
+        values, lambda x: float(np.median(x)), batched=lambda b: np.median(b, axis=1)
+    )
+
+
+def heldout_evaluation(
+    config: RunConfig, out: Path | None, jobs: int, title: str
+) -> dict[str, dict[str, Any]]:
+    """Train ``config`` (its seeds are the held-out ones), write it as a run directory in
+    ``out``, and measure each variant: max avg. and final return with CIs, control tests."""
+    from airsled.experiments import rundir
+    from airsled.experiments.runner import execute
+    from airsled.metrics import summarise
+
+    runs = execute(config, None, jobs=jobs)
+    if out is not None:
+        rundir.remove_tree(out)
+        out.mkdir(parents=True)
+        save_config(config, out / "config.toml", airsled_version=__version__)
+        rundir.write_results(out, config, runs, title=title)
+    returns = rundir.test_returns_by_variant(rundir.episodes_table(config, runs))
+    summary = summarise(returns)
+    control = _control_by_variant(config, runs)
+    result: dict[str, dict[str, Any]] = {}
+    for algo, by_var in summary.items():
+        for var, s in by_var.items():
+            key = f"{algo}/{var}"
+            values = np.array(list(control[key]["seeds"].values()))
+            med, lo, hi = _median_ci(values)
+            result[key] = {
+                "max_avg_reward": s["max_avg_reward"],
+                "max_avg_reward_ci": s["max_avg_reward_ci"],
+                "final_mean": s["final_mean"],
+                "final_ci": s["final_ci"],
+                "control_median": med,
+                "control_median_ci": [lo, hi],
+                "control_best": float(values.max()),
+                "control_best_seed": control[key]["best_seed"],
+                "control_worst": float(values.min()),
+            }
+    return result
+
+
+def _fmt(x: float | None, digits: int = 2) -> str:
+    return "–" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _ci(pair: list[float | None]) -> str:
+    return f"[{_fmt(pair[0])}, {_fmt(pair[1])}]"
+
+
+def _figures(ts: TuneStudy, fig_dir: Path) -> list[Path]:
+    """Optuna's matplotlib optimisation history and parameter importances."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.visualization import matplotlib as ovm
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        ax = ovm.plot_optimization_history(ts.study)
+        ax.set_title(f"Optimisation history of {ts.study.study_name} (search seeds)")
+        path = fig_dir / "history.png"
+        ax.figure.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(ax.figure)
+        paths.append(path)
+        complete = finished_trials(ts.study)
+        varying = [n for n in ts.space.names if len({t.params.get(n) for t in complete}) > 1]
+        if len(complete) >= 2 and varying:
+            ax = ovm.plot_param_importances(
+                ts.study, evaluator=optuna.importance.PedAnovaImportanceEvaluator()
+            )
+            path = fig_dir / "importances.png"
+            ax.figure.savefig(path, dpi=110, bbox_inches="tight")
+            plt.close(ax.figure)
+            paths.append(path)
+    return paths
+
+
+def _trials_csv(ts: TuneStudy, path: Path) -> None:
+    names = list(ts.space.names)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["number", "state", "value", "duration_s", *names])
+    for t in ts.study.get_trials(deepcopy=False):
+        dur = t.duration.total_seconds() if t.duration is not None else ""
+        w.writerow([t.number, t.state.name, t.value, dur, *(t.params.get(n, "") for n in names)])
+    atomic_write_text(path, buf.getvalue())
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def write_report(
+    ts: TuneStudy,
+    out_dir: Path,
+    *,
+    heldout: tuple[int, ...],
+    jobs: int,
+    command: str,
+    wall_s: float | None = None,
+) -> Path:
+    """best.toml, figures, trials.csv, the held-out runs and TUNING.md in ``out_dir``."""
+    from optuna.trial import TrialState
+
+    from airsled.metrics import variant_label
+
+    study = ts.study
+    complete = finished_trials(study)
+    if not complete:
+        raise ValueError(f"study {study.study_name!r} has no complete trial yet")
+    t0 = time.perf_counter()
+    best, tuned = write_best_config(ts, out_dir, heldout, command)
+    paper = dataclasses.replace(ts.base, seeds=heldout)
+    figs = _figures(ts, out_dir / "figures")
+    _trials_csv(ts, out_dir / "trials.csv")
+    ev_tuned = heldout_evaluation(tuned, out_dir / "heldout" / "tuned", jobs, "tuned, held-out")
+    ev_paper = heldout_evaluation(paper, out_dir / "heldout" / "paper", jobs, "paper, held-out")
+    ceiling = None
+    if tuned.rig.model == "ideal":
+        from airsled.experiments.optimal import control_test_ceiling
+
+        ceiling = control_test_ceiling(tuned.rig)["combined"]
+
+    states = {s.name: 0 for s in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)}
+    for t in study.get_trials(deepcopy=False):
+        states[t.state.name] = states.get(t.state.name, 0) + 1
+    s = ts.settings
+    seeds = ts.base.seeds
+    trained = ", ".join(variant_label(a, v) for a in ts.base.algos for v in ts.base.variants)
+    lines = [
+        f"# Tuning: study `{study.study_name}`",
+        "",
+        f"Written by airsled {__version__} on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+        f" from `{command}`.",
+        "",
+        f"- Storage: {ts.storage_label}",
+        f"- Trials: {len(study.trials)} ({states.get('COMPLETE', 0)} complete, "
+        f"{states.get('PRUNED', 0)} pruned, {states.get('FAIL', 0)} failed"
+        + (f", {states['RUNNING']} running" if states.get("RUNNING") else "")
+        + ")",
+        f"- Trained: {trained} on the `{ts.base.rig.model}` model, "
+        f"{ts.base.scheme.n_episodes} episodes (Algorithm 1, no resets)",
+        f"- Objective: `{s.objective}` per variant, the {s.aggregate} over the "
+        f"{len(seeds)} search seeds ({_seeds(seeds)}), then the {s.across} over the variants",
+        f"- Held-out seeds: {_seeds(heldout)} (no trial trained on them)",
+        f"- Search space: {ts.space.source}",
+        "",
+        "## The best configuration",
+        "",
+        f"Trial {best.number}"
+        + (
+            " (the paper's settings: no trial beat them on the search seeds)"
+            if best.user_attrs.get("baseline")
+            else ""
+        )
+        + ". `best.toml` holds it with the held-out seeds; rerun it with "
+        "`airsled train --config best.toml --out DIR`.",
+        "",
+        "| parameter | range | paper | best |",
+        "|---|---|---|---|",
+    ]
+    baseline = ts.space.baseline(ts.base)
+    for d in ts.space.dimensions:
+        cur = baseline.get(d.name, "(outside)")
+        lines.append(
+            f"| `{d.name}` | {d.describe()} | {_value(cur)} | {_value(best.params.get(d.name))} |"
+        )
+    lines += [
+        "",
+        "## Held-out evaluation",
+        "",
+        f"Both configurations retrained on seeds {_seeds(heldout)}. Max avg. reward (Table 2) and "
+        f"final return (mean of the last 5 test returns) are means over seeds with 95 % "
+        "bootstrap CIs; control: the combined control-test reward (x0 = 0.2 m plus 1.0 m, "
+        "paper §5) of each seed's final greedy policy, median over seeds [95 % bootstrap CI], "
+        "and the best seed.",
+        "",
+        "| variant | max avg. paper | max avg. tuned | final paper | final tuned | "
+        "control median paper | control median tuned | best seed paper | best seed tuned |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key, t in ev_tuned.items():
+        p = ev_paper[key]
+        algo, var = key.split("/")
+        lines.append(
+            f"| {variant_label(algo, var)} "
+            f"| {_fmt(p['max_avg_reward'])} {_ci(p['max_avg_reward_ci'])} "
+            f"| {_fmt(t['max_avg_reward'])} {_ci(t['max_avg_reward_ci'])} "
+            f"| {_fmt(p['final_mean'])} {_ci(p['final_ci'])} "
+            f"| {_fmt(t['final_mean'])} {_ci(t['final_ci'])} "
+            f"| {_fmt(p['control_median'])} {_ci(p['control_median_ci'])} "
+            f"| {_fmt(t['control_median'])} {_ci(t['control_median_ci'])} "
+            f"| {_fmt(p['control_best'])} | {_fmt(t['control_best'])} |"
+        )
+    if ceiling is not None:
+        lines += [
+            "",
+            f"The optimal controller of this (ideal) model scores {ceiling:.2f} combined "
+            "(finite-horizon DP, `airsled.experiments.optimal`); best tuned variant median: "
+            + _fmt(max(t["control_median"] for t in ev_tuned.values()))
+            + ", worst tuned variant median: "
+            + _fmt(min(t["control_median"] for t in ev_tuned.values()))
+            + ".",
+        ]
+    lines += [
+        "",
+        "The run directories are `heldout/tuned` and `heldout/paper` (`airsled report` and "
+        "`airsled control-test` read them).",
+        "",
+        "## Optimisation history",
+        "",
+        "In-search values (search seeds); they chose the configuration and are not a measure "
+        "of it.",
+        "",
+    ]
+    for f in figs:
+        lines.append(f"![{f.stem}](figures/{f.name})")
+        lines.append("")
+    if len(figs) > 1:
+        lines.insert(
+            len(lines) - 2,
+            "Parameter importances: Optuna's PED-ANOVA over the complete trials.\n",
+        )
+    report_s = time.perf_counter() - t0
+    lines += [
+        "## Files",
+        "",
+        "- `best.toml`: the best configuration (held-out seeds)",
+        "- `trials.csv`: every trial",
+        "- `figures/`: the figures above",
+        "- `heldout/tuned`, `heldout/paper`: the held-out runs",
+        "",
+        f"Held-out evaluation and report: {report_s:.1f} s"
+        + (f"; this process's trials: {wall_s:.1f} s" if wall_s is not None else "")
+        + ".",
+        "",
+    ]
+    path = out_dir / "TUNING.md"
+    atomic_write_text(path, "\n".join(lines))
+    import json
+
+    atomic_write_text(
+        out_dir / "heldout.json",
+        json.dumps({"tuned": ev_tuned, "paper": ev_paper, "ceiling": ceiling}, indent=1),
+    )
+    return path
+
+
+def _seeds(seeds: tuple[int, ...]) -> str:
+    s = sorted(seeds)
+    if s == list(range(s[0], s[-1] + 1)) and len(s) > 2:
+        return f"{s[0]}-{s[-1]}"
+    return ",".join(map(str, s))
+
+
+def command_line(argv: list[str]) -> str:
+    return shlex.join(["airsled", *argv])
