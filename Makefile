@@ -19,7 +19,7 @@ venv: $(BIN)/activate
 
 venv-test: $(BIN)/activate
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[test,sb3]'
+	$(BIN)/pip install --quiet -e '.[test,sb3,tune]'
 
 lint: venv-test
 	$(BIN)/ruff check .

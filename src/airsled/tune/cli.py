@@ -132,6 +132,13 @@ def tune_command(
         Path | None,
         typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
     ] = None,
+    heartbeat: Annotated[
+        int, typer.Option(help="Seconds between a running trial's heartbeats (--storage).")
+    ] = 10,
+    grace: Annotated[
+        int,
+        typer.Option(help="Seconds without a heartbeat before a trial is failed and retried."),
+    ] = 30,
     overwrite: Annotated[bool, typer.Option(help="Start the tune directory --out afresh.")] = False,
 ) -> None:
     """Search the learner's hyperparameters with Optuna; report the best on held-out seeds.
@@ -158,6 +165,8 @@ def tune_command(
         fail("give --trials N and/or --timeout SECONDS")
     if jobs < 0:
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+    if not 0 < heartbeat < grace:
+        fail(f"need 0 < --heartbeat < --grace, got {heartbeat} and {grace}")
     if pruner not in st.PRUNERS:
         fail(f"unknown --pruner {pruner!r}; choose from {', '.join(st.PRUNERS)}")
     try:
@@ -190,7 +199,7 @@ def tune_command(
     n_jobs = jobs or os.cpu_count() or 1
     label = "embedded study file " + str(out_dir / st.JOURNAL) if storage is None else ""
     try:
-        store = st.open_storage(storage, None if storage else out_dir) if storage else None
+        store = st.open_storage(storage, None, heartbeat, grace) if storage else None
     except st.StorageError as exc:
         fail(str(exc))
     if storage is not None:

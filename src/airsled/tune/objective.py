@@ -41,6 +41,7 @@ __all__ = [
     "TrialResult",
     "Pruned",
     "Stopped",
+    "Diverged",
     "evaluate",
     "variant_value",
 ]
@@ -57,6 +58,15 @@ class Pruned(Exception):
 
     def __init__(self, step: int) -> None:
         super().__init__(f"pruned at test episode {step}")
+        self.step = step
+
+
+class Diverged(Pruned):
+    """The learner's weights blew up (a probability underflowed to 0, a return is not finite):
+    the configuration is unusable, and the trial ends as pruned at ``step``."""
+
+    def __init__(self, step: int, why: str) -> None:
+        Exception.__init__(self, f"diverged at episode {step}: {why}")
         self.step = step
 
 
@@ -183,7 +193,12 @@ def evaluate(
         if stop is not None and stop.is_set():
             raise Stopped("stopped")
         for spec in specs:
-            rec = runs[spec].run_episode()
+            try:
+                rec = runs[spec].run_episode()
+            except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
+                raise Diverged(e, f"{spec.label}: {type(exc).__name__}") from None
+            if not np.isfinite(rec.ret):
+                raise Diverged(e, f"{spec.label}: return {rec.ret}")
             steps += rec.steps
         if scheme.episode_kind(e) != "test" or e == last_test:
             continue

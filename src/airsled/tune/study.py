@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from airsled.config import RunConfig
-from airsled.tune.objective import Pruned, Settings, Stopped, evaluate
+from airsled.tune.objective import Diverged, Pruned, Settings, Stopped, evaluate
 from airsled.tune.space import Space, apply
 
 __all__ = [
@@ -211,19 +211,21 @@ def open_study(
     sampler = optuna.samplers.TPESampler(
         seed=sampler_seed, multivariate=True, constant_liar=True, n_startup_trials=10
     )
-    existing = {s.study_name for s in storage.get_all_studies()}
-    if name not in existing and not create:
-        raise StudyMismatch(f"no study {name!r} in {storage_label}")
-    study = optuna.create_study(
-        study_name=name,
-        storage=storage,
-        direction="maximize",
-        sampler=sampler,
-        pruner=_pruner(pruner),
-        load_if_exists=True,
-    )
+    kwargs = {"study_name": name, "storage": storage, "sampler": sampler, "pruner": _pruner(pruner)}
+    created = False
+    try:  # exactly one of several workers starting together creates it (and queues the baseline)
+        if not create:
+            raise optuna.exceptions.DuplicatedStudyError
+        study = optuna.create_study(direction="maximize", **kwargs)
+        created = True
+    except optuna.exceptions.DuplicatedStudyError:
+        try:
+            study = optuna.load_study(**kwargs)
+        except KeyError:
+            raise StudyMismatch(f"no study {name!r} in {storage_label}") from None
+    if study.direction != optuna.study.StudyDirection.MAXIMIZE:
+        raise StudyMismatch(f"study {name!r} in {storage_label} does not maximise; not ours")
     sig = _signature(base, space, settings)
-    created = name not in existing
     if created:
         study.set_user_attr(ATTR, sig)
         study.set_user_attr("base", _jsonable(base.to_dict()))
@@ -338,6 +340,8 @@ def optimize(
         try:
             result = evaluate(config, ts.settings, report, stop)
         except Pruned as exc:
+            if isinstance(exc, Diverged):
+                trial.set_user_attr("diverged", str(exc))
             raise optuna.TrialPruned(str(exc)) from None
         except Stopped:
             study.stop()
