@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -61,7 +60,33 @@ def _eta(p: Any, timeout: float | None) -> str:
     return f"{left:.0f} s"
 
 
+def command_line(ctx: typer.Context) -> str:
+    """The command as given (the options from the command line, in their long form)."""
+    import shlex
+
+    parts = ["airsled", ctx.info_name or "tune"]
+    for p in ctx.command.params:
+        source = ctx.get_parameter_source(p.name)
+        if source is None or source.name != "COMMANDLINE":
+            continue
+        value = ctx.params[p.name]
+        opt = max(p.opts, key=len)
+        if getattr(p, "is_flag", False) or isinstance(value, bool):
+            secondary = getattr(p, "secondary_opts", [])
+            if value:
+                parts.append(opt)
+            elif secondary:
+                parts.append(max(secondary, key=len))
+        elif isinstance(value, list | tuple):
+            for v in value:
+                parts += [opt, str(v)]
+        else:
+            parts += [opt, str(value)]
+    return shlex.join(parts)
+
+
 def tune_command(
+    ctx: typer.Context,
     out_dir: Annotated[
         Path | None,
         typer.Option(
@@ -226,7 +251,7 @@ def tune_command(
         )
     except st.StudyMismatch as exc:
         fail(str(exc))
-    command = rep.command_line(sys.argv[1:]) if sys.argv[1:] else "airsled tune"
+    command = command_line(ctx)
     if out_dir is not None:
         import tomli_w
 

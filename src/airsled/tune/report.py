@@ -19,7 +19,6 @@ import csv
 import dataclasses
 import io
 import math
-import shlex
 import time
 from pathlib import Path
 from typing import Any
@@ -330,7 +329,3 @@ def _seeds(seeds: tuple[int, ...]) -> str:
     if s == list(range(s[0], s[-1] + 1)) and len(s) > 2:
         return f"{s[0]}-{s[-1]}"
     return ",".join(map(str, s))
-
-
-def command_line(argv: list[str]) -> str:
-    return shlex.join(["airsled", *argv])

@@ -1,0 +1,168 @@
+"""Speed of ``airsled tune`` (issue #10). Figures go to docs/performance.md and docs/tuning.md.
+
+    python benchmarks/bench_tune.py                       # embedded storage only
+    python benchmarks/bench_tune.py --pg postgresql://... # and PostgreSQL
+    python benchmarks/bench_tune.py --quick               # 40 trials instead of 200
+
+What it measures, each trial being A2C, 10 seeds x 101 episodes on the ideal model with the
+default search space (as ``airsled tune --seeds 0-9``):
+
+1. one trial against the same ``airsled train`` grid (one thread each; best of 3);
+2. the study's own overhead: N trials through Optuna (TPE sampler, storage, reports to the
+   pruner), 2 threads, against the very same N configurations run in a 2-thread pool without
+   Optuna: overhead = 1 - direct / study wall time. Embedded journal file, then PostgreSQL;
+3. N trials' wall time on 2 threads (target: 200 trials <= 5 minutes on 2 cores);
+4. threads or processes: one process with 2 threads, or 2 worker processes with 1 thread each
+   on the same study file;
+5. pruning: the same study (same sampler seed) with the median pruner and without, wall time
+   and best in-search value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from airsled.config import RunConfig
+from airsled.experiments.runner import execute
+from airsled.tune import objective as obj
+from airsled.tune import study as st
+from airsled.tune.space import apply, default_space
+
+CONFIG = RunConfig(algos=("a2c",), variants=("base",), seeds=tuple(range(10)))
+
+
+def trial_vs_train(repeats: int = 3) -> dict[str, float]:
+    settings = obj.Settings()
+    obj.evaluate(CONFIG, settings)  # warm (compiles)
+    best_train = best_trial = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        execute(CONFIG, None, jobs=1)
+        best_train = min(best_train, time.perf_counter() - t)
+        t = time.perf_counter()
+        obj.evaluate(CONFIG, settings, lambda s, v: False)
+        best_trial = min(best_trial, time.perf_counter() - t)
+    return {"train_s": best_train, "trial_s": best_trial, "ratio": best_trial / best_train}
+
+
+def study_run(storage: object, label: str, n: int, pruner: str, jobs: int = 2) -> dict:
+    space = default_space(CONFIG)
+    ts = st.open_study(
+        f"bench-{uuid.uuid4().hex[:8]}",
+        storage,
+        CONFIG,
+        space,
+        obj.Settings(),
+        pruner=pruner,
+        sampler_seed=0,
+        storage_label=label,
+    )
+    t = time.perf_counter()
+    st.optimize(ts, n_trials=n, timeout=None, jobs=jobs)
+    wall = time.perf_counter() - t
+    trials = ts.study.get_trials(deepcopy=False)
+    complete = [x for x in trials if x.state.name == "COMPLETE"]
+    return {
+        "wall_s": wall,
+        "trials": len(trials),
+        "complete": len(complete),
+        "pruned": sum(1 for x in trials if x.state.name == "PRUNED"),
+        "best": max(x.value for x in complete),
+        "params": [x.params for x in trials if x.state.name == "COMPLETE"],
+        "study": ts,
+    }
+
+
+def direct(params: list[dict], jobs: int = 2) -> float:
+    """The same configurations, trained and scored without Optuna."""
+    configs = [apply(CONFIG, p) for p in params]
+    settings = obj.Settings()
+    t = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(lambda c: obj.evaluate(c, settings), configs))
+    return time.perf_counter() - t
+
+
+def overhead(storage: object, label: str, n: int) -> dict:
+    run = study_run(storage, label, n, pruner="none")
+    d = direct(run["params"])
+    return {
+        "storage": label,
+        "trials": n,
+        "study_s": run["wall_s"],
+        "direct_s": d,
+        "overhead": 1.0 - d / run["wall_s"],
+    }
+
+
+def threads_vs_processes(n: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        storage = st.open_storage(None, out)
+        threads = study_run(storage, "journal", n, pruner="none")["wall_s"]
+        base = [sys.executable, "-c", "from airsled.cli import main; main()", "tune"]
+        args = ["--seeds", "0-9", "--pruner", "none", "--no-report", "--jobs", "1"]
+        args += ["--trials", str(n // 2), "--study", "procs", "--out", str(out / "procs")]
+        (out / "procs").mkdir()
+        (out / "procs" / "tune.toml").write_text("")  # marks it as a tune directory
+        t = time.perf_counter()
+        procs = [subprocess.Popen(base + args, stdout=subprocess.DEVNULL) for _ in range(2)]
+        codes = [p.wait() for p in procs]
+        processes = time.perf_counter() - t
+        if any(codes):
+            raise RuntimeError(f"worker processes failed: {codes}")
+    return {"trials": n, "threads_s": threads, "processes_s": processes}
+
+
+def pruning(n: int) -> dict:
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for pruner in ("none", "median"):
+            (Path(tmp) / pruner).mkdir()
+            storage = st.open_storage(None, Path(tmp) / pruner)
+            r = study_run(storage, pruner, n, pruner=pruner)
+            out[pruner] = {k: r[k] for k in ("wall_s", "complete", "pruned", "best")}
+    out["saved"] = 1.0 - out["median"]["wall_s"] / out["none"]["wall_s"]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--pg", help="PostgreSQL URL for the shared-storage overhead")
+    ap.add_argument("--trials", type=int, default=None)
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    a = ap.parse_args()
+    n = a.trials or (40 if a.quick else 200)
+    load0 = os.getloadavg()[0]
+    res: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load {load0:.1f}"}
+    res["trial_vs_train"] = trial_vs_train()
+    print("trial vs train:", res["trial_vs_train"], flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        res["embedded"] = overhead(st.open_storage(None, Path(tmp)), "journal", n)
+    print("embedded:", res["embedded"], flush=True)
+    if a.pg:
+        res["postgresql"] = overhead(st.open_storage(a.pg, None), "postgresql", n)
+        print("postgresql:", res["postgresql"], flush=True)
+    res["threads_vs_processes"] = threads_vs_processes(max(20, n // 4))
+    print("threads vs processes:", res["threads_vs_processes"], flush=True)
+    res["pruning"] = pruning(n // 2)
+    print("pruning:", res["pruning"], flush=True)
+    res["load_after"] = os.getloadavg()[0]
+    print(f"load average {load0:.1f} before, {res['load_after']:.1f} after")
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()

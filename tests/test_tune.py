@@ -1,0 +1,331 @@
+"""airsled tune with the embedded storage: the search space, its bad inputs, a short study whose
+best configuration ``airsled train --config`` runs, continuing a study, the objectives and
+pruning, and a killed local worker's trial failed and retried."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+optuna = pytest.importorskip("optuna", reason="the tune extra is not installed")
+
+from airsled.cli import main  # noqa: E402
+from airsled.config import RunConfig  # noqa: E402
+from airsled.params import SchemeParams  # noqa: E402
+from airsled.tune import objective as obj  # noqa: E402
+from airsled.tune.space import SpaceError, apply, default_space, parse_space  # noqa: E402
+
+SMALL = ["--algo", "a2c", "--variant", "base", "--seeds", "0-1", "--episodes", "9"]
+
+
+def run_cli(capsys, *args: str) -> tuple[int, str, str]:
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def load(out: Path, name: str = "airsled"):
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    storage = JournalStorage(JournalFileBackend(str(out / "study.journal")))
+    return optuna.load_study(study_name=name, storage=storage)
+
+
+# ----------------------------------------------------------------------------- the space
+def test_default_space_holds_only_what_the_grid_uses():
+    a2c = default_space(RunConfig())
+    assert {"alpha", "selection", "fourier_order", "epsilon"} <= set(a2c.names)
+    assert not {"lambda_w", "clip_epsilon", "ppo_epochs", "replay_draws", "alpha_op_factor"} & set(
+        a2c.names
+    )
+    every = default_space(
+        RunConfig(algos=("a2c", "a2c-lambda", "ppo"), variants=("base", "offpac", "er"))
+    )
+    for name in (
+        "alpha",
+        "alpha_op_factor",
+        "alpha_er_factor_a2c",
+        "alpha_er_factor_ppo",
+        "lambda_w",
+        "lambda_theta",
+        "epsilon",
+        "clip_epsilon",
+        "ppo_epochs",
+        "replay_draws",
+        "replay_episodes",
+        "selection",
+        "fourier_order",
+    ):
+        assert name in every.names, name
+    # every paper value lies inside the default ranges: the baseline is the whole point
+    base = every.baseline(RunConfig())
+    assert set(base) == set(every.names)
+    assert base["fourier_order"] == 3 and base["alpha"] == 0.01
+
+
+def test_space_values_reach_the_config():
+    config = RunConfig(algos=("ppo",), variants=("er",))
+    cfg = apply(config, {"alpha": 0.02, "replay_draws": 7, "selection": "deterministic"})
+    assert cfg.agent.alpha == 0.02 and cfg.scheme.replay_draws == 7
+    assert cfg.selection == "deterministic" and cfg.algos == ("ppo",)
+
+
+@pytest.mark.parametrize(
+    ("data", "words"),
+    [
+        ({"alpah": {"low": 0.1, "high": 0.2}}, "unknown parameter 'alpah'"),
+        ({"n_episodes": {"low": 10, "high": 20}}, "unknown parameter 'n_episodes'"),
+        ({"alpha": {"low": 0.1, "high": 0.1}}, "empty range"),
+        ({"alpha": {"low": 0.2, "high": 0.1}}, "empty range"),
+        ({"selection": {"choices": []}}, "non-empty list"),
+        ({"alpha": {"low": "0.1", "high": 0.2}}, "low must be a number"),
+        ({"fourier_order": {"low": 2.5, "high": 5}}, "low must be an integer"),
+        ({"alpha": {"low": 0.0, "high": 0.2, "log": True}}, "log range needs low > 0"),
+        ({"alpha": {"low": 0.0, "high": 0.2}}, "outside its domain"),
+        ({"lambda_w": {"low": 0.5, "high": 1.5}}, "outside its domain"),
+        ({"alpha": {"low": 0.1, "high": 0.2, "lg": True}}, "unknown key 'lg'"),
+        ({"selection": {"choices": ["greedy"]}}, "unknown selection"),
+        ({"selection": {"low": 1, "high": 2}}, "is a choice"),
+        ({"alpha": 0.1}, "must be a table"),
+        ({}, "empty"),
+    ],
+)
+def test_space_rejects(data, words):
+    with pytest.raises(SpaceError, match=words):
+        parse_space(data, RunConfig(), "space.toml")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "[alpah]\nlow = 0.1\nhigh = 0.2\n",  # unknown name
+        "[alpha]\nlow = 0.3\nhigh = 0.1\n",  # empty range
+        '[ppo_epochs]\nlow = "two"\nhigh = 4\n',  # wrong type
+        "[alpha\nlow = 1\n",  # not TOML
+    ],
+)
+def test_bad_space_file_exits_2_and_writes_nothing(tmp_path, capsys, text):
+    space = tmp_path / "space.toml"
+    space.write_text(text)
+    out = tmp_path / "tune"
+    code, stdout, stderr = run_cli(
+        capsys, "tune", *SMALL, "--trials", "1", "--space", str(space), "--out", str(out)
+    )
+    assert code == 2
+    assert stderr.startswith("airsled: error:") and stderr.count("\n") == 1, stderr
+    assert "space.toml" in stderr and "Traceback" not in stderr
+    assert not out.exists()
+
+
+def test_unreachable_storage_names_the_url_without_its_password(tmp_path, capsys):
+    out = tmp_path / "tune"
+    url = "postgresql://tuner:s3cret-pw@127.0.0.1:1/airsled"
+    code, _, stderr = run_cli(
+        capsys, "tune", *SMALL, "--trials", "1", "--storage", url, "--out", str(out)
+    )
+    assert code == 2 and stderr.count("\n") == 1, stderr
+    assert "postgresql://tuner:***@127.0.0.1:1/airsled" in stderr
+    assert "s3cret" not in stderr
+    assert not out.exists()
+
+
+def test_other_bad_flags(tmp_path, capsys):
+    out = tmp_path / "tune"
+    for args, words in (
+        (["--trials", "1", "--objective", "best"], "unknown objective"),
+        (["--trials", "1", "--heldout-seeds", "1-3"], "also search seeds"),
+        ([], "--trials N and/or --timeout"),
+        (["--trials", "1", "--pruner", "hyperband"], "unknown --pruner"),
+    ):
+        code, _, stderr = run_cli(capsys, "tune", *SMALL, *args, "--out", str(out))
+        assert code == 2 and words in stderr and stderr.count("\n") == 1, (args, stderr)
+        assert not out.exists()
+    train_dir = tmp_path / "a-run"
+    train_dir.mkdir()
+    code, _, stderr = run_cli(capsys, "tune", *SMALL, "--trials", "1", "--out", str(train_dir))
+    assert code == 2 and "not an airsled tune directory" in stderr
+
+
+def test_missing_optuna_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "optuna", None)
+    code, _, stderr = run_cli(capsys, "tune", *SMALL, "--trials", "1", "--out", str(tmp_path / "t"))
+    assert code == 2 and "pip install 'airsled[tune]'" in stderr and stderr.count("\n") == 1
+
+
+# ----------------------------------------------------------------------------- a short study
+def test_short_study_writes_a_best_config_that_train_runs_and_continues(tmp_path, capsys):
+    out = tmp_path / "tune"
+    code, stdout, stderr = run_cli(
+        capsys,
+        "tune",
+        *SMALL,
+        "--trials",
+        "3",
+        "--jobs",
+        "2",
+        "--heldout-seeds",
+        "100-101",
+        "--out",
+        str(out),
+    )
+    assert code == 0, stderr
+    for name in (
+        "best.toml",
+        "TUNING.md",
+        "trials.csv",
+        "study.journal",
+        "figures/history.png",
+        "heldout/tuned/metrics.json",
+        "heldout/paper/metrics.json",
+    ):
+        assert (out / name).exists(), name
+    text = (out / "TUNING.md").read_text()
+    assert "Held-out evaluation" in text and "Held-out seeds: 100,101" in text
+    assert "| A2C |" in text
+    study = load(out)
+    assert len(study.trials) == 3
+    assert study.trials[0].user_attrs.get("baseline") is True  # the paper's settings first
+    assert study.trials[0].params["alpha"] == 0.01
+    # piped stderr: one plain line per trial, no control characters
+    assert stderr.count("trial ") >= 3 and "\x1b" not in stderr
+
+    best = (out / "best.toml").read_text()
+    assert best.startswith("# The best configuration") and "airsled tune" in best
+    run = tmp_path / "retrain"
+    code, stdout, stderr = run_cli(
+        capsys, "train", "--config", str(out / "best.toml"), "--out", str(run)
+    )
+    assert code == 0, stderr
+    from airsled.config import load_config
+
+    config = load_config(run / "config.toml")
+    assert config.seeds == (100, 101)
+    assert config.agent.alpha == pytest.approx(study.best_trial.params["alpha"])
+
+    # the same --out and study name continue the study
+    code, stdout, stderr = run_cli(
+        capsys, "tune", *SMALL, "--trials", "2", "--no-report", "--out", str(out)
+    )
+    assert code == 0, stderr
+    study = load(out)
+    assert len(study.trials) == 5
+    assert sorted(t.number for t in study.trials) == list(range(5))
+    # ... but not with other settings
+    code, _, stderr = run_cli(
+        capsys, "tune", *SMALL, "--trials", "1", "--objective", "auc", "--out", str(out)
+    )
+    assert code == 2 and "objective" in stderr and stderr.count("\n") == 1
+    assert len(load(out).trials) == 5
+
+
+# ----------------------------------------------------------------------------- objectives
+def test_objective_values():
+    returns = np.array([[-10.0, -5.0, -4.0], [-12.0, -3.0, -8.0], [-11.0, -6.0, -2.0]])
+    # max-avg: the best test episode of the seed-aggregated curve
+    assert obj.variant_value("max-avg", "median", returns) == -4.0
+    assert obj.variant_value("max-avg", "mean", returns) == pytest.approx(-14.0 / 3)
+    assert obj.variant_value("auc", "median", returns) == pytest.approx(np.median(returns.mean(1)))
+    # final = last FINAL_K (5) tests, here all three
+    assert obj.variant_value("final", "min", returns) == pytest.approx(-23.0 / 3)
+    control = np.array([-6.0, -5.5, -9.0])
+    assert obj.variant_value("control", "median", returns, control) == -6.0
+
+
+def test_evaluate_reports_and_prunes():
+    config = RunConfig(seeds=(0, 1), scheme=SchemeParams(n_episodes=41))
+    seen: list[tuple[int, float]] = []
+
+    def report(step: int, value: float) -> bool:
+        seen.append((step, value))
+        return False
+
+    result = obj.evaluate(config, obj.Settings(objective="max-avg"), report)
+    assert [s for s, _ in seen] == [4, 9]  # tests 0..10; every 5th but the last
+    assert seen[1][1] >= seen[0][1]  # the best so far can only grow
+    assert set(result.variants) == {"a2c/base"} and len(result.seeds["a2c/base"]) == 2
+
+    with pytest.raises(obj.Pruned) as info:
+        obj.evaluate(config, obj.Settings(objective="control"), lambda s, v: True)
+    assert info.value.step == 4
+
+
+# ----------------------------------------------------------------------------- a dead worker
+def _worker(out: Path, trials: int) -> subprocess.Popen:
+    args = [
+        sys.executable,
+        "-c",
+        "from airsled.cli import main; main()",
+        "tune",
+        "--algo",
+        "ppo",
+        "--variant",
+        "er",
+        "--seeds",
+        "0-5",
+        "--episodes",
+        "61",
+        "--trials",
+        str(trials),
+        "--jobs",
+        "1",
+        "--no-report",
+        "--pruner",
+        "none",
+        "--out",
+        str(out),
+    ]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_running(load_study, proc: subprocess.Popen, timeout: float = 240.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if proc.poll() is not None:
+            pytest.fail(f"worker exited early: {proc.stderr.read()}")
+        try:
+            running = [t for t in load_study().trials if t.state.name == "RUNNING"]
+        except Exception:  # the study does not exist yet
+            running = []
+        if running:
+            return running
+        time.sleep(0.05)
+    pytest.fail("no trial started")
+
+
+def test_killed_local_worker_trial_is_failed_and_retried(tmp_path):
+    out = tmp_path / "tune"
+    proc = _worker(out, trials=5)
+    try:
+        running = _wait_running(lambda: load(out), proc)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    killed = {t.number for t in load(out).trials if t.state.name == "RUNNING"}
+    assert killed and {t.number for t in running} <= killed | {
+        t.number for t in load(out).trials if t.state.name == "COMPLETE"
+    }
+    before = len(load(out).trials)
+    proc = _worker(out, trials=len(killed))
+    _, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr
+    study = load(out)
+    by_number = {t.number: t for t in study.trials}
+    for n in killed:
+        assert by_number[n].state.name == "FAIL"
+    retried = [t for t in study.trials if t.system_attrs.get("failed_trial") in killed]
+    assert len(retried) == len(killed)
+    assert all(t.state.name == "COMPLETE" for t in retried)
+    assert len(study.trials) == before + len(killed)

@@ -1,0 +1,130 @@
+"""airsled tune on a real PostgreSQL server: two worker processes share one study, and a worker
+SIGKILLed mid-trial leaves its trial FAILED and retried (Optuna's heartbeat).
+
+The server comes from ``.ci/postgres.sh`` (``.ci/run`` starts it and exports
+``AIRSLED_TEST_PG_URL``; run ``eval "$(bash .ci/postgres.sh start)"`` to do the same by hand).
+Without a server these tests skip and say why, except under CI (``CI=true`` or
+``AIRSLED_REQUIRE_PG=1``), where they fail.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+
+optuna = pytest.importorskip("optuna", reason="the tune extra is not installed")
+
+URL_ENV = "AIRSLED_TEST_PG_URL"
+REQUIRED = (
+    os.environ.get("CI", "").lower() in ("1", "true", "yes")
+    or os.environ.get("AIRSLED_REQUIRE_PG") == "1"
+)
+COMMON = ["--algo", "a2c", "--variant", "base", "--seeds", "0-1", "--episodes", "9"]
+
+
+@pytest.fixture(scope="module")
+def pg_url() -> str:
+    url = os.environ.get(URL_ENV)
+    why = None
+    if not url:
+        why = f'{URL_ENV} is not set (start a server with: eval "$(bash .ci/postgres.sh start)")'
+    else:
+        try:
+            import psycopg2
+
+            psycopg2.connect(url, connect_timeout=5).close()
+        except Exception as exc:
+            why = f"no PostgreSQL server at {URL_ENV}: {str(exc).strip().splitlines()[0]}"
+    if why is not None:
+        if REQUIRED:
+            pytest.fail(f"under CI the PostgreSQL tests must run: {why}")
+        pytest.skip(why)
+    return url
+
+
+def worker(url: str, study: str, trials: int, *extra: str) -> subprocess.Popen:
+    args = [
+        sys.executable,
+        "-c",
+        "from airsled.cli import main; main()",
+        "tune",
+        *extra,
+        "--trials",
+        str(trials),
+        "--jobs",
+        "1",
+        "--storage",
+        url,
+        "--study",
+        study,
+        "--no-report",
+    ]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def load(url: str, study: str):
+    from airsled.tune.study import _rdb_url
+
+    return optuna.load_study(study_name=study, storage=_rdb_url(url))
+
+
+def test_two_workers_share_one_study(pg_url):
+    study = f"two-{uuid.uuid4().hex[:8]}"
+    procs = [worker(pg_url, study, 3, *COMMON) for _ in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err
+    s = load(pg_url, study)
+    numbers = [t.number for t in s.trials]
+    assert len(numbers) == 6 and sorted(numbers) == list(range(6))  # unique, none lost
+    assert all(t.state.name in ("COMPLETE", "PRUNED") for t in s.trials)
+    workers = {t.user_attrs["worker"] for t in s.trials}
+    assert len(workers) == 2  # both did work
+    assert sum(1 for t in s.trials if t.user_attrs.get("baseline")) == 1  # queued once
+
+
+def test_sigkilled_worker_trial_fails_and_is_retried(pg_url):
+    study = f"kill-{uuid.uuid4().hex[:8]}"
+    # trials of a few seconds, so that one is surely running when the worker is killed
+    slow = ["--algo", "ppo", "--variant", "er", "--seeds", "0-5", "--episodes", "61"]
+    beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
+    victim = worker(pg_url, study, 5, *slow, *beat)
+    try:
+        t0 = time.monotonic()
+        running = []
+        while not running:
+            if victim.poll() is not None:
+                pytest.fail(f"worker exited early: {victim.stderr.read()}")
+            if time.monotonic() - t0 > 300:
+                pytest.fail("no trial started")
+            with contextlib.suppress(KeyError):  # KeyError: the study does not exist yet
+                running = [t for t in load(pg_url, study).trials if t.state.name == "RUNNING"]
+            time.sleep(0.1)
+        time.sleep(1.5)  # at least one heartbeat recorded
+        os.kill(victim.pid, signal.SIGKILL)
+    finally:
+        victim.kill()
+        victim.wait()
+    killed = {t.number for t in load(pg_url, study).trials if t.state.name == "RUNNING"}
+    assert killed, "the killed worker had no running trial"
+    before = len(load(pg_url, study).trials)
+    time.sleep(3.5)  # past the grace period: the next worker fails the stale trial
+    survivor = worker(pg_url, study, 1 + len(killed), *slow, *beat)
+    _, err = survivor.communicate(timeout=600)
+    assert survivor.returncode == 0, err
+    s = load(pg_url, study)
+    by_number = {t.number: t for t in s.trials}
+    for n in killed:
+        assert by_number[n].state.name == "FAIL"
+    retried = [t for t in s.trials if t.system_attrs.get("failed_trial") in killed]
+    assert len(retried) == len(killed) and all(t.state.name == "COMPLETE" for t in retried)
+    # nothing lost or counted twice: the killed trials failed once, the survivor ran the rest
+    assert len(s.trials) == before + 1 + len(killed)
+    assert all(t.state.name in ("COMPLETE", "FAIL") for t in s.trials)
