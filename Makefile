@@ -8,7 +8,8 @@ BIN    := $(VENV)/bin
 # pip never downloads a multi-GB CUDA build.
 TORCH  ?= torch==2.13.0
 
-.PHONY: venv venv-test test lint reproduce firmware firmware-test simavr firmware-in-loop bench clean
+.PHONY: venv venv-test test lint reproduce firmware firmware-test simavr firmware-in-loop bench clean \
+	venv-tune tuned-configs
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +46,30 @@ firmware-in-loop: venv-test
 
 bench: venv
 	$(BIN)/python benchmarks/bench_core.py
+
+# configs/tuned-ideal.toml and configs/tuned-realistic.toml (docs/tuning.md): one study per
+# variant and model, each reported on the held-out seeds 100-109, then the variant whose study
+# found the best in-search value is shipped. TUNE_TRIALS trials per study (the shipped configs: 30).
+TUNE_TRIALS ?= 30
+TUNE_DIR    ?= tuning
+NINE        := a2c:base a2c:offpac a2c:er a2c-lambda:base a2c-lambda:offpac a2c-lambda:er \
+               ppo:base ppo:offpac ppo:er
+
+venv-tune: venv
+	$(BIN)/pip install --quiet -e '.[tune]'
+
+tuned-configs: venv-tune
+	@set -e; for av in $(NINE); do a=$${av%:*}; v=$${av#*:}; \
+	  $(BIN)/airsled tune --model ideal --objective control --algo $$a --variant $$v \
+	    --trials $(TUNE_TRIALS) --study ideal-$$a-$$v --out $(TUNE_DIR)/ideal/$$a-$$v --overwrite; \
+	  $(BIN)/airsled tune --model realistic --selection deterministic --alpha 0.001 \
+	    --objective max-avg --algo $$a --variant $$v --trials $(TUNE_TRIALS) \
+	    --study realistic-$$a-$$v --out $(TUNE_DIR)/realistic/$$a-$$v --overwrite; \
+	done
+	$(BIN)/python -m airsled.tune.summary $(TUNE_DIR)/ideal --config-out configs/tuned-ideal.toml \
+	  --markdown $(TUNE_DIR)/ideal/SUMMARY.md
+	$(BIN)/python -m airsled.tune.summary $(TUNE_DIR)/realistic \
+	  --config-out configs/tuned-realistic.toml --markdown $(TUNE_DIR)/realistic/SUMMARY.md
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache firmware/build sim/simavr/build

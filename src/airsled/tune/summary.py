@@ -109,7 +109,13 @@ def main(argv: list[str] | None = None) -> None:
         atomic_write_text(a.markdown, text + "\n")
     if a.config_out:
         best = max(rows, key=lambda r: r["search_best"])
-        atomic_write_text(a.config_out, (best["dir"] / "best.toml").read_text())
+        header = (
+            f"# Shipped by `make tuned-configs` (docs/tuning.md): of the studies in {a.root}, "
+            f"{best['variant']}'s found\n# the best in-search value. Held-out (seeds of this "
+            f"file): control median {_f(best['tuned']['control_median'])}, max avg. "
+            f"{_f(best['tuned']['max_avg_reward'])}.\n"
+        )
+        atomic_write_text(a.config_out, header + (best["dir"] / "best.toml").read_text())
         print(f"wrote {a.config_out} from {best['dir']}")
 
 
