@@ -10,12 +10,13 @@ default search space (as ``airsled tune --seeds 0-9``):
 1. one trial against the same ``airsled train`` grid (one thread each; best of 3);
 2. the study's own overhead: N trials through Optuna (TPE sampler, storage, reports to the
    pruner), 2 threads, against the very same N configurations run in a 2-thread pool without
-   Optuna: overhead = 1 - direct / study wall time. Embedded journal file, then PostgreSQL;
+   Optuna: overhead = 1 - direct / study wall time. Embedded journal file (N trials), then
+   PostgreSQL (N/2 trials);
 3. N trials' wall time on 2 threads (target: 200 trials <= 5 minutes on 2 cores);
-4. threads or processes: one process with 2 threads, or 2 worker processes with 1 thread each
-   on the same study file;
-5. pruning: the same study (same sampler seed) with the median pruner and without, wall time
-   and best in-search value.
+4. threads or processes (N/5 trials): one process with 2 threads, or 2 worker processes with
+   1 thread each on the same study file;
+5. pruning (N/2 trials): the same study (same sampler seed) with the median pruner and
+   without, wall time and best in-search value.
 """
 
 from __future__ import annotations
@@ -152,9 +153,9 @@ def main() -> None:
         res["embedded"] = overhead(st.open_storage(None, Path(tmp)), "journal", n)
     print("embedded:", res["embedded"], flush=True)
     if a.pg:
-        res["postgresql"] = overhead(st.open_storage(a.pg, None), "postgresql", n)
+        res["postgresql"] = overhead(st.open_storage(a.pg, None), "postgresql", max(20, n // 2))
         print("postgresql:", res["postgresql"], flush=True)
-    res["threads_vs_processes"] = threads_vs_processes(max(20, n // 4))
+    res["threads_vs_processes"] = threads_vs_processes(max(20, n // 5))
     print("threads vs processes:", res["threads_vs_processes"], flush=True)
     res["pruning"] = pruning(n // 2)
     print("pruning:", res["pruning"], flush=True)

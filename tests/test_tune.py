@@ -148,6 +148,8 @@ def test_other_bad_flags(tmp_path, capsys):
         (["--trials", "1", "--heldout-seeds", "1-3"], "also search seeds"),
         ([], "--trials N and/or --timeout"),
         (["--trials", "1", "--pruner", "hyperband"], "unknown --pruner"),
+        (["--trials", "0"], "only reports an existing study"),
+        (["--trials", "1", "--heartbeat", "30", "--grace", "10"], "--heartbeat < --grace"),
     ):
         code, _, stderr = run_cli(capsys, "tune", *SMALL, *args, "--out", str(out))
         assert code == 2 and words in stderr and stderr.count("\n") == 1, (args, stderr)

@@ -220,6 +220,8 @@ def tune_command(
             "--heldout-seeds"
         )
     continuing = _check_out(out_dir, overwrite) if out_dir is not None else False
+    if trials == 0 and storage is None and not continuing:
+        fail(f"--trials 0 only reports an existing study, and {out_dir} holds none")
 
     n_jobs = jobs or os.cpu_count() or 1
     label = "embedded study file " + str(out_dir / st.JOURNAL) if storage is None else ""
@@ -229,14 +231,18 @@ def tune_command(
         fail(str(exc))
     if storage is not None:
         label = st.masked_url(storage)
-    # from here on files are written
-    if out_dir is not None:
-        from airsled.experiments import rundir
 
-        if out_dir.exists() and not continuing:
-            rundir.remove_tree(out_dir)  # --overwrite of a tune directory
-        out_dir.mkdir(parents=True, exist_ok=True)
-    if store is None:
+    def make_out() -> None:  # from here on files are written
+        if out_dir is not None:
+            from airsled.experiments import rundir
+
+            if out_dir.exists() and not continuing:
+                rundir.remove_tree(out_dir)  # --overwrite of a tune directory
+            out_dir.mkdir(parents=True, exist_ok=True)
+
+    embedded = store is None
+    if embedded:  # the study file lives in --out
+        make_out()
         store = st.open_storage(None, out_dir)
     try:
         ts = st.open_study(
@@ -248,9 +254,12 @@ def tune_command(
             pruner=pruner,
             sampler_seed=sampler_seed,
             storage_label=label,
+            create=trials != 0,
         )
     except st.StudyMismatch as exc:
         fail(str(exc))
+    if not embedded:  # a shared study is checked before anything is written here
+        make_out()
     command = command_line(ctx)
     if out_dir is not None:
         import tomli_w
@@ -302,6 +311,12 @@ def tune_command(
             )
         except ConfigError as exc:
             fail(str(exc))
+        except (ZeroDivisionError, FloatingPointError, OverflowError):
+            fail(
+                "the best configuration diverged on a held-out seed (its weights blew up); "
+                f"{out_dir / 'best.toml'} is written, but prefer a more robust trial: rerun with "
+                "more search seeds or --aggregate min"
+            )
         out.print(f"best: {out_dir / 'best.toml'}", markup=False)
         out.print(f"wrote {path} in {time.perf_counter() - t0:.1f} s", markup=False)
 
