@@ -143,22 +143,28 @@ def main() -> None:
     ap.add_argument("--pg", help="PostgreSQL URL for the shared-storage overhead")
     ap.add_argument("--trials", type=int, default=None)
     ap.add_argument("--json", help="also write the figures to this JSON file")
+    parts = ("trial", "embedded", "postgresql", "processes", "pruning")
+    ap.add_argument("--only", nargs="+", choices=parts, default=list(parts), help="parts to run")
     a = ap.parse_args()
     n = a.trials or (40 if a.quick else 200)
     load0 = os.getloadavg()[0]
     res: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load {load0:.1f}"}
-    res["trial_vs_train"] = trial_vs_train()
-    print("trial vs train:", res["trial_vs_train"], flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        res["embedded"] = overhead(st.open_storage(None, Path(tmp)), "journal", n)
-    print("embedded:", res["embedded"], flush=True)
-    if a.pg:
+    if "trial" in a.only:
+        res["trial_vs_train"] = trial_vs_train()
+        print("trial vs train:", res["trial_vs_train"], flush=True)
+    if "embedded" in a.only:
+        with tempfile.TemporaryDirectory() as tmp:
+            res["embedded"] = overhead(st.open_storage(None, Path(tmp)), "journal", n)
+        print("embedded:", res["embedded"], flush=True)
+    if a.pg and "postgresql" in a.only:
         res["postgresql"] = overhead(st.open_storage(a.pg, None), "postgresql", max(20, n // 2))
         print("postgresql:", res["postgresql"], flush=True)
-    res["threads_vs_processes"] = threads_vs_processes(max(20, n // 5))
-    print("threads vs processes:", res["threads_vs_processes"], flush=True)
-    res["pruning"] = pruning(n // 2)
-    print("pruning:", res["pruning"], flush=True)
+    if "processes" in a.only:
+        res["threads_vs_processes"] = threads_vs_processes(max(20, n // 5))
+        print("threads vs processes:", res["threads_vs_processes"], flush=True)
+    if "pruning" in a.only:
+        res["pruning"] = pruning(n // 2)
+        print("pruning:", res["pruning"], flush=True)
     res["load_after"] = os.getloadavg()[0]
     print(f"load average {load0:.1f} before, {res['load_after']:.1f} after")
     if a.json:

@@ -325,6 +325,8 @@ def optimize(
     if isinstance(study._storage, JournalStorage):
         fail_dead_local_trials(ts)
     counts = {"COMPLETE": 0, "PRUNED": 0, "FAIL": 0}
+    # without a pruner, intermediate reports would only cost storage round trips
+    reports = not isinstance(study.pruner, optuna.pruners.NopPruner)
     lock = threading.Lock()
     t0 = time.perf_counter()
 
@@ -338,7 +340,7 @@ def optimize(
             return trial.should_prune()
 
         try:
-            result = evaluate(config, ts.settings, report, stop)
+            result = evaluate(config, ts.settings, report if reports else None, stop)
         except Pruned as exc:
             if isinstance(exc, Diverged):
                 trial.set_user_attr("diverged", str(exc))
