@@ -178,6 +178,8 @@ class Space:
 
 
 def _current(config: RunConfig, d: Dimension) -> Any:
+    if d.name == "critic_alpha" and getattr(config.agent, "critic_step", "fixed") == "alpha":
+        return config.agent.alpha  # the critic's effective rate: the same runs as the baseline
     if d.section == "run":
         return getattr(config, d.name)
     return getattr(config.agent if d.section == "agent" else config.scheme, d.name)
