@@ -331,3 +331,28 @@ def test_killed_local_worker_trial_is_failed_and_retried(tmp_path):
     assert len(retried) == len(killed)
     assert all(t.state.name == "COMPLETE" for t in retried)
     assert len(study.trials) == before + len(killed)
+
+
+@pytest.mark.parametrize("model", ["ideal", "realistic"])
+def test_shipped_tuned_configs_train(tmp_path, capsys, model):
+    from airsled.config import load_config
+
+    path = Path(__file__).parents[1] / "configs" / f"tuned-{model}.toml"
+    assert "airsled tune" in path.read_text().split("airsled_version")[0]  # the command
+    config = load_config(path)
+    assert config.rig.model == model and config.seeds == tuple(range(100, 110))
+    assert config.scheme.n_episodes == 101
+    out = tmp_path / "run"
+    code, _, stderr = run_cli(
+        capsys,
+        "train",
+        "--config",
+        str(path),
+        "--episodes",
+        "5",
+        "--seeds",
+        "100",
+        "--out",
+        str(out),
+    )
+    assert code == 0, stderr
