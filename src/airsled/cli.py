@@ -35,9 +35,11 @@ def _mount_subcommands() -> None:
     from airsled.calibration.cli import app as calibrate_app
     from airsled.experiments.rigfit import rig_fit_command
     from airsled.hardware.virtual_rig_cli import virtual_rig_command
+    from airsled.tune.cli import tune_command
 
     app.command("virtual-rig")(virtual_rig_command)
     app.command("rig-fit")(rig_fit_command)
+    app.command("tune")(tune_command)
     app.add_typer(
         calibrate_app,
         name="calibrate",
