@@ -1,7 +1,10 @@
 """End to end over a pseudo-terminal: SerialRig (the host) against the virtual rig (the Nano).
 
-The virtual rig runs sped up (--speed 10: a 5 ms step) in a thread of this process, except in
-the test that shows a second process can open it. No assertion here is about timing: the
+The virtual rig runs in a thread of this process, except in the test that shows a second
+process can open it. It runs stepped (``speed=0``: one control period per MOTOR command, the host
+waiting for each), so that what these tests see does not depend on how busy the machine is; the
+tests of what needs the wall clock (the failsafe, a noisy line, the advertised period) run it at
+--speed 10 (a 5 ms step) and tolerate missing steps. No assertion here is about timing: the
 loop's timing is measured by benchmarks/bench_hardware_loop.py.
 """
 
@@ -24,6 +27,10 @@ from airsled.params import RigProfile
 from airsled.rig import Rig, RigError
 
 SPEED = 10.0
+"""The speed of the tests that need the wall clock."""
+STEPPED = 0.0
+TOLERANT = 10**6
+"""max_missing_steps for the real-time tests: a busy machine may starve steps of readings."""
 TOP = 10  # action index of motor 100
 OFF = 0
 
@@ -34,7 +41,7 @@ def virtual_rig():
     started: list[VirtualRig] = []
 
     def make(**kw) -> VirtualRig:
-        kw.setdefault("speed", SPEED)
+        kw.setdefault("speed", STEPPED)
         kw.setdefault("seed", 0)
         rig = VirtualRig(**kw).start()
         started.append(rig)
@@ -54,13 +61,24 @@ def wait_for(predicate, timeout: float = 2.0) -> bool:
     return predicate()
 
 
+def test_a_real_time_device_sets_the_period(virtual_rig):
+    vr = virtual_rig(speed=SPEED)
+    with SerialRig(vr.path, max_missing_steps=TOLERANT) as rig:
+        assert not rig.stepped
+        assert rig.period == pytest.approx(0.05 / SPEED)  # follows the advertised period
+        assert rig.speed == pytest.approx(SPEED)
+        for _ in range(20):
+            x, v = rig.step(TOP)
+            assert math.isfinite(x) and math.isfinite(v)
+        assert len(rig.timing) == 20 and rig.info()["speed"] == pytest.approx(SPEED)
+
+
 def test_serial_rig_runs_steps_against_the_virtual_rig(virtual_rig):
     vr = virtual_rig()
     with SerialRig(vr.path) as rig:
         assert isinstance(rig, Rig)
         assert rig.hello.reason == Hello.BOOT and rig.hello.protocol_version == 1
-        assert rig.period == pytest.approx(0.05 / SPEED)  # follows the advertised period
-        assert rig.speed == pytest.approx(SPEED)
+        assert rig.stepped and rig.period == 0 and rig.hello.control_period_us == 0
         x0, v0 = rig.observe()
         assert abs(x0) < 0.005 and v0 == 0.0  # at rest at the bottom end (SPEC §1)
         for _ in range(40):
@@ -72,7 +90,9 @@ def test_serial_rig_runs_steps_against_the_virtual_rig(virtual_rig):
         assert vr.commanded_motor == 100
         records = rig.timing.records
         assert len(records) == 40 and all(r.motor == 100 for r in records)
-        assert sum(r.readings for r in records) > 40  # ~2.5 pair readings per step
+        # stepped: every step gets its period's 2 or 3 pair readings, however busy the machine
+        assert all(r.readings in (2, 3) and not r.missing for r in records)
+        assert sum(r.readings for r in records) == 100  # 5 samples a step, 2 per reading
         info = rig.info()
         assert info["link"]["crc_errors"] == 0 and info["device"] == "airsled"
     assert wait_for(lambda: vr.commanded_motor == 0)  # close() set the motor safe
@@ -92,8 +112,8 @@ def test_velocity_is_the_change_of_position_over_the_physical_step(virtual_rig):
 
 
 def test_failsafe_cuts_the_motor_when_the_host_falls_silent(virtual_rig):
-    vr = virtual_rig()
-    with SerialRig(vr.path) as rig:
+    vr = virtual_rig(speed=SPEED)  # the failsafe is the device's wall clock
+    with SerialRig(vr.path, max_missing_steps=TOLERANT) as rig:
         for _ in range(10):
             rig.step(TOP)
         link = rig.link
@@ -146,17 +166,18 @@ def test_a_sensor_dropout_stops_the_run_once_too_many_readings_are_missing(virtu
     # the trailing run of missing steps (a loaded machine may have starved a step of readings
     # earlier on, which is a missing step too, but not part of this run)
     records = rig.timing.records
-    n = next(i for i, r in enumerate(reversed(records)) if not r.missing)
-    missing = records[len(records) - n :]
-    assert len(missing) == 3 and all(r.readings > 0 and r.valid == 0 for r in missing)
+    assert not any(r.missing for r in records[:-3])  # stepped: no reading is ever starved
+    missing = records[-3:]
+    assert all(r.missing and r.readings > 0 and r.valid == 0 for r in missing)
     assert held[-1] == held[-2] == held[-3]
     assert wait_for(lambda: vr.commanded_motor == 0)  # set safe before raising
     rig.close()
 
 
 def test_a_noisy_line_loses_frames_but_not_the_run(virtual_rig):
-    vr = virtual_rig(faults=Faults(byte_drop=0.005, byte_corrupt=0.005), seed=3)
-    with SerialRig(vr.path) as rig:
+    # real time: a stepped device would wait for a lost command
+    vr = virtual_rig(faults=Faults(byte_drop=0.005, byte_corrupt=0.005), seed=3, speed=SPEED)
+    with SerialRig(vr.path, max_missing_steps=TOLERANT) as rig:
         for k in range(150):
             rig.step(TOP if k % 20 < 10 else OFF)
         link = rig.link.stats()
@@ -235,7 +256,7 @@ def test_a_second_process_opens_the_virtual_rig_with_pyserial():
             "-m",
             "airsled.hardware.virtual_rig",
             "--speed",
-            str(SPEED),
+            "0",
             "--seed",
             "1",
             "--duration",

@@ -25,7 +25,8 @@ def _cli(*args: str) -> list[str]:
 class VirtualRigProcess:
     def __init__(self, *args: str) -> None:
         self.proc = subprocess.Popen(
-            _cli("virtual-rig", "--speed", "25", "--seed", "1", "--duration", "90", *args),
+            # stepped: the device waits for each command, so a busy machine loses no step
+            _cli("virtual-rig", "--speed", "0", "--seed", "1", "--duration", "90", *args),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -84,8 +85,8 @@ def test_train_on_the_virtual_rig_writes_the_same_run_directory(tmp_path, config
     table = pq.read_table(out / "episodes.parquet").to_pydict()
     assert table["episode"] == list(range(7))
     # no reset on hardware either: each episode starts where the previous one ended, give or
-    # take the sled's motion during the checkpoint between them (at 25x, ~10 ms of wall time is
-    # a quarter second of rig time) and the sensor's noise, worst near the top end (~2 cm)
+    # take the sensor's noise, worst near the top end (~2 cm; the stepped device stands still
+    # during the checkpoint between them)
     for i in range(1, 7):
         assert abs(table["start_x"][i] - table["end_x"][i - 1]) < 0.1
     timing = pq.read_table(next(out.glob("timing-*.parquet"))).to_pydict()

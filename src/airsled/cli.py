@@ -292,6 +292,8 @@ def train(
             airsled_version=__version__,
             command=shlex.join(["airsled", *sys.argv[1:]]),
         )
+    if physical is not None:
+        physical.record_to(target)  # timing written per checkpoint: a kill keeps it
     try:
         runs = run_grid_with_progress(
             config,
@@ -319,31 +321,30 @@ def train(
     doc = rundir.write_results(target, config, runs, trajectories=trajectories)
     _print_table(doc)
     out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
+    if physical is not None:
+        from airsled.hardware.serial_rig import flag_run_quality
+
+        degraded = flag_run_quality(physical, target)
+        if degraded:
+            err.print(f"airsled: rig error: {degraded}", soft_wrap=True, markup=False)
+            raise typer.Exit(3)
 
 
 def _write_rig_timing(rig: Any, target: Path) -> None:
     """A physical rig's step timing (period, jitter, over-runs, compute) and its identity."""
-    import json
-
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from airsled.config import atomic_write_text
-    from airsled.hardware.timing import plot_timing
-
-    stamp = time.strftime("%Y%m%d-%H%M%S")  # a resumed run adds a session, never overwrites
-    pq.write_table(pa.table(rig.timing.columns()), target / f"timing-{stamp}.parquet")
-    atomic_write_text(
-        target / f"rig-{stamp}.json",
-        json.dumps({"rig": rig.info(), "timing": rig.timing.summary()}, indent=1),
-    )
-    (target / "figures").mkdir(exist_ok=True)
-    plot_timing(rig.timing, target / "figures" / f"timing-{stamp}.png")
+    if rig.timing.recorder is None:
+        rig.record_to(target)
+    rig.timing.recorder.finish(rig.timing)  # the session's parts become timing-STAMP.parquet
     s = rig.timing.summary()
     if s["steps"]:
         err.print(
             f"rig timing: {s['steps']} steps, compute p99 {1e3 * s['compute_p99_s']:.2f} ms, "
-            f"|jitter| p99 {1e3 * s['abs_jitter_p99_s']:.2f} ms, over-runs {s['overruns']}, "
+            + (
+                "stepped device (no deadline), "
+                if getattr(rig, "stepped", False)
+                else f"|jitter| p99 {1e3 * s['abs_jitter_p99_s']:.2f} ms, "
+            )
+            + f"over-runs {s['overruns']}, "
             f"missing {s['missing_steps']}",
             soft_wrap=True,
             markup=False,

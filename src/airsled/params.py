@@ -115,6 +115,12 @@ class RigProfile:
     adc_bits: int = _p(10, "bit", "ATmega328P datasheet", "ADC resolution")
     pair_average: int = _p(2, "samples", "paper §4.1", "the Nano averages this many samples")
     host_average: int = _p(2, "pairs", "paper §4.1", "the host averages the newest this many")
+    max_bad_step_share: float = _p(
+        0.01,
+        "fraction of steps",
+        "project default (issue #11): 1 step in 100, where the paper reports none lost",
+        "a physical-rig run with more missing or over-run steps than this is flagged degraded",
+    )
 
     # Realistic model: hanging wires push toward the centre near both ends (paper §4.1)
     wire_zone: float = _p(0.20, "m", "assumed (paper §4.1 qualitative)", "width of each end zone")
@@ -153,6 +159,10 @@ class RigProfile:
             )
         if self.latency_steps not in (0, 1):
             raise ParameterError(f"latency_steps must be 0 or 1, got {self.latency_steps}")
+        if not 0.0 <= self.max_bad_step_share <= 1.0:
+            raise ParameterError(
+                f"max_bad_step_share must be a fraction in [0, 1], got {self.max_bad_step_share}"
+            )
         if self.pair_average < 1 or self.host_average < 1:
             raise ParameterError("pair_average and host_average must be >= 1")
         if self.pair_average * self.host_average * self.adc_period > self.dt + 1e-12:

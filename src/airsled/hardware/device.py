@@ -37,8 +37,13 @@ class DeviceConfig:
     range_max_m: float = 1.30
     """Farthest valid position: the sensor's rated 150 cm (d = 1.5 m)."""
 
-    def hello(self, reason: int = Hello.BOOT, speed: float = 1.0) -> Hello:
-        """The banner this device sends; ``speed`` > 1 scales its periods (virtual rig only)."""
+    def hello(self, reason: int = Hello.BOOT, speed: float = 1.0, stepped: bool = False) -> Hello:
+        """The banner this device sends; ``speed`` > 1 scales its periods (virtual rig only).
+
+        ``stepped``: a simulated device in stepped mode (``virtual-rig --speed 0``) advertises
+        a control period of 0: it keeps no time of its own, and advances one control period
+        for each MOTOR command it receives (docs/protocol.md, "Stepped devices").
+        """
         return Hello(
             protocol_version=PROTOCOL_VERSION,
             reason=reason,
@@ -46,7 +51,7 @@ class DeviceConfig:
             samples_per_reading=self.samples_per_reading,
             motor_max=self.motor_max,
             sample_period_us=round(self.sample_period_us / speed),
-            control_period_us=round(self.control_period_us / speed),
+            control_period_us=0 if stepped else round(self.control_period_us / speed),
             failsafe_timeout_us=round(self.failsafe_timeout_us / speed),
             name=self.name,
         )

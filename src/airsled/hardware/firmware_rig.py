@@ -81,11 +81,13 @@ from airsled.rig import kernels
 
 __all__ = [
     "FirmwareRig",
+    "EM_AVR",
     "FirmwareRigError",
     "Harness",
     "HarnessEvent",
     "adc_millivolts",
     "build_harness",
+    "check_avr_elf",
     "find_harness",
     "firmware_motor_pin",
     "firmware_rig_command",
@@ -242,6 +244,37 @@ def _parse_event(line: str) -> HarnessEvent:
     raise FirmwareRigError(f"unexpected line from the simavr harness: {line!r}")
 
 
+EM_AVR = 83
+"""ELF e_machine of Atmel AVR 8-bit microcontrollers (the System V ABI's machine list)."""
+
+
+def check_avr_elf(path: str | os.PathLike[str]) -> None:
+    """Raise :class:`FirmwareRigError` (one line) unless ``path`` is an AVR ELF file: the ELF
+    magic, 32-bit little-endian (as avr-gcc writes it), e_machine EM_AVR."""
+    path = Path(path)
+    hint = "give the .elf that firmware/build.sh builds (firmware/build/nano/airsled.elf)"
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(20)
+    except IsADirectoryError:
+        raise FirmwareRigError(f"{path} is a folder, not a firmware ELF: {hint}") from None
+    except FileNotFoundError:
+        raise FirmwareRigError(f"no firmware ELF at {path}: {hint}") from None
+    except OSError as exc:
+        raise FirmwareRigError(f"cannot read the firmware {path}: {exc.strerror}") from None
+    if len(head) < 20 or head[:4] != b"\x7fELF":
+        kind = " (an Intel HEX file: the flashable image)" if head[:1] == b":" else ""
+        raise FirmwareRigError(f"{path} is not an ELF file{kind}: {hint}")
+    if head[5] == 1:  # EI_DATA: little-endian
+        machine = int.from_bytes(head[18:20], "little")
+    else:
+        machine = int.from_bytes(head[18:20], "big")
+    if machine != EM_AVR or head[4] != 1:
+        raise FirmwareRigError(
+            f"{path} is an ELF for another machine (e_machine {machine}, not AVR {EM_AVR}): {hint}"
+        )
+
+
 class Harness:
     """The simavr harness running one ELF: a subprocess spoken to in its line protocol.
 
@@ -261,8 +294,7 @@ class Harness:
         binary: str | os.PathLike[str] | None = None,
     ) -> None:
         self.elf = Path(elf)
-        if not self.elf.is_file():
-            raise FirmwareRigError(f"no firmware ELF at {self.elf} (build it: firmware/build.sh)")
+        check_avr_elf(self.elf)
         if not speed >= 0:
             raise ValueError(f"speed must be >= 0 (0: stepped), got {speed}")
         self.speed = float(speed)
@@ -853,6 +885,7 @@ def firmware_rig_command(
 
     Example: airsled train --rig serial:/dev/pts/N
     """
+    check_avr_elf(firmware)
     profile = None
     if rig_profile is not None:
         profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
@@ -889,6 +922,8 @@ def firmware_rig_command(
             f"{rig.stats['max_lag_us'] / 1000:.1f} ms behind the wall clock)"
         )
     print(f"firmware-in-the-loop rig stopped: {reason}{summary}", file=sys.stderr, flush=True)
+    if reason.startswith("firmware:"):
+        raise typer.Exit(3)  # the firmware crashed or the harness died: a device failure
 
 
 def main(argv: Sequence[str] | None = None) -> None:

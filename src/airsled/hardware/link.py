@@ -285,6 +285,18 @@ class SerialLink:
         """Command the motor (0-100); each valid command also feeds the device's failsafe."""
         self.send(Motor(value).encode())
 
+    def command_and_sync(self, value: int, timeout: float) -> bool:
+        """Command the motor and PING in one write; wait for the PONG. A device answers
+        frames in order, so once the PONG is in, everything it sent for the command is too
+        (a stepped device: the whole control period). False on time-out."""
+        nonce = next(self._nonces) & 0xFFFF
+        self.send(Motor(value).encode() + Ping(nonce).encode())
+        if not self.wait(lambda: nonce in self._pongs, timeout):
+            return False
+        with self._cond:
+            self._pongs.pop(nonce, None)
+        return True
+
     def ping(self, timeout: float = 1.0) -> float | None:
         """Round-trip time of a PING (s), or None if no PONG came back in time."""
         nonce = next(self._nonces) & 0xFFFF

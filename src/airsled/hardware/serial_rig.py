@@ -11,6 +11,15 @@ shorter on a sped-up virtual rig), kept by a deadline loop on the monotonic cloc
 a short spin). Every step is recorded (:attr:`SerialRig.timing`, see
 :mod:`airsled.hardware.timing`).
 
+Stepped devices: a simulated device started with ``--speed 0`` advertises a control period of 0
+and keeps no time of its own; it runs one control period per MOTOR command. The rig then sends
+each command with a PING and waits for the PONG (the device answers it after the period's
+readings), however long the machine takes: no deadline, no over-run, no reading missed because
+the host or the device was descheduled. Tests use it; a real Nano never advertises 0.
+
+One host per port: the port is locked (:mod:`airsled.hardware.port_lock`), so a second host
+fails at once with "PORT is in use by PID N".
+
 Failures: a serial disconnect, a device reset (its banner seen again) or too many steps in a
 row without a valid reading raise :class:`~airsled.rig.base.RigError` with one line saying
 what happened; the motor is set safe first (when the link still works; the device's own
@@ -25,19 +34,19 @@ import math
 import os
 import time
 import warnings
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl
 
-import serial
-
 from airsled.hardware.device import NANO
 from airsled.hardware.link import LinkError, SerialLink, SerialPort, set_thread_realtime
+from airsled.hardware.port_lock import PortInUse, flock_holder, lock_port
 from airsled.hardware.protocol import PROTOCOL_VERSION, Hello
-from airsled.hardware.timing import StepTiming, TimingLog
+from airsled.hardware.timing import StepTiming, TimingLog, TimingRecorder, consolidate_parts
 from airsled.params import RigProfile
 from airsled.rig.base import RigError
 
-__all__ = ["SerialRig", "open_rig", "parse_rig_spec"]
+__all__ = ["SerialRig", "flag_run_quality", "open_rig", "parse_rig_spec"]
 
 SAFE_MOTOR = 0
 """The rig's safe motor value: off, the sled slides to the padded bottom end (SPEC §6)."""
@@ -89,6 +98,9 @@ class SerialRig:
         priority (Linux; needs CAP_SYS_NICE or an rtprio limit). On a loaded machine this is
         what keeps the jitter down (docs/performance.md). If it is refused, a warning says
         why and the rig runs with normal scheduling.
+    step_timeout:
+        Stepped devices only: seconds to wait for a step's PONG before counting the step as
+        missing (a stepped device answers as soon as the machine lets it run).
     """
 
     GC_MIN_IDLE = 0.5
@@ -113,8 +125,10 @@ class SerialRig:
         ready_timeout: float = 2.0,
         gc_in_idle: bool = True,
         realtime_priority: int | None = None,
+        step_timeout: float = 10.0,
     ) -> None:
         self.profile = profile or RigProfile()
+        self.step_timeout = step_timeout
         if max_missing_steps < 0:
             raise ValueError(f"max_missing_steps must be >= 0, got {max_missing_steps}")
         self.max_missing_steps = max_missing_steps
@@ -123,13 +137,15 @@ class SerialRig:
         self._gc_was_enabled: bool | None = None
         self._closed = False
         self._recent: collections.deque[float] = collections.deque(maxlen=self.profile.host_average)
+        self._lock = None
         if isinstance(port, str):
             self.port_name = port
+            self._lock = lock_port(port)
             try:
-                # timeout: the reader thread wakes at least every 20 ms (to stop promptly)
-                handle = serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0.5)
-            except (serial.SerialException, OSError) as exc:
-                raise RigError(f"cannot open serial port {port}: {exc}") from exc
+                handle = _open_serial(port, baud)
+            except BaseException:
+                self._lock.release()
+                raise
         else:
             handle = port
             self.port_name = getattr(port, "port", None) or repr(port)
@@ -153,14 +169,18 @@ class SerialRig:
         ).start()
         try:
             self.hello = self._await_banner(banner_timeout)
+            self.stepped = self.hello.control_period_us == 0
+            """The device is stepped (simulated, one control period per command)."""
             self.period = self.hello.control_period_us * 1e-6
-            """The step period (s), as the device advertises it."""
+            """The step period (s), as the device advertises it (0: a stepped device)."""
             self._boots = self.link.boots
             self._await_first_state(ready_timeout)
         except BaseException:
             self.link.close()
             self._closed = True
             self._restore_scheduling()
+            if self._lock is not None:
+                self._lock.release()
             raise
         if gc_in_idle:
             self._gc_was_enabled = gc.isenabled()
@@ -197,7 +217,7 @@ class SerialRig:
                 f"this airsled speaks v{PROTOCOL_VERSION}: reflash the firmware from this "
                 "release or update airsled"
             )
-        if hello.control_period_us <= 0:
+        if hello.control_period_us < 0:
             raise RigError(
                 f"the device advertises a control period of {hello.control_period_us} us"
             )
@@ -230,8 +250,9 @@ class SerialRig:
     # -- the Rig interface -----------------------------------------------------------------
     @property
     def speed(self) -> float:
-        """Physical time per wall-clock time: 1 on the Nano, K on a virtual rig at --speed K."""
-        return self.profile.dt / self.period
+        """Physical time per wall-clock time: 1 on the Nano, K on a virtual rig at --speed K
+        (a stepped device: infinite, it runs as fast as the host steps it)."""
+        return math.inf if self.period == 0 else self.profile.dt / self.period
 
     def observe(self) -> tuple[float, float]:
         """The state measured at the end of the last step (or at opening)."""
@@ -251,6 +272,8 @@ class SerialRig:
         compute = math.nan if self._returned_at is None else entered - self._returned_at
         motor = self.motor_value(action)
         self._check()
+        if self.stepped:
+            return self._step_stepped(motor, entered, compute)
         try:
             self.link.send_motor(motor)
         except LinkError as exc:
@@ -276,6 +299,35 @@ class SerialRig:
             while time.perf_counter() < deadline:
                 time.sleep(0)  # yield the GIL: the link thread may be decoding a reading
         taken = time.perf_counter()
+        return self._take(motor, entered, sent, taken, compute, overrun, deadline)
+
+    def _step_stepped(self, motor: int, entered: float, compute: float) -> tuple[float, float]:
+        """A stepped device's step: the command and a PING, then wait for the PONG, which
+        the device sends once it has run the period and sent its readings."""
+        try:
+            self.link.command_and_sync(motor, self.step_timeout)
+        except LinkError as exc:
+            self._fail(str(exc))
+        sent = taken = time.perf_counter()
+        if self._rearmed:
+            self._rearmed = False
+            self._last_taken = taken
+            compute = math.nan
+        if self.gc_in_idle:
+            gc.collect(2 if self._step % self.GC_FULL_EVERY == 0 else 1)
+        return self._take(motor, entered, sent, taken, compute, False, taken)
+
+    def _take(
+        self,
+        motor: int,
+        entered: float,
+        sent: float,
+        taken: float,
+        compute: float,
+        overrun: bool,
+        deadline: float,
+    ) -> tuple[float, float]:
+        """Take the step's readings, update the state, record the step's timing."""
         self._check()
 
         readings = self.link.take_readings()
@@ -304,7 +356,7 @@ class SerialRig:
                 step=self._step,
                 t=taken - self._opened_at,
                 period=taken - self._last_taken,
-                jitter=taken - self._last_taken - self.period,
+                jitter=math.nan if self.stepped else taken - self._last_taken - self.period,
                 overrun=overrun,
                 compute=compute,
                 send=sent - entered,
@@ -331,6 +383,7 @@ class SerialRig:
         from the newest readings, so that the next step's velocity spans one step only; call
         :meth:`observe` afterwards for the state now."""
         self._rearmed = True
+        self.timing.flush()  # a checkpoint was just written: keep its episodes' timing too
         if self._closed:
             return
         valid = [
@@ -340,6 +393,29 @@ class SerialRig:
             self._recent.extend(valid)
             self._x = self._x_valid = sum(self._recent) / len(self._recent)
             self._steps_since_valid = 1
+
+    def record_to(self, target: str | os.PathLike[str]) -> TimingRecorder:
+        """Write this session's timing into the run directory ``target`` as it runs (after
+        each :meth:`rearm`, i.e. each checkpoint), first consolidating the parts a killed
+        earlier session left there (:mod:`airsled.hardware.timing`)."""
+        consolidate_parts(Path(target))
+        self.timing.recorder = TimingRecorder(Path(target), info=self.info)
+        self.timing.flush()
+        return self.timing.recorder
+
+    def quality(self) -> dict[str, Any]:
+        """The session's missing and over-run steps against ``profile.max_bad_step_share``:
+        ``degraded`` is True when their share exceeds it."""
+        s = self.timing.summary()
+        limit = self.profile.max_bad_step_share
+        return {
+            "steps": s["steps"],
+            "missing_steps": s["missing_steps"],
+            "overruns": s["overruns"],
+            "bad_step_share": s["bad_step_share"],
+            "max_bad_step_share": limit,
+            "degraded": s["bad_step_share"] > limit,
+        }
 
     def place(self, x: float, v: float = 0.0) -> None:
         """A physical rig cannot be placed: always raises ``NotImplementedError``."""
@@ -360,12 +436,14 @@ class SerialRig:
             pass
 
     def close(self) -> None:
-        """Motor safe, stop the link, close the port (idempotent)."""
+        """Motor safe, stop the link, close the port, free its lock (idempotent)."""
         if self._closed:
             return
         self.safe()
         self._closed = True
         self.link.close()
+        if self._lock is not None:
+            self._lock.release()
         self._restore_scheduling()
         if self._gc_was_enabled is not None:
             gc.unfreeze()
@@ -430,18 +508,68 @@ class SerialRig:
             "sample_period_us": h.sample_period_us,
             "control_period_us": h.control_period_us,
             "failsafe_timeout_us": h.failsafe_timeout_us,
-            "speed": self.speed,
+            "speed": None if self.stepped else self.speed,
+            "stepped": self.stepped,
             "max_missing_steps": self.max_missing_steps,
             "realtime": self.realtime,
             "link": self.link.stats(),
         }
 
 
+def flag_run_quality(rig: SerialRig, target: str | os.PathLike[str]) -> str | None:
+    """After a rig run's results are written: record the share of missing and over-run steps
+    of all its sessions in ``metrics.json`` (``"rig_quality"``); return the one-line message
+    when it exceeds ``max_bad_step_share`` (the run is degraded), else None."""
+    import json
+
+    from airsled.config import atomic_write_text
+    from airsled.hardware.timing import run_quality
+
+    target = Path(target)
+    q = run_quality(target, rig.profile.max_bad_step_share)
+    metrics = target / "metrics.json"
+    try:
+        doc = json.loads(metrics.read_text())
+    except (OSError, ValueError):
+        doc = None
+    if isinstance(doc, dict):
+        doc["rig_quality"] = q
+        atomic_write_text(metrics, json.dumps(doc, indent=1))
+    if not q["degraded"]:
+        return None
+    return (
+        f"the rig run is degraded: {q['missing_steps']} missing and {q['overruns']} over-run "
+        f"steps of {q['steps']} ({100 * q['bad_step_share']:.1f}% > max_bad_step_share "
+        f"{100 * q['max_bad_step_share']:g}%); its results are written to {target} and flagged "
+        "in metrics.json (rig_quality). Check the host's load and the cable, or use a lower "
+        "--speed on a virtual rig (docs/performance.md)"
+    )
+
+
+def _open_serial(port: str, baud: int) -> Any:
+    """Open ``port`` with pyserial, exclusively on POSIX; one-line :class:`RigError`s."""
+    import serial
+
+    exclusive = {"exclusive": True} if os.name == "posix" else {}
+    try:
+        # timeout: the reader thread wakes at least every 20 ms (to stop promptly)
+        return serial.Serial(port, baudrate=baud, timeout=0.02, write_timeout=0.5, **exclusive)
+    except (serial.SerialException, OSError) as exc:
+        if "exclusively lock" in str(exc):
+            pid = flock_holder(port)
+            who = f"PID {pid}" if pid is not None else "another process"
+            raise PortInUse(
+                f"{port} is in use by {who} (it holds the port exclusively): stop it first, "
+                "or give another port"
+            ) from None
+        raise RigError(f"cannot open serial port {port}: {exc}") from None
+
+
 def parse_rig_spec(spec: str) -> tuple[str, dict[str, Any]]:
     """Split ``serial:PORT[?key=value&...]`` into the port and SerialRig keyword options.
 
     Options: ``baud`` (int), ``banner_timeout``, ``max_missing_steps``, ``spin``,
-    ``ready_timeout``, ``realtime_priority``. Example:
+    ``ready_timeout``, ``realtime_priority``, ``step_timeout``. Example:
     ``serial:/dev/ttyUSB0?max_missing_steps=10&realtime_priority=20``.
     """
     scheme, sep, rest = spec.partition(":")
@@ -459,6 +587,7 @@ def parse_rig_spec(spec: str) -> tuple[str, dict[str, Any]]:
         "spin": float,
         "ready_timeout": float,
         "realtime_priority": int,
+        "step_timeout": float,
     }
     options: dict[str, Any] = {}
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):

@@ -101,14 +101,42 @@ class Faults:
                 )
         for name in ("dropout_after", "disconnect_after", "reboot_after"):
             value = getattr(self, name)
-            if value is not None and value < 0:
-                raise ValueError(f"{name} must be >= 0 seconds, got {value}")
-        if self.dropout_for <= 0:
-            raise ValueError(f"dropout_for must be > 0 seconds, got {self.dropout_for}")
+            if value is not None and not 0 <= value < math.inf:
+                raise ValueError(f"{name} must be a finite number of seconds >= 0, got {value}")
+        if not 0 < self.dropout_for < math.inf:
+            raise ValueError(
+                f"dropout_for must be a finite number of seconds > 0, got {self.dropout_for}"
+            )
 
     @property
     def on_line(self) -> bool:
         return self.byte_drop > 0 or self.byte_corrupt > 0
+
+
+def check_speed(speed: float) -> None:
+    """Raise ValueError unless ``speed`` is a finite K > 0, or 0 (the stepped mode)."""
+    if not (speed == 0 or 0 < speed < math.inf):
+        raise ValueError(
+            f"speed must be a finite number > 0 (physical time per wall-clock time), or 0 for "
+            f"the stepped mode (one control period per MOTOR command), got {speed}"
+        )
+
+
+def check_link(link: str | os.PathLike[str] | None) -> None:
+    """Raise ValueError unless ``link`` can become a symbolic link to the device: its folder
+    exists and it is free (or a symbolic link already, which is replaced)."""
+    if link is None:
+        return
+    path = Path(link)
+    if not path.parent.is_dir():
+        raise ValueError(f"--link {link}: the folder {path.parent} does not exist; create it")
+    if path.exists() and not path.is_symlink() or path.is_dir():
+        raise ValueError(
+            f"--link {link}: a file is already there; give a new path (an existing symbolic "
+            "link is replaced)"
+        )
+    if not os.access(path.parent, os.W_OK):
+        raise ValueError(f"--link {link}: cannot write in {path.parent}; choose another folder")
 
 
 @nb.njit(cache=True, nogil=True)
@@ -204,26 +232,32 @@ class VirtualRig(EmulatedDevice):
         device: DeviceConfig = NANO,
         symlink: str | os.PathLike[str] | None = None,
     ) -> None:
-        if not speed > 0:
-            raise ValueError(f"speed must be > 0, got {speed}")
-        if boot_delay < 0:
-            raise ValueError(f"boot_delay must be >= 0, got {boot_delay}")
+        check_speed(speed)
+        if not 0 <= boot_delay < math.inf:
+            raise ValueError(
+                f"boot_delay must be a finite number of seconds >= 0, got {boot_delay}"
+            )
         self.profile = profile or RigProfile(model="realistic")
         if not 0.0 <= start_x <= self.profile.track_length:
             raise ValueError(f"start_x must be on the track [0, {self.profile.track_length}]")
         self.p = self.profile.kernel_params()
         self.speed = float(speed)
+        self.stepped = self.speed == 0
+        """Stepped mode (speed 0): the device's clock advances only by one control period
+        per MOTOR command, never by itself (see :meth:`run`)."""
+        clock = 1.0 if self.stepped else self.speed  # device-clock seconds per rig second
         self.faults = faults or Faults()
         self.device = device
-        self.hello = device.hello(speed=self.speed)
+        self.hello = device.hello(speed=clock, stepped=self.stepped)
         # The schedule runs on the periods as advertised (rounded to whole us), so what the
         # host measures and what the device claims agree exactly.
         self.tick_wall = self.hello.sample_period_us * 1e-6
         self.tick_rig = self.profile.adc_period
         self.rate = self.tick_rig / self.tick_wall  # effective speed
-        self.boot_delay_wall = boot_delay / self.speed
+        self.boot_delay_wall = boot_delay / clock
         self.failsafe_wall = self.hello.failsafe_timeout_us * 1e-6
-        self.status_wall = device.status_period_us * 1e-6 / self.speed
+        self.status_wall = device.status_period_us * 1e-6 / clock
+        self.control_wall = device.control_period_us * 1e-6 / clock
         self.latency_rig = self.profile.latency_steps * self.profile.dt
 
         seeds = np.random.SeedSequence(seed).spawn(2)
@@ -283,7 +317,15 @@ class VirtualRig(EmulatedDevice):
         """Serve the device until stopped, a disconnect fault, or ``duration`` wall seconds.
 
         Returns why it stopped: ``"stopped"``, ``"disconnect"`` or ``"duration"``.
+
+        In stepped mode the device's clock is virtual: it stands still until a MOTOR command
+        arrives, then runs one control period (ticks, readings, status, failsafe, faults) as
+        fast as the CPU allows, before the next frame is read. A reset (the port opening, a
+        reboot fault) runs the bootloader's time and one control period with the motor off
+        at once, so that the banner and the first readings are there for the host.
         """
+        if self.stepped:
+            return self._run_stepped(duration)
         start = time.perf_counter()
         end = math.inf if duration is None else start + duration
         self._last_tick_wall = start
@@ -308,7 +350,7 @@ class VirtualRig(EmulatedDevice):
                     self._tick(next_tick)
                     next_tick += self.tick_wall
                 self._firmware_periodic(now)
-                if self._check_faults():
+                if self._check_faults(time.perf_counter()):
                     reason = "disconnect"
                     break
                 self._idle(min(next_tick, self._next_firmware_event(), end))
@@ -316,6 +358,49 @@ class VirtualRig(EmulatedDevice):
             self.stopped_because = reason
             self.pty.close()
         return reason
+
+    def _run_stepped(self, duration: float | None) -> str:
+        end = math.inf if duration is None else time.perf_counter() + duration
+        self._vnow = 0.0  # the device's clock (s), virtual
+        self._next_tick = self.tick_wall
+        reason = "stopped"
+        try:
+            while not self._stop.is_set():
+                if time.perf_counter() >= end:
+                    reason = "duration"
+                    break
+                self._watch_port(self._vnow)
+                if self._boot_at is not None and self._advance_to(self._vnow):
+                    reason = "disconnect"
+                    break
+                if self.pty.is_open and self._read_input(self._vnow):
+                    reason = "disconnect"
+                    break
+                self.pty.wait(0.02)
+        finally:
+            self.stopped_because = reason
+            self.pty.close()
+        return reason
+
+    def _advance_to(self, until: float) -> bool:
+        """Stepped mode: run the device's clock on to ``until`` (and through a pending boot
+        and one control period after it). True when a disconnect fault fired."""
+        while True:
+            if self._boot_at is not None:
+                until = max(until, self._boot_at + self.control_wall)
+            t = self._next_tick
+            if t > until + 1e-12:
+                break
+            if self._boot_at is not None and t >= self._boot_at:
+                self._boot(self._boot_at)
+            self._tick(t)
+            self._next_tick = t + self.tick_wall
+            self._vnow = t
+            self._firmware_periodic(t)
+            if self._check_faults(t):
+                return True
+        self._vnow = until
+        return False
 
     # -- the port ------------------------------------------------------------------------
     def _watch_port(self, now: float) -> None:
@@ -327,15 +412,22 @@ class VirtualRig(EmulatedDevice):
     def _idle(self, until: float) -> None:
         self.pty.wait(until - time.perf_counter())
 
-    def _read_input(self, now: float) -> None:
+    def _read_input(self, now: float) -> bool:
+        """Serve what the host sent. In stepped mode each MOTOR command then runs the clock
+        one control period on; True when a disconnect fault fired meanwhile."""
         data = self.pty.read()
         if not data:
-            return
+            return False
         data = self._line_faults(data, "in")
         fw = self._fw
         if fw is None:  # in the bootloader: the sketch does not see these bytes
-            return
+            return False
         for frame in fw.decoder.feed(data):
+            fw = self._fw  # a reboot fault may have replaced it during a stepped period
+            if fw is None:
+                return False
+            if self.stepped:
+                now = self._vnow
             try:
                 msg = parse_message(frame)
             except ProtocolError:
@@ -347,12 +439,19 @@ class VirtualRig(EmulatedDevice):
                 if fw.failsafe:
                     fw.failsafe = False
                     self._send_status(now)
+                if self.stepped and self._advance_to(now + self.control_wall):
+                    return True
             elif isinstance(msg, Ping):
                 self._send(Pong(msg.nonce, fw.time_us(now)).encode())
             elif isinstance(msg, HelloRequest):
-                self._send(self.device.hello(Hello.REQUESTED, self.speed).encode())
+                self._send(self.hello_as(Hello.REQUESTED).encode())
             else:  # device-to-host types sent to the device
                 fw.invalid_frames += 1
+        return False
+
+    def hello_as(self, reason: int) -> Hello:
+        """The banner this device sends for ``reason``."""
+        return dataclasses.replace(self.hello, reason=reason)
 
     def _line_faults(self, data: bytes, direction: str) -> bytes:
         f = self.faults
@@ -402,7 +501,7 @@ class VirtualRig(EmulatedDevice):
         if self._fw is not None:
             self._sample(int(code), wall)
 
-    def _check_faults(self) -> bool:
+    def _check_faults(self, now: float) -> bool:
         """Fire the timed faults that are due; True when the line must go dead."""
         if self._connected_at is None:
             return False
@@ -417,7 +516,7 @@ class VirtualRig(EmulatedDevice):
             self._dropout_until = max(self._dropout_until, self._rig_time + f.dropout_for)
         if f.reboot_after is not None and "reboot" not in self._fired and since >= f.reboot_after:
             self._fired.add("reboot")
-            self._reset(time.perf_counter())
+            self._reset(now)
         if f.disconnect_after is not None and since >= f.disconnect_after:
             self._fired.add("disconnect")
             return True
@@ -435,7 +534,7 @@ class VirtualRig(EmulatedDevice):
         self._boot_at = None
         self._fw = _Firmware(wall)
         self.boots += 1
-        self._send(self.device.hello(Hello.BOOT, self.speed).encode())
+        self._send(self.hello_as(Hello.BOOT).encode())
         self._send_status(wall)
 
     def _send_status(self, wall: float) -> None:
@@ -537,16 +636,40 @@ def serve(rig: Any, duration: float | None, on_ready: Callable[[Any], None] | No
     """Announce a device rig (``on_ready``, default: its path on stdout) and run it until
     Ctrl-C, its own stop or ``duration`` wall seconds; always stop it. Returns why it stopped.
     Serves the Python emulation and the firmware in simavr alike."""
-    if on_ready is None:
-        print(rig.path, flush=True)
-    else:
-        on_ready(rig)
+    restore = _stop_on_signals()
     try:
+        if on_ready is None:
+            print(rig.path, flush=True)
+        else:
+            on_ready(rig)
         return rig.run(duration)
     except KeyboardInterrupt:
         return "interrupted"
     finally:
         rig.stop()
+        restore()
+
+
+def _stop_on_signals() -> Callable[[], None]:
+    """In the main thread, make SIGINT and SIGTERM stop the device cleanly (KeyboardInterrupt).
+    SIGINT needs it too: a non-interactive shell starts a background job (``cmd &``) with
+    SIGINT ignored, so ``kill -INT`` would otherwise do nothing. Returns the undo."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    return restore
 
 
 def _opt(help_text: str) -> Any:
@@ -558,7 +681,8 @@ def virtual_rig_command(
         float,
         _opt(
             "Physical time per wall-clock time (K): the device runs "
-            "K times faster and advertises its periods divided by K."
+            "K times faster and advertises its periods divided by K. 0: stepped, the "
+            "device advances one control period per MOTOR command (tests, slow hosts)."
         ),
     ] = 1.0,
     seed: Annotated[int | None, _opt("Seed of the physics noise and the faults.")] = None,
@@ -607,17 +731,30 @@ def virtual_rig_command(
             disconnect_after=disconnect_after,
             reboot_after=reboot_after,
         )
-        if not speed > 0 or boot_delay < 0:
-            raise ValueError("speed must be > 0 and boot-delay >= 0")
+        check_speed(speed)
+        if not 0 <= boot_delay < math.inf:
+            raise ValueError(
+                f"--boot-delay must be a finite number of seconds >= 0, got {boot_delay}"
+            )
+        for name, value in (("--duration", duration), ("--start-x", start_x)):
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value}")
+        if duration is not None and duration <= 0:
+            raise ValueError(f"--duration must be > 0 seconds, got {duration}")
+        check_link(link)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
 
     def ready(rig: VirtualRig) -> None:
         print(rig.path, flush=True)
         extra = f", link {link}" if link else ""
+        period = (
+            "stepped: one control period per MOTOR command"
+            if rig.stepped
+            else f"speed {speed:g}x, control period {rig.hello.control_period_us / 1000:g} ms"
+        )
         print(
-            f"virtual airsled rig: speed {speed:g}x, control period "
-            f"{rig.hello.control_period_us / 1000:g} ms{extra}; Ctrl-C to stop",
+            f"virtual airsled rig: {period}{extra}; Ctrl-C to stop",
             file=sys.stderr,
             flush=True,
         )
