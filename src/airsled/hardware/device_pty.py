@@ -39,9 +39,17 @@ class DevicePty:
         self._poller.register(master, select.POLLIN)
         self.symlink = Path(symlink) if symlink is not None else None
         if self.symlink is not None:
-            if self.symlink.is_symlink():
-                self.symlink.unlink()
-            self.symlink.symlink_to(self.path)
+            try:
+                if self.symlink.is_symlink():
+                    self.symlink.unlink()
+                self.symlink.symlink_to(self.path)
+            except OSError as exc:
+                os.close(master)
+                self.fd = None
+                raise ValueError(
+                    f"cannot create the link {symlink} to the device: {exc.strerror}; give a "
+                    "new path in a folder you can write"
+                ) from None
         self.is_open = False
         """Whether a host has the port open now."""
         self.stats = stats if stats is not None else collections.Counter()

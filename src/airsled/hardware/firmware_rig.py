@@ -657,10 +657,10 @@ class FirmwareRig(EmulatedDevice):
         record: bool = False,
         harness: str | os.PathLike[str] | None = None,
     ) -> None:
-        if not speed > 0:
-            raise ValueError(f"speed must be > 0, got {speed}")
-        if boot_delay < 0:
-            raise ValueError(f"boot_delay must be >= 0, got {boot_delay}")
+        if not 0 < speed < math.inf:
+            raise ValueError(f"speed must be a finite number > 0, got {speed}")
+        if not 0 <= boot_delay < math.inf:
+            raise ValueError(f"boot_delay must be finite seconds >= 0, got {boot_delay}")
         self.profile = profile or RigProfile(model="realistic")
         if self.profile.adc_bits != 10:
             raise ValueError(
@@ -690,7 +690,7 @@ class FirmwareRig(EmulatedDevice):
         largest lag behind the wall clock (us)."""
         try:
             self.pty = DevicePty(symlink, self.stats)
-        except OSError:
+        except (OSError, ValueError):
             self.harness.close()
             raise
         self.path = self.pty.path
@@ -903,17 +903,19 @@ def firmware_rig_command(
             flush=True,
         )
 
-    reason = run_firmware_rig(
-        firmware,
-        profile,
-        speed=speed,
-        seed=seed,
-        start_x=start_x,
-        boot_delay=boot_delay,
-        symlink=link,
-        duration=duration,
-        on_ready=ready,
-    )
+    try:
+        rig = FirmwareRig(
+            firmware,
+            profile,
+            speed=speed,
+            seed=seed,
+            start_x=start_x,
+            boot_delay=boot_delay,
+            symlink=link,
+        )
+    except ValueError as exc:  # an option out of its range, a link that cannot be made
+        raise FirmwareRigError(str(exc)) from None
+    reason = serve(rig, duration, ready)
     summary = ""
     if served:
         rig = served[0]

@@ -760,6 +760,11 @@ def virtual_rig_command(
         )
 
     if firmware is not None:
+        if speed == 0:
+            raise typer.BadParameter(
+                "--speed 0 (stepped) is the Python emulation's; the firmware in simavr runs "
+                "in real time (--speed K > 0)"
+            )
         if faults != Faults():
             raise typer.BadParameter(
                 "--firmware runs the real firmware in simavr; fault injection is the Python "
@@ -781,17 +786,19 @@ def virtual_rig_command(
     profile = None
     if rig_profile is not None:
         profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
-    reason = run_virtual_rig(
-        profile,
-        speed=speed,
-        seed=seed,
-        faults=faults,
-        start_x=start_x,
-        boot_delay=boot_delay,
-        symlink=link,
-        duration=duration,
-        on_ready=ready,
-    )
+    try:
+        rig = VirtualRig(
+            profile,
+            speed=speed,
+            seed=seed,
+            faults=faults,
+            start_x=start_x,
+            boot_delay=boot_delay,
+            symlink=link,
+        )
+    except ValueError as exc:  # the link could not be made, start_x off the track
+        raise typer.BadParameter(str(exc)) from None
+    reason = serve(rig, duration, ready)
     print(f"virtual airsled rig stopped: {reason}", file=sys.stderr, flush=True)
 
 

@@ -1,0 +1,369 @@
+"""The hardware half of issue #11: what a hostile pass over the rig commands found, kept fixed.
+
+* a SIGKILLed rig run keeps the timing of every episode it checkpointed, and a resume keeps it;
+* one host per serial port ("PORT is in use by PID N", exit 3), and a run with too many missing
+  or over-run steps says so and exits 3 with its results flagged;
+* ``virtual-rig`` rejects bad speeds, links and firmware files in one line (exit 2), stops on
+  SIGINT even as a background job, and exits 3 when the firmware crashes;
+* the stepped virtual rig (``--speed 0``) gives the same readings however busy the machine is.
+
+The rigs run stepped (``--speed 0``), so nothing here depends on the machine being idle.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+import serial
+
+from airsled.cli import main as airsled_main
+from airsled.hardware import SerialRig
+from airsled.hardware.firmware_rig import FirmwareRigError, check_avr_elf
+from airsled.hardware.port_lock import PortInUse, lock_path
+from airsled.hardware.timing import consolidate_parts
+from airsled.hardware.virtual_rig import Faults, VirtualRig
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the virtual rig needs a Linux pty")
+
+SMALL = "[scheme]\nn_episodes = 7\ntrain_steps = 100\nexplore_steps = 50\n"
+STEPS = 4 * 100 + 3 * 50
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "from airsled.cli import main; main()", *args]
+
+
+class RigProcess:
+    """``airsled virtual-rig --speed 0`` in its own process."""
+
+    def __init__(self, *args: str, preexec_fn=None) -> None:
+        self.proc = subprocess.Popen(
+            _cli("virtual-rig", "--speed", "0", "--seed", "1", "--duration", "120", *args),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=preexec_fn,
+        )
+        line = self.proc.stdout.readline().strip()
+        assert line.startswith("/dev/"), self.proc.stderr.read()
+        self.path = line
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture
+def config(tmp_path: Path) -> Path:
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    return path
+
+
+@pytest.fixture
+def stepped_rig():
+    started: list[VirtualRig] = []
+
+    def make(**kw) -> VirtualRig:
+        kw.setdefault("seed", 0)
+        rig = VirtualRig(speed=0, **kw).start()
+        started.append(rig)
+        return rig
+
+    yield make
+    for rig in started:
+        rig.stop()
+
+
+# -- item 2: timing survives a SIGKILL --------------------------------------------------------
+def test_a_sigkilled_rig_run_keeps_the_timing_of_its_checkpointed_episodes(tmp_path, config):
+    out = tmp_path / "run"
+    rig = RigProcess()
+    try:
+        proc = subprocess.Popen(
+            _cli(
+                "train", "--config", str(config), "--seeds", "0", "--algo", "a2c",
+                "--rig", f"serial:{rig.path}", "--out", str(out),
+            ),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 90
+        while len(list(out.glob("timing-*.parts/part-*.parquet"))) < 3:
+            assert time.monotonic() < deadline and proc.poll() is None, proc.stderr.read()
+            time.sleep(0.01)
+        proc.kill()  # SIGKILL: no handler runs, nothing is finished
+        proc.wait(10)
+    finally:
+        rig.stop()
+    (parts,) = out.glob("timing-*.parts")
+    stamp = parts.name[len("timing-") : -len(".parts")]
+    kept = sum(pq.read_table(p).num_rows for p in parts.glob("part-*.parquet"))
+    assert kept >= 100 + 50 + 100  # at least the three episodes flushed so far
+    doc = json.loads((out / f"rig-{stamp}.json").read_text())
+    assert doc["complete"] is False and doc["timing"]["steps"] >= kept - 100
+
+    rig = RigProcess()
+    try:
+        second = subprocess.run(
+            _cli("train", "--resume", str(out), "--rig", f"serial:{rig.path}"),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        rig.stop()
+    assert second.returncode == 0, second.stderr
+    assert not list(out.glob("timing-*.parts")), "the parts were not consolidated"
+    killed = pq.read_table(out / f"timing-{stamp}.parquet")
+    assert killed.num_rows >= kept  # the killed session's timing is still there
+    sessions = sorted(out.glob("timing-*.parquet"))
+    assert len(sessions) == 2 and (out / "figures" / f"timing-{stamp}.png").exists()
+    total = sum(pq.read_table(p).num_rows for p in sessions)
+    # every step of the run is timed; at most the episode under way at the kill twice
+    assert STEPS <= total <= STEPS + 100
+    assert pq.read_table(out / "episodes.parquet").to_pydict()["episode"] == list(range(7))
+    quality = json.loads((out / "metrics.json").read_text())["rig_quality"]
+    assert quality["sessions"] == 2 and quality["steps"] == total and not quality["degraded"]
+
+
+def test_consolidate_skips_a_part_cut_short(tmp_path):
+    parts = tmp_path / "timing-20260101-000000.parts"
+    parts.mkdir()
+    (parts / "part-00000.parquet").write_bytes(b"PAR1 cut short")
+    assert consolidate_parts(tmp_path) == []
+    assert not parts.exists()
+
+
+# -- item 3: one host per port; a degraded run is not clean ----------------------------------
+def test_a_second_host_on_the_port_fails_at_once_naming_the_pid(stepped_rig, tmp_path):
+    vr = stepped_rig()
+    link = tmp_path / "rig-link"
+    link.symlink_to(vr.path)
+    with SerialRig(vr.path) as first:
+        first.step(0)
+        for name in (vr.path, str(link)):  # the same device by another name too
+            t0 = time.perf_counter()
+            with pytest.raises(PortInUse, match=f"is in use by PID {os.getpid()}") as err:
+                SerialRig(name)
+            assert "\n" not in str(err.value) and time.perf_counter() - t0 < 2.0
+        first.step(0)  # the first host is untouched
+        assert not first.timing.records[-1].missing
+    with SerialRig(vr.path) as again:  # closing freed the port
+        again.step(0)
+
+
+def test_a_port_held_exclusively_by_another_program_is_named(stepped_rig):
+    vr = stepped_rig()
+    other = serial.Serial(vr.path, 115200, timeout=0.02, exclusive=True)
+    try:
+        with pytest.raises(PortInUse, match=f"is in use by PID {os.getpid()}"):
+            SerialRig(vr.path)
+    finally:
+        other.close()
+    assert not lock_path(vr.path).read_text().strip()  # the refused host left no PID behind
+
+
+def test_a_second_airsled_train_on_a_busy_port_exits_3_in_one_line(tmp_path, config):
+    rig = RigProcess()
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from airsled.hardware import SerialRig; "
+            f"r = SerialRig({rig.path!r}); print('open', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        out = tmp_path / "run"
+        proc = subprocess.run(
+            _cli(
+                "train", "--config", str(config), "--rig", f"serial:{rig.path}", "--out", str(out)
+            ),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        holder.kill()
+        holder.wait()
+        rig.stop()
+    assert proc.returncode == 3, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"is in use by PID {holder.pid}" in lines[0], proc.stderr
+    assert not out.exists()  # nothing written
+
+
+def test_a_run_with_too_many_missing_steps_says_so_and_exits_3(tmp_path, config):
+    out = tmp_path / "run"
+    # sensor dropouts of one step (50 ms), often: the run goes on (5 in a row would stop it),
+    # but far more than 1 step in 100 is held
+    rig = RigProcess("--dropout-prob", "0.02", "--dropout-for", "0.05")
+    try:
+        proc = subprocess.run(
+            _cli(
+                "train", "--config", str(config), "--seeds", "0", "--algo", "a2c",
+                "--rig", f"serial:{rig.path}?max_missing_steps=50", "--out", str(out),
+            ),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )  # fmt: skip
+    finally:
+        rig.stop()
+    assert proc.returncode == 3, proc.stderr
+    assert "Traceback" not in proc.stderr
+    closing = proc.stderr.strip().splitlines()[-1]
+    assert "rig run is degraded" in closing and "max_bad_step_share 1%" in closing
+    quality = json.loads((out / "metrics.json").read_text())["rig_quality"]
+    assert quality["degraded"] and quality["missing_steps"] > 0.01 * quality["steps"]
+    assert quality["max_bad_step_share"] == 0.01
+    assert (out / "episodes.parquet").exists()  # the results are kept, flagged
+
+
+# -- item 7 and the tracebacks: virtual-rig's options ----------------------------------------
+def _avr_elf_header(machine: int = 83) -> bytes:
+    head = bytearray(52)
+    head[:7] = b"\x7fELF\x01\x01\x01"
+    head[16:18] = (2).to_bytes(2, "little")  # ET_EXEC
+    head[18:20] = machine.to_bytes(2, "little")
+    return bytes(head)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--speed", "inf"], "speed must be a finite number"),
+        (["--speed", "nan"], "speed must be a finite number"),
+        (["--speed", "-1"], "speed must be a finite number"),
+        (["--boot-delay", "inf"], "boot-delay"),
+        (["--duration", "0"], "--duration must be > 0"),
+        (["--disconnect-after", "nan"], "disconnect_after must be a finite"),
+        (["--link", "/proc/nope/x"], "does not exist"),
+        (["--link", "/proc/nope"], "cannot create the link /proc/nope"),
+        (["--link", "EXISTING"], "a file is already there"),
+        (["--firmware", "README.md"], "is not an ELF file"),
+        (["--firmware", "HEX"], "Intel HEX"),
+        (["--firmware", sys.executable], "another machine"),
+        (["--firmware", "FAKE_AVR", "--speed", "0"], "stepped"),
+    ],
+)
+def test_virtual_rig_rejects_bad_options_in_one_line(args, message, tmp_path, capsys):
+    existing = tmp_path / "existing.txt"
+    existing.write_text("keep me")
+    hex_file = tmp_path / "airsled.hex"
+    hex_file.write_text(":100000000C945C000C946E000C946E000C946E00CA\n")
+    fake = tmp_path / "fake.elf"
+    fake.write_bytes(_avr_elf_header())
+    subst = {
+        "EXISTING": str(existing),
+        "HEX": str(hex_file),
+        "FAKE_AVR": str(fake),
+        "README.md": str(REPO / "README.md"),
+    }
+    with pytest.raises(SystemExit) as exit_:
+        airsled_main(["virtual-rig", *(subst.get(a, a) for a in args)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    assert existing.read_text() == "keep me"
+
+
+def test_check_avr_elf():
+    check_avr_elf_ok = _avr_elf_header()
+    path = Path(os.environ.get("TMPDIR", "/tmp")) / f"airsled-avr-{os.getpid()}.elf"
+    path.write_bytes(check_avr_elf_ok)
+    try:
+        check_avr_elf(path)  # passes
+    finally:
+        path.unlink()
+    for bad, why in ((Path("/nonexistent.elf"), "no firmware ELF"), (REPO, "is a folder")):
+        with pytest.raises(FirmwareRigError, match=why):
+            check_avr_elf(bad)
+
+
+def test_sigint_stops_a_background_virtual_rig(tmp_path):
+    # a non-interactive shell starts `cmd &` with SIGINT ignored: the rig must still stop
+    rig = RigProcess(preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    rig.proc.send_signal(signal.SIGINT)
+    try:
+        rig.proc.wait(15)
+    finally:
+        rig.stop()
+    stderr = rig.proc.stderr.read()
+    assert rig.proc.returncode == 0 and "stopped: interrupted" in stderr, stderr
+    assert "Traceback" not in stderr
+
+
+CRASH_C = "int main(void) { ((void (*)(void))0x7ff0)(); for (;;) {} }\n"
+
+
+@pytest.mark.skipif(
+    shutil.which("avr-gcc") is None or shutil.which("cc") is None,
+    reason="needs avr-gcc (gcc-avr) and a C compiler for the simavr harness",
+)
+def test_a_crashing_firmware_exits_3(tmp_path):
+    from airsled.hardware.firmware_rig import simavr_missing
+
+    if simavr_missing():
+        pytest.skip(f"simavr: {simavr_missing()}")
+    src = tmp_path / "crash.c"
+    src.write_text(CRASH_C)
+    elf = tmp_path / "crash.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-Os", "-o", str(elf), str(src)], check=True)
+    proc = subprocess.run(
+        _cli("virtual-rig", "--firmware", str(elf), "--duration", "20"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 3, proc.stderr
+    assert "firmware" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# -- the stepped device: what a test sees does not depend on the machine ---------------------
+def test_the_stepped_rig_gives_the_same_readings_in_any_run(stepped_rig):
+    actions = [10, 10, 0, 5, 10, 3, 0, 0, 7, 10] * 6
+
+    def session() -> list[tuple[float, float]]:
+        with SerialRig(stepped_rig(seed=7).path) as rig:
+            seen = [rig.step(a) for a in actions]
+            assert not any(r.missing or r.overrun for r in rig.timing.records)
+            return seen
+
+    assert session() == session()
+
+
+def test_stepped_faults_happen_at_the_same_step(stepped_rig):
+    def steps_until_disconnect() -> int:
+        rig = SerialRig(stepped_rig(faults=Faults(disconnect_after=2.0)).path)
+        try:
+            with pytest.raises(Exception, match="serial link .* lost"):
+                for _ in range(1000):
+                    rig.step(10)
+            return len(rig.timing)
+        finally:
+            rig.close()
+
+    first = steps_until_disconnect()
+    assert first == steps_until_disconnect() and 20 < first < 40  # (2 s - boot) / 50 ms
