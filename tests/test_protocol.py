@@ -3,6 +3,7 @@ garbage, truncation and bit flips without ever yielding a frame whose CRC is wro
 
 from __future__ import annotations
 
+import contextlib
 import re
 from pathlib import Path
 
@@ -233,3 +234,69 @@ def test_a_single_flipped_bit_is_always_caught_by_the_crc():
         bad = bytearray(raw)
         bad[bit // 8] ^= 1 << (bit % 8)
         assert FrameDecoder().feed(bytes(bad) + bytes(MAX_FRAME)) == []
+
+
+# -- fuzz: random and mutated frames (issue #11) ----------------------------------------------
+# The C decoder gets the same abuse in firmware/tests/test_protocol.c (test_fuzz_mutated_frames).
+raw_frames = st.builds(
+    lambda t, p: encode_frame(t, p), st.integers(0, 255), st.binary(max_size=MAX_PAYLOAD)
+)
+mutation = st.tuples(st.sampled_from(["flip", "insert", "delete", "duplicate"]), st.integers(0))
+
+
+def mutate(raw: bytes, mutations, data) -> bytes:
+    buf = bytearray(raw)
+    for kind, where in mutations:
+        if not buf:
+            break
+        at = where % len(buf)
+        if kind == "flip":
+            buf[at] ^= 1 << data.draw(st.integers(0, 7))
+        elif kind == "insert":
+            buf.insert(at, data.draw(st.integers(0, 255)))
+        elif kind == "delete":
+            del buf[at]
+        else:
+            buf.insert(at, buf[at])
+    return bytes(buf)
+
+
+@FUZZ
+@given(
+    st.lists(st.tuples(st.binary(max_size=12), raw_frames), max_size=5),
+    st.lists(mutation, max_size=6),
+    st.lists(messages, min_size=1, max_size=4),
+    st.lists(st.integers(1, 40), max_size=12),
+    st.data(),
+)
+def test_mutated_frames_never_crash_never_pass_a_bad_crc_and_the_decoder_resynchronises(
+    pieces, mutations, after, cuts, data
+):
+    line = mutate(b"".join(g + f for g, f in pieces), mutations, data)
+    dec = FrameDecoder()
+    got, pos = [], 0
+    for cut in [*cuts, len(line)]:  # any chunking
+        got += dec.feed(line[pos : pos + cut])
+        pos += cut
+    for frame in got:
+        raw = frame.encode()
+        assert raw in line and crc_ok(raw)  # its bytes, CRC included, were on the line
+        with contextlib.suppress(ProtocolError):  # a message, or a ProtocolError: nothing else
+            parse_message(frame)
+    assert dec.pending < MAX_FRAME
+    # resynchronisation: after one idle frame's worth of zeros, clean frames all come out
+    tail = dec.feed(bytes(MAX_FRAME) + stream_of(after))
+    assert tail[-len(after) :] == frames_of(after)
+
+
+@FUZZ
+@given(st.binary(min_size=1, max_size=MAX_PAYLOAD + 4), st.integers(0, 255))
+def test_any_crc_valid_frame_parses_or_is_a_protocol_error(payload, msg_type):
+    frame = Frame(msg_type, payload[:MAX_PAYLOAD])
+    try:
+        msg = parse_message(frame)
+    except ProtocolError:
+        return
+    assert msg.TYPE == msg_type
+    if not isinstance(msg, Hello):  # (a banner's name may hold bytes that are not ASCII)
+        assert msg.encode() == frame.encode()  # what parses re-encodes to the same bytes

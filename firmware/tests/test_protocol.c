@@ -375,6 +375,126 @@ static int run_calibration(void)
     return 0;
 }
 
+/* xorshift32: the fuzz below is reproducible from its printed seed */
+static uint32_t fuzz_next(uint32_t *state)
+{
+    uint32_t x = *state;
+    x ^= x << 13;
+    x ^= x >> 17;
+    x ^= x << 5;
+    *state = x;
+    return x;
+}
+
+static void test_fuzz_mutated_frames(uint32_t seed, long rounds)
+{
+    /* Random valid frames with garbage between them, then mutated (bits flipped, bytes
+     * inserted, deleted, duplicated; the stream cut anywhere). The decoder must never crash
+     * (the sanitizers watch), never hold more than a frame, never emit a frame whose bytes
+     * (CRC included) were not on the line, and always resynchronise: clean frames sent after
+     * the mutated stream, behind one idle frame's worth of zeros, all come out, in order. */
+    enum { CAP = 512, CLEAN = 4 };
+    uint32_t state = seed ? seed : 1u;
+    long round;
+    int invented = 0, overflow = 0, lost_after = 0, emitted = 0;
+    for (round = 0; round < rounds; ++round) {
+        uint8_t stream[CAP], clean[CLEAN * AIRSLED_MAX_FRAME + AIRSLED_MAX_FRAME];
+        size_t n = 0, nc = 0, i;
+        int k, frames = (int)(fuzz_next(&state) % 5u), mutations;
+        airsled_decoder_t d;
+        airsled_frame_t f, want[CLEAN], got;
+        int seen = 0;
+        for (k = 0; k < frames; ++k) {
+            uint8_t payload[AIRSLED_MAX_PAYLOAD];
+            uint8_t len = (uint8_t)(fuzz_next(&state) % (AIRSLED_MAX_PAYLOAD + 1u));
+            uint8_t type = (uint8_t)fuzz_next(&state);
+            size_t g = fuzz_next(&state) % 12u;
+            for (i = 0; i < len; ++i) {
+                payload[i] = (uint8_t)fuzz_next(&state);
+            }
+            for (i = 0; i < g && n < CAP; ++i) { /* garbage, rich in sync bytes */
+                uint32_t r = fuzz_next(&state);
+                stream[n++] = (r & 3u) == 0 ? AIRSLED_SYNC0
+                            : (r & 3u) == 1 ? AIRSLED_SYNC1 : (uint8_t)(r >> 8);
+            }
+            if (n + AIRSLED_MAX_FRAME <= CAP) {
+                n += airsled_encode_frame(type, payload, len, stream + n);
+            }
+        }
+        mutations = (int)(fuzz_next(&state) % 6u);
+        for (k = 0; k < mutations && n > 0; ++k) {
+            size_t at = fuzz_next(&state) % n;
+            switch (fuzz_next(&state) % 4u) {
+            case 0: stream[at] ^= (uint8_t)(1u << (fuzz_next(&state) % 8u)); break;
+            case 1: /* insert a byte */
+                if (n < CAP) {
+                    memmove(stream + at + 1, stream + at, n - at);
+                    stream[at] = (uint8_t)fuzz_next(&state);
+                    n++;
+                }
+                break;
+            case 2: /* delete a byte */
+                memmove(stream + at, stream + at + 1, n - at - 1);
+                n--;
+                break;
+            default: /* duplicate a byte */
+                if (n < CAP) {
+                    memmove(stream + at + 1, stream + at, n - at);
+                    n++;
+                }
+                break;
+            }
+        }
+        if (fuzz_next(&state) % 4u == 0) {
+            n = fuzz_next(&state) % (n + 1); /* cut anywhere */
+        }
+        airsled_decoder_init(&d);
+        for (i = 0; i < n; ++i) {
+            airsled_decoder_feed(&d, stream[i]);
+            if (d.n > AIRSLED_MAX_FRAME) {
+                overflow++;
+            }
+            while (airsled_decoder_next(&d, &f)) {
+                uint8_t frame[AIRSLED_MAX_FRAME];
+                size_t m = airsled_encode_frame(f.type, f.payload, f.len, frame);
+                emitted++;
+                if (!contains(stream, n, frame, m)) {
+                    invented++;
+                }
+            }
+        }
+        /* resynchronisation: idle zeros (a false header's worth), then clean frames */
+        memset(clean, 0, AIRSLED_MAX_FRAME);
+        nc = AIRSLED_MAX_FRAME;
+        for (k = 0; k < CLEAN; ++k) {
+            want[k].type = (uint8_t)(0x01u + fuzz_next(&state) % 4u);
+            want[k].len = (uint8_t)(fuzz_next(&state) % (AIRSLED_MAX_PAYLOAD + 1u));
+            for (i = 0; i < want[k].len; ++i) {
+                want[k].payload[i] = (uint8_t)fuzz_next(&state);
+            }
+            nc += airsled_encode_frame(want[k].type, want[k].payload, want[k].len, clean + nc);
+        }
+        for (i = 0; i < nc; ++i) {
+            airsled_decoder_feed(&d, clean[i]);
+            while (airsled_decoder_next(&d, &got)) {
+                /* frames from a mutated header may come out first; then exactly want[] */
+                if (seen < CLEAN && got.type == want[seen].type && got.len == want[seen].len
+                    && memcmp(got.payload, want[seen].payload, got.len) == 0) {
+                    seen++;
+                }
+            }
+        }
+        if (seen != CLEAN) {
+            lost_after++;
+        }
+    }
+    printf("fuzz: seed %u, %ld rounds, %d frames emitted from mutated streams\n",
+           (unsigned)seed, rounds, emitted);
+    CHECK(overflow == 0);
+    CHECK(invented == 0);
+    CHECK(lost_after == 0);
+}
+
 int main(int argc, char **argv)
 {
     if (argc >= 2 && strcmp(argv[1], "--decode") == 0) {
@@ -394,6 +514,12 @@ int main(int argc, char **argv)
     test_frame_inside_rejected_frame();
     test_truncated_then_completed();
     test_random_noise();
+    test_fuzz_mutated_frames(getenv("AIRSLED_FUZZ_SEED")
+                                 ? (uint32_t)strtoul(getenv("AIRSLED_FUZZ_SEED"), NULL, 0)
+                                 : 0x5EEDu,
+                             getenv("AIRSLED_FUZZ_ROUNDS")
+                                 ? strtol(getenv("AIRSLED_FUZZ_ROUNDS"), NULL, 0)
+                                 : 20000);
     test_calibration();
     printf("firmware protocol tests: %d checks, %d failed -- %s\n", checks_run, checks_failed,
            checks_failed ? "FAIL" : "PASS");
