@@ -297,6 +297,6 @@ def test_any_crc_valid_frame_parses_or_is_a_protocol_error(payload, msg_type):
         msg = parse_message(frame)
     except ProtocolError:
         return
-    assert msg.TYPE == msg_type
+    assert msg_type == msg.TYPE
     if not isinstance(msg, Hello):  # (a banner's name may hold bytes that are not ASCII)
         assert msg.encode() == frame.encode()  # what parses re-encodes to the same bytes
