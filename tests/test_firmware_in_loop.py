@@ -33,6 +33,7 @@ from airsled.hardware.device import NANO
 from airsled.hardware.firmware_rig import (
     F_CPU,
     HARNESS_ENV,
+    FirmwareRig,
     Harness,
     HarnessEvent,
     _BannerRescaler,
@@ -403,7 +404,7 @@ def test_airsled_train_runs_against_the_firmware(elf, harness_bin, tmp_path):
     )
     out = tmp_path / "run"
     env = firmware_env(harness_bin)
-    speed = "5"
+    speed = "0"  # stepped: the firmware runs a control period per command, on any machine
     with rig_process(["airsled.hardware.firmware_rig", str(elf), "--speed", speed], env) as path:
         run = subprocess.run(
             [
@@ -416,3 +417,29 @@ def test_airsled_train_runs_against_the_firmware(elf, harness_bin, tmp_path):
     assert (out / "episodes.parquet").exists() and (out / "metrics.json").exists()
     assert list(out.glob("timing-*.parquet")), "the rig's step timing was not written"
     assert "A2C" in run.stdout
+
+
+@needs_simavr
+def test_the_stepped_firmware_and_the_stepped_virtual_rig_answer_a_host_alike(elf, harness_bin):
+    """--speed 0 for both devices: one control period per command, whatever the machine's
+    load, so no step misses its readings and the physics behind them agree."""
+    from airsled.hardware import SerialRig
+    from airsled.hardware.virtual_rig import VirtualRig
+
+    actions = [10] * 30 + [0] * 10
+    seen = {}
+    for name, device in (
+        ("firmware", lambda: FirmwareRig(elf, speed=0, seed=1, harness=harness_bin)),
+        ("virtual rig", lambda: VirtualRig(speed=0, seed=1)),
+    ):
+        with device().start() as dev, SerialRig(dev.path) as rig:
+            assert rig.stepped and rig.hello.control_period_us == 0, name
+            xs = [rig.step(a)[0] for a in actions]
+            records = rig.timing.records
+            assert not any(r.missing or r.overrun for r in records), name
+            # 5 samples of 10 ms per 50 ms period: 2 or 3 pair readings a step
+            assert all(r.readings in (2, 3) for r in records[1:]), (name, records[:5])
+            seen[name] = xs
+    fw, vr = seen["firmware"], seen["virtual rig"]
+    assert max(fw) > 0.3 and max(vr) > 0.3
+    assert max(fw) == pytest.approx(max(vr), abs=0.1)  # the same physics behind both

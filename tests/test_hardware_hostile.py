@@ -264,7 +264,7 @@ def _avr_elf_header(machine: int = 83) -> bytes:
         (["--firmware", "README.md"], "is not an ELF file"),
         (["--firmware", "HEX"], "Intel HEX"),
         (["--firmware", sys.executable], "another machine"),
-        (["--firmware", "FAKE_AVR", "--speed", "0"], "stepped"),
+        (["--firmware", "FAKE_AVR", "--byte-drop", "0.1"], "fault injection"),
     ],
 )
 def test_virtual_rig_rejects_bad_options_in_one_line(args, message, tmp_path, capsys):

@@ -66,6 +66,7 @@ from airsled.hardware.device_pty import DevicePty, EmulatedDevice
 from airsled.hardware.protocol import (
     CRC_SIZE,
     HEADER_SIZE,
+    MAX_FRAME,
     MAX_PAYLOAD,
     SYNC0,
     SYNC1,
@@ -108,6 +109,8 @@ MCU = "atmega328p"
 """The Nano's microcontroller (simavr's name for it)."""
 F_CPU = 16_000_000
 """The Nano's clock (Hz): 16 simulated cycles per microsecond."""
+BYTE_S = 10 / NANO.baud
+"""One byte on the serial line, 8N1 (s)."""
 SIMAVR_ADC_FULL_SCALE = 1023
 """simavr 1.6 converts ``mV * 1023 / VREF`` (avr_adc.c), not the datasheet's 1024."""
 
@@ -425,6 +428,11 @@ class Harness:
         """Pulse RESET (the DTR reset) and hold it ``hold_s`` simulated seconds."""
         self._send(f"R {max(0, round(hold_s * F_CPU))}")
 
+    def go(self, t: float) -> None:
+        """Stepped mode: run until simulated time ``t`` (s) without waiting; a ``P`` event
+        says when it is there (:meth:`run_until` waits and answers the ADC itself)."""
+        self._send(f"G {round(t * F_CPU)}")
+
     def run_until(
         self,
         t: float,
@@ -534,8 +542,9 @@ class _Plant:
 
 class _BannerRescaler:
     """At ``speed`` K != 1, divides the HELLO banner's three periods by K on the way to the
-    host (as :meth:`DeviceConfig.hello` does for the Python virtual rig); every other byte
-    passes unchanged and in order. The firmware's UART output is clean, so frames are found
+    host (as :meth:`DeviceConfig.hello` does for the Python virtual rig); at ``speed`` 0 (the
+    stepped mode) sets its control period to 0, what a stepped device advertises. Every other
+    byte passes unchanged and in order. The firmware's UART output is clean, so frames are found
     by their header; a candidate HELLO whose CRC does not check passes unchanged."""
 
     def __init__(self, speed: float) -> None:
@@ -589,7 +598,7 @@ class _BannerRescaler:
             hello = Hello.from_frame(Frame(frame[3], frame[HEADER_SIZE : HEADER_SIZE + length]))
         except ProtocolError:
             return frame
-        k = self.speed
+        k = self.speed or 1.0  # stepped: the periods stay the firmware's
         scaled = Hello(
             protocol_version=hello.protocol_version,
             reason=hello.reason,
@@ -597,7 +606,7 @@ class _BannerRescaler:
             samples_per_reading=hello.samples_per_reading,
             motor_max=hello.motor_max,
             sample_period_us=round(hello.sample_period_us / k),
-            control_period_us=round(hello.control_period_us / k),
+            control_period_us=0 if self.speed == 0 else round(hello.control_period_us / k),
             failsafe_timeout_us=round(hello.failsafe_timeout_us / k),
             name=hello.name,
             reserved=hello.reserved,
@@ -657,8 +666,8 @@ class FirmwareRig(EmulatedDevice):
         record: bool = False,
         harness: str | os.PathLike[str] | None = None,
     ) -> None:
-        if not 0 < speed < math.inf:
-            raise ValueError(f"speed must be a finite number > 0, got {speed}")
+        if not 0 <= speed < math.inf:
+            raise ValueError(f"speed must be a finite number > 0, or 0 (stepped), got {speed}")
         if not 0 <= boot_delay < math.inf:
             raise ValueError(f"boot_delay must be finite seconds >= 0, got {boot_delay}")
         self.profile = profile or RigProfile(model="realistic")
@@ -698,6 +707,7 @@ class FirmwareRig(EmulatedDevice):
 
         self._init_loop()
         self._resetting = False
+        self._reached = False  # stepped mode: the harness reached the time asked for
         self.duty = 0.0
         """The motor pin's PWM duty now (0..1)."""
         self.boots = 0
@@ -736,7 +746,15 @@ class FirmwareRig(EmulatedDevice):
     def run(self, duration: float | None = None) -> str:
         """Serve the device until stopped, the firmware stops, or ``duration`` wall seconds.
 
-        Returns why it stopped: ``"stopped"``, ``"duration"`` or ``"firmware: ..."``."""
+        Returns why it stopped: ``"stopped"``, ``"duration"`` or ``"firmware: ..."``.
+
+        At ``speed`` 0 (stepped) the simulated clock stands still until the host sends a
+        frame: a MOTOR command runs one control period (less the time lent to the frames
+        before it), any other frame a short answer window (its bytes at the baud rate and the
+        reply's, plus 2 ms), so a PING sent after a command is answered after that period's
+        readings; opening the port runs the bootloader's delay and two control periods."""
+        if self.speed == 0:
+            return self._run_stepped(duration)
         end = math.inf if duration is None else time.perf_counter() + duration
         reason = "stopped"
         hfd = self.harness.fd
@@ -766,8 +784,88 @@ class FirmwareRig(EmulatedDevice):
             self.pty.close()
         return reason
 
+    def _run_stepped(self, duration: float | None) -> str:
+        end = math.inf if duration is None else time.perf_counter() + duration
+        reason = "stopped"
+        self._sim_target = 0.0
+        self._lent = 0.0
+        self._host_buf = bytearray()
+        control = self.device.control_period_us * 1e-6
+        try:
+            while not self._stop.is_set():
+                if time.perf_counter() >= end:
+                    reason = "duration"
+                    break
+                ok = True
+                if self._watch_port():
+                    ok = self._advance(self.boot_delay + 2 * control)
+                if ok and self.pty.is_open:
+                    data = self.pty.read()
+                    if data:
+                        ok = self._host_stepped(data, control)
+                if not ok:
+                    reason = f"firmware: {self.error}"
+                    break
+                self.pty.wait(0.02)
+        finally:
+            self.stopped_because = reason
+            self.harness.close()
+            self.pty.close()
+        return reason
+
+    def _host_stepped(self, data: bytes, control: float) -> bool:
+        """Stepped mode: hand the host's bytes to the MCU frame by frame, running the clock
+        after each (see :meth:`run`). False when the firmware stopped."""
+        buf = self._host_buf
+        buf += data
+        while buf:
+            if buf[0] != SYNC0:
+                start = buf.find(SYNC0)
+                chunk, run = bytes(buf if start < 0 else buf[:start]), None
+            elif len(buf) < 3:
+                return True  # a header's start: wait for the rest
+            elif buf[1] != SYNC1 or buf[2] > MAX_PAYLOAD:
+                chunk, run = bytes(buf[:1]), None
+            else:
+                total = HEADER_SIZE + buf[2] + CRC_SIZE
+                if len(buf) < total:
+                    return True
+                chunk, run = bytes(buf[:total]), buf[3]
+            del buf[: len(chunk)]
+            self.harness.write(chunk)
+            if run == MsgType.MOTOR:
+                step, self._lent = max(control - self._lent, 0.0), 0.0
+            else:  # the bytes, a reply of a maximal frame, and 2 ms to act
+                step = (len(chunk) + MAX_FRAME) * BYTE_S + 0.002
+                self._lent = min(self._lent + step, 0.5 * control)
+            if not self._advance(step):
+                return False
+        return True
+
+    def _advance(self, dt: float) -> bool:
+        """Stepped mode: run the MCU ``dt`` simulated seconds on, serving its pins; False
+        when the firmware stopped."""
+        self._sim_target += dt
+        self._reached = False
+        deadline = time.monotonic() + 60.0
+        try:
+            self.harness.go(self._sim_target)
+            while not self._reached:
+                if not self.harness.buffered:
+                    self.harness._readable(0.05)
+                if not self._serve_harness():
+                    return False
+                if time.monotonic() > deadline:
+                    self.error = f"the harness did not reach t = {self._sim_target:.3f} s in 60 s"
+                    return False
+        except FirmwareRigError as exc:
+            self.error = str(exc)
+            return False
+        return True
+
     # -- the port ------------------------------------------------------------------------
-    def _watch_port(self) -> None:
+    def _watch_port(self) -> bool:
+        """Reset the MCU when the host opens the port; True when it did."""
         if self.pty.watch() == "opened":
             self._rescaler = _BannerRescaler(self.speed)
             # opening the port pulses DTR: the Nano resets, its bootloader runs, the sketch
@@ -776,6 +874,8 @@ class FirmwareRig(EmulatedDevice):
             self.harness.reset(self.boot_delay)
             self._resetting = True
             self.boots += 1
+            return True
+        return False
 
     def _read_host(self) -> None:
         data = self.pty.read()
@@ -820,6 +920,8 @@ class FirmwareRig(EmulatedDevice):
             elif kind == "E":
                 self.error = event.text
                 return False
+            elif kind == "P":  # stepped mode: the clock reached the time asked for
+                self._reached = True
         if not self.harness.alive:
             self.error = self.error or f"the harness exited ({self.harness._why()})"
             return False
@@ -865,7 +967,8 @@ def firmware_rig_command(
         float,
         _opt(
             "Simulated time per wall-clock time (K): the firmware runs K times faster and "
-            "its banner advertises the periods divided by K."
+            "its banner advertises the periods divided by K. 0: stepped, one control period "
+            "per MOTOR command."
         ),
     ] = 1.0,
     seed: Annotated[int | None, _opt("Seed of the physics noise.")] = None,

@@ -760,11 +760,6 @@ def virtual_rig_command(
         )
 
     if firmware is not None:
-        if speed == 0:
-            raise typer.BadParameter(
-                "--speed 0 (stepped) is the Python emulation's; the firmware in simavr runs "
-                "in real time (--speed K > 0)"
-            )
         if faults != Faults():
             raise typer.BadParameter(
                 "--firmware runs the real firmware in simavr; fault injection is the Python "
