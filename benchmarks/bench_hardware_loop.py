@@ -4,6 +4,8 @@ over-runs at real time (20 Hz), over the virtual rig. Figures go to docs/perform
     python benchmarks/bench_hardware_loop.py                 # 2,000 steps at 20 Hz (~100 s)
     python benchmarks/bench_hardware_loop.py --steps 200     # a quick look
     python benchmarks/bench_hardware_loop.py --realtime-priority 20   # SCHED_FIFO (Linux)
+    python benchmarks/bench_hardware_loop.py --sweep 1,2,3,5,7,10 --steps 1000
+        # the largest virtual-rig --speed this machine sustains with 0 missing steps (issue #11)
 
 The virtual rig runs in its own process (as the Nano is its own hardware), at --speed 1. The
 host runs the real scheme (Algorithm 1, PPO with experience replay, deterministic selection:
@@ -27,9 +29,19 @@ from pathlib import Path
 
 from airsled.hardware import SerialRig, plot_timing
 from airsled.params import AgentParams, SchemeParams
+from airsled.rig import RigError
 from airsled.scheme import EpisodeAborted, Run
 
 TARGETS = {"compute_p99_s": 1e-3, "abs_jitter_p99_s": 2e-3, "overruns": 0}
+
+
+def process_cpu(pid: int) -> float:
+    """CPU seconds (user + system) a process has used so far (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def warm_kernels(algo: str, variant: str, selection: str) -> None:
@@ -83,10 +95,47 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="run the host loop (and the virtual rig) under SCHED_FIFO at this priority",
     )
+    parser.add_argument(
+        "--sweep",
+        default=None,
+        help="comma-separated speeds: run --steps at each, report missing steps and over-runs, "
+        "and the largest speed with none missing",
+    )
     args = parser.parse_args(argv)
 
     warm_kernels(args.algo, args.variant, args.selection)
-    proc, path = start_virtual_rig(args.speed, args.seed)
+    if args.sweep:
+        return sweep(args, [float(k) for k in args.sweep.split(",")])
+    return report(args, *measure(args, args.speed))
+
+
+def sweep(args: argparse.Namespace, speeds: list[float]) -> int:
+    """Each speed in turn; the largest with 0 missing steps."""
+    clean = []
+    print(f"{args.steps} steps of {args.algo}/{args.variant}/{args.selection} at each speed")
+    for speed in speeds:
+        summary = measure(args, speed)[0]
+        missing, overruns = summary["missing_steps"], summary["overruns"]
+        print(
+            f"  --speed {speed:g} ({1e3 * 0.05 / speed:g} ms steps): missing {missing}, "
+            f"over-runs {overruns}, readings lost {summary['link']['readings_lost']}, "
+            f"|jitter| p99 {1e3 * summary['abs_jitter_p99_s']:.2f} ms, CPU device "
+            f"{100 * summary['device_cpu_share']:.0f}% host {100 * summary['host_cpu_share']:.0f}%"
+            + (f"; STOPPED after {summary['steps']} steps" if summary["stopped"] else ""),
+            flush=True,
+        )
+        if missing == 0 and not summary["stopped"]:
+            clean.append(speed)
+    best = max(clean) if clean else None
+    print(f"largest speed with 0 missing steps: {best:g}" if best else "none clean")
+    if os.path.exists("/proc/loadavg"):
+        print(f"load average at the end: {Path('/proc/loadavg').read_text().split()[:3]}")
+    return 0
+
+
+def measure(args: argparse.Namespace, speed: float) -> tuple[dict, SerialRig, object, float]:
+    """Run ``args.steps`` steps against a virtual rig at ``speed``; the timing summary."""
+    proc, path = start_virtual_rig(speed, args.seed)
     if args.realtime_priority is not None:  # the device is its own hardware: not starved either
         os.sched_setscheduler(proc.pid, os.SCHED_FIFO, os.sched_param(args.realtime_priority))
     try:
@@ -104,9 +153,16 @@ def main(argv: list[str] | None = None) -> int:
             )
             run.should_stop = lambda: len(rig.timing) >= args.steps
             start = time.perf_counter()
-            with contextlib.suppress(EpisodeAborted):  # should_stop ends it mid-episode
-                run.run()
+            device_cpu0, host_cpu0 = process_cpu(proc.pid), time.process_time()
+            stopped = None
+            try:
+                with contextlib.suppress(EpisodeAborted):  # should_stop ends it mid-episode
+                    run.run()
+            except RigError as exc:  # too many missing readings in a row
+                stopped = str(exc)
             wall = time.perf_counter() - start
+            device_cpu = (process_cpu(proc.pid) - device_cpu0) / wall
+            host_cpu = (time.process_time() - host_cpu0) / wall
             realtime = rig.realtime  # close() restores normal scheduling
         finally:
             rig.close()
@@ -120,14 +176,24 @@ def main(argv: list[str] | None = None) -> int:
         algo=args.algo,
         variant=args.variant,
         selection=args.selection,
-        speed=args.speed,
+        speed=speed,
         realtime=realtime,
         episodes_completed=len(run.records),
+        stopped=stopped,
+        device_cpu_share=device_cpu,
+        host_cpu_share=host_cpu,
         link=rig.info()["link"],
         python=platform.python_version(),
         machine=f"{platform.machine()}, {os.cpu_count()} CPUs, "
         f"{platform.system()} {platform.release()}",
     )
+    return summary, rig, realtime, wall
+
+
+def report(
+    args: argparse.Namespace, summary: dict, rig: SerialRig, realtime: object, wall: float
+) -> int:
+    """Print one measurement, write its JSON and figure."""
     ms = 1e3
     sched = f"SCHED_FIFO {args.realtime_priority}" if realtime else "normal scheduling"
     print(

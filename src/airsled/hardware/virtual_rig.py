@@ -712,6 +712,14 @@ def virtual_rig_command(
         Path | None,
         _opt("Run this firmware ELF in simavr instead of the Python emulation (docs/firmware.md)."),
     ] = None,
+    realtime_priority: Annotated[
+        int | None,
+        _opt(
+            "Run the device under SCHED_FIFO at this priority (1-99; Linux, needs "
+            "CAP_SYS_NICE or an rtprio limit): a busy machine then cannot starve it. Pair with "
+            "?realtime_priority=N in the host's rig spec."
+        ),
+    ] = None,
 ) -> None:
     """Emulate the rig's Arduino Nano on a pseudo-terminal, the realistic model behind it.
 
@@ -742,8 +750,21 @@ def virtual_rig_command(
         if duration is not None and duration <= 0:
             raise ValueError(f"--duration must be > 0 seconds, got {duration}")
         check_link(link)
+        if realtime_priority is not None and not 1 <= realtime_priority <= 99:
+            raise ValueError(f"--realtime-priority must be 1-99, got {realtime_priority}")
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
+    if realtime_priority is not None:
+        from airsled.hardware.link import set_thread_realtime
+
+        refused = set_thread_realtime(realtime_priority)
+        if refused is not None:
+            print(
+                f"virtual airsled rig: real-time priority {realtime_priority} refused "
+                f"({refused}); running with normal scheduling",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def ready(rig: VirtualRig) -> None:
         print(rig.path, flush=True)
