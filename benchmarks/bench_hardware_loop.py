@@ -5,7 +5,7 @@ over-runs at real time (20 Hz), over the virtual rig. Figures go to docs/perform
     python benchmarks/bench_hardware_loop.py --steps 200     # a quick look
     python benchmarks/bench_hardware_loop.py --realtime-priority 20   # SCHED_FIFO (Linux)
     python benchmarks/bench_hardware_loop.py --sweep 1,2,3,5,7,10 --steps 1000
-        # the largest virtual-rig --speed this machine sustains with 0 missing steps (issue #11)
+        # the largest virtual-rig --speed this machine sustains (issue #11)
 
 The virtual rig runs in its own process (as the Nano is its own hardware), at --speed 1. The
 host runs the real scheme (Algorithm 1, PPO with experience replay, deterministic selection:
@@ -110,24 +110,27 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def sweep(args: argparse.Namespace, speeds: list[float]) -> int:
-    """Each speed in turn; the largest with 0 missing steps."""
+    """Each speed in turn; the largest where no step was starved of readings (none arrived:
+    the device or the host fell behind) and none over-ran. Missing steps also count steps whose
+    readings all had the sensor out of range, which is the sled at an end, not timing."""
     clean = []
     print(f"{args.steps} steps of {args.algo}/{args.variant}/{args.selection} at each speed")
     for speed in speeds:
         summary = measure(args, speed)[0]
         missing, overruns = summary["missing_steps"], summary["overruns"]
         print(
-            f"  --speed {speed:g} ({1e3 * 0.05 / speed:g} ms steps): missing {missing}, "
+            f"  --speed {speed:g} ({1e3 * 0.05 / speed:g} ms steps): missing {missing} "
+            f"(starved {summary['starved_steps']}), "
             f"over-runs {overruns}, readings lost {summary['link']['readings_lost']}, "
             f"|jitter| p99 {1e3 * summary['abs_jitter_p99_s']:.2f} ms, CPU device "
             f"{100 * summary['device_cpu_share']:.0f}% host {100 * summary['host_cpu_share']:.0f}%"
             + (f"; STOPPED after {summary['steps']} steps" if summary["stopped"] else ""),
             flush=True,
         )
-        if missing == 0 and not summary["stopped"]:
+        if summary["starved_steps"] == 0 and overruns == 0 and not summary["stopped"]:
             clean.append(speed)
     best = max(clean) if clean else None
-    print(f"largest speed with 0 missing steps: {best:g}" if best else "none clean")
+    print(f"largest speed with no starved step and no over-run: {best:g}" if best else "none clean")
     if os.path.exists("/proc/loadavg"):
         print(f"load average at the end: {Path('/proc/loadavg').read_text().split()[:3]}")
     return 0

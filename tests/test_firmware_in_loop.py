@@ -308,47 +308,53 @@ class Transcript:
         return [m for _, m in self.messages if isinstance(m, kind)]
 
 
-def host_script(path: str, speed: float) -> Transcript:
-    """One host, byte for byte the same against either rig (times in physical seconds)."""
+def host_script(path: str) -> Transcript:
+    """One host, byte for byte the same against either rig, both stepped (``--speed 0``): each
+    command goes with a PING and the host waits for its PONG, so what it receives does not
+    depend on how busy the machine is (issue #11)."""
     out = Transcript()
     with serial.Serial(path, 115200, timeout=0.005) as port:
         start = time.perf_counter()
 
-        def pump(physical_s: float, until: Callable[[], bool] | None = None) -> None:
-            end = time.perf_counter() + physical_s / speed
-            while time.perf_counter() < end and not (until and until()):
+        def pump(until: Callable[[], bool], timeout: float = 30.0) -> None:
+            end = time.perf_counter() + timeout
+            while not until():
+                assert time.perf_counter() < end, "the rig did not answer"
                 data = port.read(max(1, port.in_waiting))
-                if not data:
-                    continue
                 now = time.perf_counter() - start
                 for frame in out.decoder.feed(data):
                     out.frames.append(frame.encode())
                     out.messages.append((now, parse_message(frame)))
 
-        pump(3.0 * speed, until=lambda: bool(out.of(Hello)))  # the DTR reset, then the banner
-        pump(0.3)
+        nonces = iter(range(1, 1000))
+
+        def step(motor: int) -> None:
+            nonce = next(nonces)
+            port.write(Motor(motor).encode() + Ping(nonce).encode())
+            pump(lambda: any(p.nonce == nonce for p in out.of(Pong)))
+
+        pump(lambda: bool(out.of(Hello)))  # the DTR reset, then the banner
         for _ in range(20):  # 1 s of full thrust at the host's 20 Hz
-            port.write(Motor(100).encode())
-            pump(0.05)
-        port.write(Motor(100).encode() + Ping(0x1234).encode())  # PONG: the last command's time
-        pump(0.05)
+            step(100)
         port.write(HelloRequest().encode())
         port.write(encode_frame(MsgType.READING, bytes(15)))  # a device-to-host type
         bad = bytearray(Motor(50).encode())
         bad[-2] ^= 0x01
         port.write(bytes(bad))
-        pump(1.6)  # silence: the failsafe trips after 250 ms, the sled coasts and slides back
+        pump(lambda: len(out.of(Hello)) == 2)
+        for _ in range(30):  # motor off: the sled slides back
+            step(0)
     return out
 
 
 @needs_simavr
 def test_the_firmware_and_the_virtual_rig_answer_a_host_alike(elf, harness_bin):
     env = firmware_env(harness_bin)
-    common = ["--speed", str(SPEED), "--seed", "1"]
+    common = ["--speed", "0", "--seed", "1"]
     with rig_process(["airsled.hardware.firmware_rig", str(elf), *common], env) as path:
-        fw = host_script(path, SPEED)
+        fw = host_script(path)
     with rig_process(["airsled.hardware.virtual_rig", *common], env) as path:
-        vr = host_script(path, SPEED)
+        vr = host_script(path)
 
     for name, t in (("firmware", fw), ("virtual rig", vr)):
         # framing: every byte belonged to a CRC-valid frame
@@ -358,37 +364,31 @@ def test_the_firmware_and_the_virtual_rig_answer_a_host_alike(elf, harness_bin):
         assert kinds == ["Hello", "Status", "Reading"], (name, kinds)
         hellos = t.of(Hello)
         assert [h.reason for h in hellos] == [Hello.BOOT, Hello.REQUESTED], name
-        assert [p.nonce for p in t.of(Pong)] == [0x1234], name
+        assert [p.nonce for p in t.of(Pong)] == list(range(1, 51)), name
 
-    # the banner, byte for byte (at --speed K both advertise the periods / K)
-    assert fw.frames[0] == vr.frames[0] == NANO.hello(Hello.BOOT, SPEED).encode()
+    # the banner, byte for byte (stepped: both advertise a control period of 0)
+    assert fw.frames[0] == vr.frames[0] == NANO.hello(Hello.BOOT, stepped=True).encode()
 
-    # the period: pair readings every 2 x 10 ms of device time (the firmware's clock is
-    # simulated microseconds, the virtual rig's wall-clock microseconds: / K)
-    def reading_period(t: Transcript, scale: float) -> float:
+    # the period: pair readings every 2 x 10 ms of device time (both clocks simulated)
+    def reading_period(t: Transcript) -> float:
         times = [r.time_us for r in t.of(Reading)]
-        return statistics.median(b - a for a, b in zip(times, times[1:], strict=False)) * scale
+        return statistics.median(b - a for a, b in zip(times, times[1:], strict=False))
 
-    assert reading_period(fw, 1.0) == pytest.approx(2 * NANO.sample_period_us, rel=0.05)
-    assert reading_period(vr, SPEED) == pytest.approx(2 * NANO.sample_period_us, rel=0.05)
-    # and as the host sees it: readings per wall second agree
-    rates = [len(t.of(Reading)) / t.messages[-1][0] for t in (fw, vr)]
-    assert rates[0] == pytest.approx(rates[1], rel=0.15)
+    for t in (fw, vr):
+        assert reading_period(t) == pytest.approx(2 * NANO.sample_period_us, rel=0.05)
+    # 5 samples per 50 ms command: 2.5 readings a step, 50 steps plus the boot's
+    counts = [len(t.of(Reading)) for t in (fw, vr)]
+    assert all(125 <= n <= 135 for n in counts), counts
 
-    # behaviour: full thrust lifts the sled up-track, then the failsafe lets it slide back
+    # behaviour: full thrust lifts the sled up-track, motor off lets it slide back
     for name, t in (("firmware", fw), ("virtual rig", vr)):
         positions = [r.position for r in t.of(Reading)]
         assert max(positions) - positions[0] > 0.1, name
         assert positions[-1] < max(positions) - 0.02, name
         statuses = t.of(Status)
-        tripped = [s for s in statuses if s.failsafe and s.failsafe_trips == 1]
-        assert tripped, f"{name}: the failsafe did not trip once"
         assert statuses[-1].rx_errors == 2, name  # the wrong type and the bad CRC
-        pong = t.of(Pong)[0]
-        scale = 1.0 if t is fw else SPEED  # device microseconds -> physical microseconds
-        delay = (tripped[0].time_us - pong.time_us) * scale * 1e-6
-        tolerance = TICK_S + 10 * BYTE_S if t is fw else 0.02  # the virtual rig polls the wall
-        assert delay == pytest.approx(FAILSAFE_S, abs=tolerance), (name, delay)
+        # a stepped device's clock only runs with commands: its failsafe never trips
+        assert all(s.failsafe_trips == 0 for s in statuses), name
     # the same physics behind both: the heights reached agree
     tops = [max(r.position for r in t.of(Reading)) for t in (fw, vr)]
     assert tops[0] == pytest.approx(tops[1], abs=0.1)

@@ -278,6 +278,15 @@ def check_avr_elf(path: str | os.PathLike[str]) -> None:
         )
 
 
+def _valid_motor(frame: bytes, motor_max: int) -> bool:
+    """A MOTOR frame the firmware accepts: its CRC checks and its value is in range."""
+    length = frame[2]
+    received = frame[-2] | frame[-1] << 8
+    if crc16_ccitt(frame[2 : HEADER_SIZE + length]) != received:
+        return False
+    return length == 1 and frame[HEADER_SIZE] <= motor_max
+
+
 class Harness:
     """The simavr harness running one ELF: a subprocess spoken to in its line protocol.
 
@@ -833,7 +842,7 @@ class FirmwareRig(EmulatedDevice):
                 chunk, run = bytes(buf[:total]), buf[3]
             del buf[: len(chunk)]
             self.harness.write(chunk)
-            if run == MsgType.MOTOR:
+            if run == MsgType.MOTOR and _valid_motor(chunk, self.device.motor_max):
                 step, self._lent = max(control - self._lent, 0.0), 0.0
             else:  # the bytes, a reply of a maximal frame, and 2 ms to act
                 step = (len(chunk) + MAX_FRAME) * BYTE_S + 0.002

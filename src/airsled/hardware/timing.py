@@ -112,6 +112,9 @@ class TimingLog:
             "overruns": sum(r.overrun for r in self.records),
             "missing_steps": sum(r.missing for r in self.records),
         }
+        # starved: no reading at all arrived (the device or the link fell behind), as opposed
+        # to readings that all had the sensor out of range
+        out["starved_steps"] = sum(r.readings == 0 for r in self.records)
         bad = sum(r.missing or r.overrun for r in self.records)
         out["bad_steps"] = bad
         out["bad_step_share"] = bad / n if n else 0.0

@@ -582,11 +582,14 @@ class VirtualRig(EmulatedDevice):
         if fw is None:
             return
         if not fw.failsafe and now - fw.last_command >= self.failsafe_wall:
+            # the Nano's timer does not stall as this process may: the trip happens, and is
+            # stamped, when it was due, however late the loop got here
+            due = fw.last_command + self.failsafe_wall
             fw.motor = 0
-            self._motor_queue.append((self._rig_time_at(now) + self.latency_rig, 0.0))
+            self._motor_queue.append((self._rig_time_at(due) + self.latency_rig, 0.0))
             fw.failsafe = True
             fw.failsafe_trips += 1
-            self._send_status(now)
+            self._send_status(due)
         if now - fw.last_status >= self.status_wall:
             self._send_status(now)
 
