@@ -68,6 +68,13 @@ class RigProcess:
                 self.proc.wait()
 
 
+def strict_json(path: Path) -> dict:
+    def refuse(token: str) -> None:
+        raise AssertionError(f"{path} holds {token}: not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
 @pytest.fixture
 def config(tmp_path: Path) -> Path:
     path = tmp_path / "small.toml"
@@ -116,7 +123,7 @@ def test_a_sigkilled_rig_run_keeps_the_timing_of_its_checkpointed_episodes(tmp_p
     stamp = parts.name[len("timing-") : -len(".parts")]
     kept = sum(pq.read_table(p).num_rows for p in parts.glob("part-*.parquet"))
     assert kept >= 100 + 50 + 100  # at least the three episodes flushed so far
-    doc = json.loads((out / f"rig-{stamp}.json").read_text())
+    doc = strict_json(out / f"rig-{stamp}.json")
     assert doc["complete"] is False and doc["timing"]["steps"] >= kept - 100
 
     rig = RigProcess()
@@ -139,6 +146,8 @@ def test_a_sigkilled_rig_run_keeps_the_timing_of_its_checkpointed_episodes(tmp_p
     # every step of the run is timed; at most the episode under way at the kill twice
     assert STEPS <= total <= STEPS + 100
     assert pq.read_table(out / "episodes.parquet").to_pydict()["episode"] == list(range(7))
+    for path in out.glob("rig-*.json"):
+        strict_json(path)  # no NaN: a stepped device's steps have no jitter
     quality = json.loads((out / "metrics.json").read_text())["rig_quality"]
     assert quality["sessions"] == 2 and quality["steps"] == total and not quality["degraded"]
 

@@ -541,8 +541,8 @@ def flag_run_quality(rig: SerialRig, target: str | os.PathLike[str]) -> str | No
         f"the rig run is degraded: {q['missing_steps']} missing and {q['overruns']} over-run "
         f"steps of {q['steps']} ({100 * q['bad_step_share']:.1f}% > max_bad_step_share "
         f"{100 * q['max_bad_step_share']:g}%); its results are written to {target} and flagged "
-        "in metrics.json (rig_quality). Check the host's load and the cable, or use a lower "
-        "--speed on a virtual rig (docs/performance.md)"
+        "in metrics.json (rig_quality). Check the host's load and the cable; on a virtual rig, "
+        "run it stepped (virtual-rig --speed 0), which never loses a step (docs/performance.md)"
     )
 
 

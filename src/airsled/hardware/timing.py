@@ -202,7 +202,6 @@ class TimingRecorder:
         return self.parquet
 
     def _write_json(self, log: TimingLog, complete: bool) -> None:
-        import json
 
         from airsled.config import atomic_write_text
 
@@ -211,11 +210,28 @@ class TimingRecorder:
             "timing": log.summary(),
             "complete": complete,
         }
-        atomic_write_text(self.json_path, json.dumps(doc, indent=1, default=_json_default))
+        atomic_write_text(self.json_path, _dumps(doc))
 
 
 def _json_default(value: Any) -> Any:
     return str(value)
+
+
+def _finite(value: Any) -> Any:
+    """NaN and infinities as null: strict JSON (a stepped device's steps have no jitter)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _dumps(doc: Any) -> str:
+    import json
+
+    return json.dumps(_finite(doc), indent=1, default=_json_default, allow_nan=False)
 
 
 def _columns(records: list[StepTiming]) -> dict[str, list[Any]]:
@@ -270,13 +286,13 @@ def consolidate_parts(target: Path) -> list[Path]:
             rig_json = Path(target) / f"rig-{stamp}.json"
             try:
                 doc = json.loads(rig_json.read_text())
-                log.nominal_period = doc["timing"]["nominal_period_s"]
+                log.nominal_period = float(doc["timing"]["nominal_period_s"])
             except (OSError, ValueError, KeyError, TypeError):
                 doc = {"rig": None}
             doc["timing"] = log.summary()
             doc["complete"] = False
             doc["note"] = "the session was killed; the steps up to its last checkpoint were kept"
-            atomic_write_text(rig_json, json.dumps(doc, indent=1, default=_json_default))
+            atomic_write_text(rig_json, _dumps(doc))
             if math.isfinite(log.nominal_period):
                 plot_timing(log, Path(target) / "figures" / f"timing-{stamp}.png")
         shutil.rmtree(parts, ignore_errors=True)
