@@ -66,6 +66,7 @@ from airsled.hardware.device_pty import DevicePty, EmulatedDevice
 from airsled.hardware.protocol import (
     CRC_SIZE,
     HEADER_SIZE,
+    MAX_FRAME,
     MAX_PAYLOAD,
     SYNC0,
     SYNC1,
@@ -81,11 +82,13 @@ from airsled.rig import kernels
 
 __all__ = [
     "FirmwareRig",
+    "EM_AVR",
     "FirmwareRigError",
     "Harness",
     "HarnessEvent",
     "adc_millivolts",
     "build_harness",
+    "check_avr_elf",
     "find_harness",
     "firmware_motor_pin",
     "firmware_rig_command",
@@ -106,6 +109,8 @@ MCU = "atmega328p"
 """The Nano's microcontroller (simavr's name for it)."""
 F_CPU = 16_000_000
 """The Nano's clock (Hz): 16 simulated cycles per microsecond."""
+BYTE_S = 10 / NANO.baud
+"""One byte on the serial line, 8N1 (s)."""
 SIMAVR_ADC_FULL_SCALE = 1023
 """simavr 1.6 converts ``mV * 1023 / VREF`` (avr_adc.c), not the datasheet's 1024."""
 
@@ -242,6 +247,46 @@ def _parse_event(line: str) -> HarnessEvent:
     raise FirmwareRigError(f"unexpected line from the simavr harness: {line!r}")
 
 
+EM_AVR = 83
+"""ELF e_machine of Atmel AVR 8-bit microcontrollers (the System V ABI's machine list)."""
+
+
+def check_avr_elf(path: str | os.PathLike[str]) -> None:
+    """Raise :class:`FirmwareRigError` (one line) unless ``path`` is an AVR ELF file: the ELF
+    magic, 32-bit little-endian (as avr-gcc writes it), e_machine EM_AVR."""
+    path = Path(path)
+    hint = "give the .elf that firmware/build.sh builds (firmware/build/nano/airsled.elf)"
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(20)
+    except IsADirectoryError:
+        raise FirmwareRigError(f"{path} is a folder, not a firmware ELF: {hint}") from None
+    except FileNotFoundError:
+        raise FirmwareRigError(f"no firmware ELF at {path}: {hint}") from None
+    except OSError as exc:
+        raise FirmwareRigError(f"cannot read the firmware {path}: {exc.strerror}") from None
+    if len(head) < 20 or head[:4] != b"\x7fELF":
+        kind = " (an Intel HEX file: the flashable image)" if head[:1] == b":" else ""
+        raise FirmwareRigError(f"{path} is not an ELF file{kind}: {hint}")
+    if head[5] == 1:  # EI_DATA: little-endian
+        machine = int.from_bytes(head[18:20], "little")
+    else:
+        machine = int.from_bytes(head[18:20], "big")
+    if machine != EM_AVR or head[4] != 1:
+        raise FirmwareRigError(
+            f"{path} is an ELF for another machine (e_machine {machine}, not AVR {EM_AVR}): {hint}"
+        )
+
+
+def _valid_motor(frame: bytes, motor_max: int) -> bool:
+    """A MOTOR frame the firmware accepts: its CRC checks and its value is in range."""
+    length = frame[2]
+    received = frame[-2] | frame[-1] << 8
+    if crc16_ccitt(frame[2 : HEADER_SIZE + length]) != received:
+        return False
+    return length == 1 and frame[HEADER_SIZE] <= motor_max
+
+
 class Harness:
     """The simavr harness running one ELF: a subprocess spoken to in its line protocol.
 
@@ -261,8 +306,7 @@ class Harness:
         binary: str | os.PathLike[str] | None = None,
     ) -> None:
         self.elf = Path(elf)
-        if not self.elf.is_file():
-            raise FirmwareRigError(f"no firmware ELF at {self.elf} (build it: firmware/build.sh)")
+        check_avr_elf(self.elf)
         if not speed >= 0:
             raise ValueError(f"speed must be >= 0 (0: stepped), got {speed}")
         self.speed = float(speed)
@@ -393,6 +437,11 @@ class Harness:
         """Pulse RESET (the DTR reset) and hold it ``hold_s`` simulated seconds."""
         self._send(f"R {max(0, round(hold_s * F_CPU))}")
 
+    def go(self, t: float) -> None:
+        """Stepped mode: run until simulated time ``t`` (s) without waiting; a ``P`` event
+        says when it is there (:meth:`run_until` waits and answers the ADC itself)."""
+        self._send(f"G {round(t * F_CPU)}")
+
     def run_until(
         self,
         t: float,
@@ -502,8 +551,9 @@ class _Plant:
 
 class _BannerRescaler:
     """At ``speed`` K != 1, divides the HELLO banner's three periods by K on the way to the
-    host (as :meth:`DeviceConfig.hello` does for the Python virtual rig); every other byte
-    passes unchanged and in order. The firmware's UART output is clean, so frames are found
+    host (as :meth:`DeviceConfig.hello` does for the Python virtual rig); at ``speed`` 0 (the
+    stepped mode) sets its control period to 0, what a stepped device advertises. Every other
+    byte passes unchanged and in order. The firmware's UART output is clean, so frames are found
     by their header; a candidate HELLO whose CRC does not check passes unchanged."""
 
     def __init__(self, speed: float) -> None:
@@ -557,7 +607,7 @@ class _BannerRescaler:
             hello = Hello.from_frame(Frame(frame[3], frame[HEADER_SIZE : HEADER_SIZE + length]))
         except ProtocolError:
             return frame
-        k = self.speed
+        k = self.speed or 1.0  # stepped: the periods stay the firmware's
         scaled = Hello(
             protocol_version=hello.protocol_version,
             reason=hello.reason,
@@ -565,7 +615,7 @@ class _BannerRescaler:
             samples_per_reading=hello.samples_per_reading,
             motor_max=hello.motor_max,
             sample_period_us=round(hello.sample_period_us / k),
-            control_period_us=round(hello.control_period_us / k),
+            control_period_us=0 if self.speed == 0 else round(hello.control_period_us / k),
             failsafe_timeout_us=round(hello.failsafe_timeout_us / k),
             name=hello.name,
             reserved=hello.reserved,
@@ -625,10 +675,10 @@ class FirmwareRig(EmulatedDevice):
         record: bool = False,
         harness: str | os.PathLike[str] | None = None,
     ) -> None:
-        if not speed > 0:
-            raise ValueError(f"speed must be > 0, got {speed}")
-        if boot_delay < 0:
-            raise ValueError(f"boot_delay must be >= 0, got {boot_delay}")
+        if not 0 <= speed < math.inf:
+            raise ValueError(f"speed must be a finite number > 0, or 0 (stepped), got {speed}")
+        if not 0 <= boot_delay < math.inf:
+            raise ValueError(f"boot_delay must be finite seconds >= 0, got {boot_delay}")
         self.profile = profile or RigProfile(model="realistic")
         if self.profile.adc_bits != 10:
             raise ValueError(
@@ -658,7 +708,7 @@ class FirmwareRig(EmulatedDevice):
         largest lag behind the wall clock (us)."""
         try:
             self.pty = DevicePty(symlink, self.stats)
-        except OSError:
+        except (OSError, ValueError):
             self.harness.close()
             raise
         self.path = self.pty.path
@@ -666,6 +716,7 @@ class FirmwareRig(EmulatedDevice):
 
         self._init_loop()
         self._resetting = False
+        self._reached = False  # stepped mode: the harness reached the time asked for
         self.duty = 0.0
         """The motor pin's PWM duty now (0..1)."""
         self.boots = 0
@@ -704,7 +755,15 @@ class FirmwareRig(EmulatedDevice):
     def run(self, duration: float | None = None) -> str:
         """Serve the device until stopped, the firmware stops, or ``duration`` wall seconds.
 
-        Returns why it stopped: ``"stopped"``, ``"duration"`` or ``"firmware: ..."``."""
+        Returns why it stopped: ``"stopped"``, ``"duration"`` or ``"firmware: ..."``.
+
+        At ``speed`` 0 (stepped) the simulated clock stands still until the host sends a
+        frame: a MOTOR command runs one control period (less the time lent to the frames
+        before it), any other frame a short answer window (its bytes at the baud rate and the
+        reply's, plus 2 ms), so a PING sent after a command is answered after that period's
+        readings; opening the port runs the bootloader's delay and two control periods."""
+        if self.speed == 0:
+            return self._run_stepped(duration)
         end = math.inf if duration is None else time.perf_counter() + duration
         reason = "stopped"
         hfd = self.harness.fd
@@ -734,8 +793,88 @@ class FirmwareRig(EmulatedDevice):
             self.pty.close()
         return reason
 
+    def _run_stepped(self, duration: float | None) -> str:
+        end = math.inf if duration is None else time.perf_counter() + duration
+        reason = "stopped"
+        self._sim_target = 0.0
+        self._lent = 0.0
+        self._host_buf = bytearray()
+        control = self.device.control_period_us * 1e-6
+        try:
+            while not self._stop.is_set():
+                if time.perf_counter() >= end:
+                    reason = "duration"
+                    break
+                ok = True
+                if self._watch_port():
+                    ok = self._advance(self.boot_delay + 2 * control)
+                if ok and self.pty.is_open:
+                    data = self.pty.read()
+                    if data:
+                        ok = self._host_stepped(data, control)
+                if not ok:
+                    reason = f"firmware: {self.error}"
+                    break
+                self.pty.wait(0.02)
+        finally:
+            self.stopped_because = reason
+            self.harness.close()
+            self.pty.close()
+        return reason
+
+    def _host_stepped(self, data: bytes, control: float) -> bool:
+        """Stepped mode: hand the host's bytes to the MCU frame by frame, running the clock
+        after each (see :meth:`run`). False when the firmware stopped."""
+        buf = self._host_buf
+        buf += data
+        while buf:
+            if buf[0] != SYNC0:
+                start = buf.find(SYNC0)
+                chunk, run = bytes(buf if start < 0 else buf[:start]), None
+            elif len(buf) < 3:
+                return True  # a header's start: wait for the rest
+            elif buf[1] != SYNC1 or buf[2] > MAX_PAYLOAD:
+                chunk, run = bytes(buf[:1]), None
+            else:
+                total = HEADER_SIZE + buf[2] + CRC_SIZE
+                if len(buf) < total:
+                    return True
+                chunk, run = bytes(buf[:total]), buf[3]
+            del buf[: len(chunk)]
+            self.harness.write(chunk)
+            if run == MsgType.MOTOR and _valid_motor(chunk, self.device.motor_max):
+                step, self._lent = max(control - self._lent, 0.0), 0.0
+            else:  # the bytes, a reply of a maximal frame, and 2 ms to act
+                step = (len(chunk) + MAX_FRAME) * BYTE_S + 0.002
+                self._lent = min(self._lent + step, 0.5 * control)
+            if not self._advance(step):
+                return False
+        return True
+
+    def _advance(self, dt: float) -> bool:
+        """Stepped mode: run the MCU ``dt`` simulated seconds on, serving its pins; False
+        when the firmware stopped."""
+        self._sim_target += dt
+        self._reached = False
+        deadline = time.monotonic() + 60.0
+        try:
+            self.harness.go(self._sim_target)
+            while not self._reached:
+                if not self.harness.buffered:
+                    self.harness._readable(0.05)
+                if not self._serve_harness():
+                    return False
+                if time.monotonic() > deadline:
+                    self.error = f"the harness did not reach t = {self._sim_target:.3f} s in 60 s"
+                    return False
+        except FirmwareRigError as exc:
+            self.error = str(exc)
+            return False
+        return True
+
     # -- the port ------------------------------------------------------------------------
-    def _watch_port(self) -> None:
+    def _watch_port(self) -> bool:
+        """Reset the MCU when the host opens the port; True when it did."""
         if self.pty.watch() == "opened":
             self._rescaler = _BannerRescaler(self.speed)
             # opening the port pulses DTR: the Nano resets, its bootloader runs, the sketch
@@ -744,6 +883,8 @@ class FirmwareRig(EmulatedDevice):
             self.harness.reset(self.boot_delay)
             self._resetting = True
             self.boots += 1
+            return True
+        return False
 
     def _read_host(self) -> None:
         data = self.pty.read()
@@ -788,6 +929,8 @@ class FirmwareRig(EmulatedDevice):
             elif kind == "E":
                 self.error = event.text
                 return False
+            elif kind == "P":  # stepped mode: the clock reached the time asked for
+                self._reached = True
         if not self.harness.alive:
             self.error = self.error or f"the harness exited ({self.harness._why()})"
             return False
@@ -833,7 +976,8 @@ def firmware_rig_command(
         float,
         _opt(
             "Simulated time per wall-clock time (K): the firmware runs K times faster and "
-            "its banner advertises the periods divided by K."
+            "its banner advertises the periods divided by K. 0: stepped, one control period "
+            "per MOTOR command."
         ),
     ] = 1.0,
     seed: Annotated[int | None, _opt("Seed of the physics noise.")] = None,
@@ -853,6 +997,7 @@ def firmware_rig_command(
 
     Example: airsled train --rig serial:/dev/pts/N
     """
+    check_avr_elf(firmware)
     profile = None
     if rig_profile is not None:
         profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
@@ -870,17 +1015,19 @@ def firmware_rig_command(
             flush=True,
         )
 
-    reason = run_firmware_rig(
-        firmware,
-        profile,
-        speed=speed,
-        seed=seed,
-        start_x=start_x,
-        boot_delay=boot_delay,
-        symlink=link,
-        duration=duration,
-        on_ready=ready,
-    )
+    try:
+        rig = FirmwareRig(
+            firmware,
+            profile,
+            speed=speed,
+            seed=seed,
+            start_x=start_x,
+            boot_delay=boot_delay,
+            symlink=link,
+        )
+    except ValueError as exc:  # an option out of its range, a link that cannot be made
+        raise FirmwareRigError(str(exc)) from None
+    reason = serve(rig, duration, ready)
     summary = ""
     if served:
         rig = served[0]
@@ -889,6 +1036,8 @@ def firmware_rig_command(
             f"{rig.stats['max_lag_us'] / 1000:.1f} ms behind the wall clock)"
         )
     print(f"firmware-in-the-loop rig stopped: {reason}{summary}", file=sys.stderr, flush=True)
+    if reason.startswith("firmware:"):
+        raise typer.Exit(3)  # the firmware crashed or the harness died: a device failure
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -7,6 +7,7 @@ command runs, so that ``airsled --help`` and ``airsled virtual-rig --help`` star
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -28,7 +29,8 @@ def virtual_rig_command(
         float,
         _opt(
             "Physical time per wall-clock time (K): the device runs "
-            "K times faster and advertises its periods divided by K."
+            "K times faster and advertises its periods divided by K. 0: stepped, the "
+            "device advances one control period per MOTOR command (tests, slow hosts)."
         ),
     ] = 1.0,
     seed: Annotated[int | None, _opt("Seed of the physics noise and the faults.")] = None,
@@ -58,6 +60,14 @@ def virtual_rig_command(
         Path | None,
         _opt("Run this firmware ELF in simavr instead of the Python emulation (docs/firmware.md)."),
     ] = None,
+    realtime_priority: Annotated[
+        int | None,
+        _opt(
+            "Run the device under SCHED_FIFO at this priority (1-99; Linux, needs "
+            "CAP_SYS_NICE or an rtprio limit): a busy machine then cannot starve it. Pair with "
+            "?realtime_priority=N in the host's rig spec."
+        ),
+    ] = None,
 ) -> None:
     """Emulate the rig's Arduino Nano on a pseudo-terminal, the realistic model behind it.
 
@@ -67,10 +77,8 @@ def virtual_rig_command(
 
     Fault times are the rig's physical seconds after the host first opens the port.
     """
-    if not speed > 0 or boot_delay < 0:  # checked before the emulation (numba) is imported
-        raise typer.BadParameter("speed must be > 0 and boot-delay >= 0")
-    from airsled.config import load_profile
-    from airsled.hardware.virtual_rig import Faults, run_virtual_rig
+    from airsled.config import load_profile  # the emulation (numba): after the options' checks
+    from airsled.hardware.virtual_rig import Faults, VirtualRig, check_link, check_speed, serve
 
     try:
         faults = Faults(
@@ -82,17 +90,43 @@ def virtual_rig_command(
             disconnect_after=disconnect_after,
             reboot_after=reboot_after,
         )
-        if not speed > 0 or boot_delay < 0:
-            raise ValueError("speed must be > 0 and boot-delay >= 0")
+        check_speed(speed)
+        if not 0 <= boot_delay < math.inf:
+            raise ValueError(
+                f"--boot-delay must be a finite number of seconds >= 0, got {boot_delay}"
+            )
+        for name, value in (("--duration", duration), ("--start-x", start_x)):
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value}")
+        if duration is not None and duration <= 0:
+            raise ValueError(f"--duration must be > 0 seconds, got {duration}")
+        check_link(link)
+        if realtime_priority is not None and not 1 <= realtime_priority <= 99:
+            raise ValueError(f"--realtime-priority must be 1-99, got {realtime_priority}")
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
+    if realtime_priority is not None:
+        from airsled.hardware.link import set_thread_realtime
+
+        refused = set_thread_realtime(realtime_priority)
+        if refused is not None:
+            print(
+                f"virtual airsled rig: real-time priority {realtime_priority} refused "
+                f"({refused}); running with normal scheduling",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def ready(rig: VirtualRig) -> None:
         print(rig.path, flush=True)
         extra = f", link {link}" if link else ""
+        period = (
+            "stepped: one control period per MOTOR command"
+            if rig.stepped
+            else f"speed {speed:g}x, control period {rig.hello.control_period_us / 1000:g} ms"
+        )
         print(
-            f"virtual airsled rig: speed {speed:g}x, control period "
-            f"{rig.hello.control_period_us / 1000:g} ms{extra}; Ctrl-C to stop",
+            f"virtual airsled rig: {period}{extra}; Ctrl-C to stop",
             file=sys.stderr,
             flush=True,
         )
@@ -119,15 +153,17 @@ def virtual_rig_command(
     profile = None
     if rig_profile is not None:
         profile = dataclasses.replace(load_profile(rig_profile), model="realistic")
-    reason = run_virtual_rig(
-        profile,
-        speed=speed,
-        seed=seed,
-        faults=faults,
-        start_x=start_x,
-        boot_delay=boot_delay,
-        symlink=link,
-        duration=duration,
-        on_ready=ready,
-    )
+    try:
+        rig = VirtualRig(
+            profile,
+            speed=speed,
+            seed=seed,
+            faults=faults,
+            start_x=start_x,
+            boot_delay=boot_delay,
+            symlink=link,
+        )
+    except ValueError as exc:  # the link could not be made, start_x off the track
+        raise typer.BadParameter(str(exc)) from None
+    reason = serve(rig, duration, ready)
     print(f"virtual airsled rig stopped: {reason}", file=sys.stderr, flush=True)
