@@ -116,7 +116,7 @@ BAD_INPUT = [
     ["report", "no-such-run"],
     ["control-test", "no-such-run"],
     ["control-test", "no-such-run", "--steps", "x"],
-    ["virtual-rig", "--speed", "0"],
+    ["virtual-rig", "--speed", "-1"],
     ["calibrate", "thrust", "no-such.csv"],
 ]
 
