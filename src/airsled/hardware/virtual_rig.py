@@ -41,7 +41,6 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numba as nb
@@ -65,7 +64,12 @@ from airsled.hardware.protocol import (
 )
 
 # the command moved to a light module (airsled --help); re-exported for firmware_rig and users
-from airsled.hardware.virtual_rig_cli import _opt, virtual_rig_command  # noqa: F401
+from airsled.hardware.virtual_rig_cli import (  # noqa: F401
+    _opt,
+    check_link,
+    check_speed,
+    virtual_rig_command,
+)
 from airsled.params import RigProfile
 from airsled.rig import kernels
 
@@ -112,32 +116,6 @@ class Faults:
     @property
     def on_line(self) -> bool:
         return self.byte_drop > 0 or self.byte_corrupt > 0
-
-
-def check_speed(speed: float) -> None:
-    """Raise ValueError unless ``speed`` is a finite K > 0, or 0 (the stepped mode)."""
-    if not (speed == 0 or 0 < speed < math.inf):
-        raise ValueError(
-            f"speed must be a finite number > 0 (physical time per wall-clock time), or 0 for "
-            f"the stepped mode (one control period per MOTOR command), got {speed}"
-        )
-
-
-def check_link(link: str | os.PathLike[str] | None) -> None:
-    """Raise ValueError unless ``link`` can become a symbolic link to the device: its folder
-    exists and it is free (or a symbolic link already, which is replaced)."""
-    if link is None:
-        return
-    path = Path(link)
-    if not path.parent.is_dir():
-        raise ValueError(f"--link {link}: the folder {path.parent} does not exist; create it")
-    if path.exists() and not path.is_symlink() or path.is_dir():
-        raise ValueError(
-            f"--link {link}: a file is already there; give a new path (an existing symbolic "
-            "link is replaced)"
-        )
-    if not os.access(path.parent, os.W_OK):
-        raise ValueError(f"--link {link}: cannot write in {path.parent}; choose another folder")
 
 
 @nb.njit(cache=True, nogil=True)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -17,7 +18,33 @@ import typer
 if TYPE_CHECKING:
     from airsled.hardware.virtual_rig import VirtualRig
 
-__all__ = ["virtual_rig_command"]
+__all__ = ["check_link", "check_speed", "virtual_rig_command"]
+
+
+def check_speed(speed: float) -> None:
+    """Raise ValueError unless ``speed`` is a finite K > 0, or 0 (the stepped mode)."""
+    if not (speed == 0 or 0 < speed < math.inf):
+        raise ValueError(
+            f"speed must be a finite number > 0 (physical time per wall-clock time), or 0 for "
+            f"the stepped mode (one control period per MOTOR command), got {speed}"
+        )
+
+
+def check_link(link: str | os.PathLike[str] | None) -> None:
+    """Raise ValueError unless ``link`` can become a symbolic link to the device: its folder
+    exists and it is free (or a symbolic link already, which is replaced)."""
+    if link is None:
+        return
+    path = Path(link)
+    if not path.parent.is_dir():
+        raise ValueError(f"--link {link}: the folder {path.parent} does not exist; create it")
+    if path.exists() and not path.is_symlink() or path.is_dir():
+        raise ValueError(
+            f"--link {link}: a file is already there; give a new path (an existing symbolic "
+            "link is replaced)"
+        )
+    if not os.access(path.parent, os.W_OK):
+        raise ValueError(f"--link {link}: cannot write in {path.parent}; choose another folder")
 
 
 def _opt(help_text: str) -> Any:
@@ -77,19 +104,7 @@ def virtual_rig_command(
 
     Fault times are the rig's physical seconds after the host first opens the port.
     """
-    from airsled.config import load_profile  # the emulation (numba): after the options' checks
-    from airsled.hardware.virtual_rig import Faults, VirtualRig, check_link, check_speed, serve
-
-    try:
-        faults = Faults(
-            byte_drop=byte_drop,
-            byte_corrupt=byte_corrupt,
-            dropout_prob=dropout_prob,
-            dropout_after=dropout_after,
-            dropout_for=dropout_for,
-            disconnect_after=disconnect_after,
-            reboot_after=reboot_after,
-        )
+    try:  # the options' own checks first: the emulation (numba) is imported after them
         check_speed(speed)
         if not 0 <= boot_delay < math.inf:
             raise ValueError(
@@ -103,6 +118,21 @@ def virtual_rig_command(
         check_link(link)
         if realtime_priority is not None and not 1 <= realtime_priority <= 99:
             raise ValueError(f"--realtime-priority must be 1-99, got {realtime_priority}")
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    from airsled.config import load_profile
+    from airsled.hardware.virtual_rig import Faults, VirtualRig, serve
+
+    try:
+        faults = Faults(
+            byte_drop=byte_drop,
+            byte_corrupt=byte_corrupt,
+            dropout_prob=dropout_prob,
+            dropout_after=dropout_after,
+            dropout_for=dropout_for,
+            disconnect_after=disconnect_after,
+            reboot_after=reboot_after,
+        )
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
     if realtime_priority is not None:
