@@ -350,8 +350,8 @@ def test_live_view_under_tmux_against_the_virtual_rig_and_ctrl_c(tmp_path, virtu
         tmux("send-keys", "-t", "live", "C-c")
         screen = tmux.wait_for("EXIT=", timeout=60)
         assert "EXIT=3" in screen, screen
-        joined = " ".join(screen.split())
-        assert "Motor set safe" in joined and "Resume with: airsled train --resume" in joined
+        joined = "".join(screen.split())  # tmux wraps long lines anywhere, mid-word too
+        assert "Motorsetsafe" in joined and "Resumewith:airsledtrain--resume" in joined, screen
         assert (out / "checkpoints" / "ppo-er-seed0.ckpt").exists()
     finally:
         tmux.close()
