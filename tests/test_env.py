@@ -40,6 +40,9 @@ def eq_10_11(x: float, v: float, action: int) -> tuple[float, float]:
     return x2, v2
 
 
+STOP = RigProfile(track_ends="stop")  # the ends reading the dynamics tests check
+
+
 def make(**kwargs) -> gym.Env:
     return gym.make(ENV_ID, **kwargs)
 
@@ -92,7 +95,7 @@ def test_register_envs_is_idempotent() -> None:
 # --------------------------------------------------------------------------------------
 def test_noise_free_ideal_is_eq_10_11_step_by_step() -> None:
     """Every transition, from wherever the sled is, is eq. 10-11 with the padded ends."""
-    env = make(noise=False)
+    env = make(noise=False, profile=STOP)
     rng = np.random.default_rng(7)
     obs, info = env.reset(seed=0, options={"x": 0.3, "v": 0.0})
     ends_hit = 0
@@ -116,7 +119,7 @@ def test_noise_free_ideal_is_eq_10_11_step_by_step() -> None:
 
 def test_noise_free_ideal_trajectory_matches_the_equations() -> None:
     """A whole episode integrated by the test alone stays on the simulator's trajectory."""
-    env = make(noise=False)
+    env = make(noise=False, profile=STOP)
     env.reset(options={"x": 0.0})
     x, v = 0.0, 0.0
     actions = [10] * 60 + [0] * 80 + [4] * 100 + [6] * 160
@@ -129,7 +132,7 @@ def test_noise_free_ideal_trajectory_matches_the_equations() -> None:
 
 def test_ends_hold_the_sled_and_stop_it() -> None:
     """SPEC §1: x is held in [0, 1.2] and the velocity into an end becomes 0."""
-    env = make(noise=False)
+    env = make(noise=False, profile=STOP)
     _, info = env.reset(options={"x": 0.001, "v": -0.5})
     _, _, _, _, info = env.step(0)
     assert (info["x"], info["v"]) == (0.0, 0.0)
@@ -140,7 +143,7 @@ def test_ends_hold_the_sled_and_stop_it() -> None:
 
 def test_observation_is_clipped_and_info_is_not() -> None:
     """Sliding the whole track down-track passes |v| = 1 m/s; the observation stays in the box."""
-    env = make(noise=False)
+    env = make(noise=False, profile=STOP)
     env.reset(options={"x": TRACK})
     fastest = 0.0
     for _ in range(60):

@@ -99,8 +99,7 @@ def test_clip_holds_x_at_the_end_and_keeps_the_velocity(x, v):
 @settings(max_examples=200, deadline=None)
 @given(x=st.floats(-0.2, L + 0.2), v=st.floats(-5.0, 5.0))
 def test_stop_is_todays_hold_in_track_with_no_speed_limit(x, v):
-    p = _p()  # the default reading
-    assert RigProfile().track_ends == "stop"
+    p = _p(track_ends="stop")  # today's reading before the readings study
     assert kernels.track_ends(p, x, v) == kernels.hold_in_track(p, x, v)
     if 0.0 < x < L:
         assert kernels.track_ends(p, x, v) == (x, v)  # a speed beyond 1 m/s is kept
@@ -110,10 +109,11 @@ def test_stop_is_todays_hold_in_track_with_no_speed_limit(x, v):
 def test_a_step_into_the_bottom_end_bounces_back_inside(model):
     """Through rig.step: a sled falling into the bottom end comes back up at e times its speed
     at impact (motor 0: no thrust noise)."""
+    e = {"ideal": "restitution", "realistic": "rig_restitution"}[model]  # each model's own e
     profile = RigProfile(
         model=model,
         track_ends="bounce",
-        restitution=0.5,
+        **{e: 0.5},
         latency_steps=0,
         wire_accel=0.0,
         wire_accel_std=0.0,
@@ -148,7 +148,8 @@ def test_the_virtual_rig_and_the_firmware_plant_honour_track_ends(virtual_rig_fa
     from airsled.hardware.firmware_rig import _Plant
     from airsled.hardware.virtual_rig import rig_tick
 
-    profile = RigProfile(model="realistic", track_ends="bounce", restitution=0.5)
+    profile = RigProfile(model="realistic", track_ends="bounce", rig_restitution=0.3)
+    assert profile.kernel_params().restitution == 0.3  # the rig's padded ends, not the ideal's
     vr = virtual_rig_factory(profile=profile)
     assert vr.p == profile.kernel_params()
     state = kernels.new_state()
@@ -163,7 +164,9 @@ def test_the_virtual_rig_and_the_firmware_plant_honour_track_ends(virtual_rig_fa
         plant.advance(0.01 * k)  # motor off: the sled falls and hits the bottom end
         vs.append(plant.state[kernels.V])
     assert max(vs[50:]) > 0.0 and min(vs) < -0.3
-    stop = _Plant(RigProfile(model="realistic"), np.random.default_rng(0), 0.3, 0.05)
+    stop = _Plant(
+        RigProfile(model="realistic", track_ends="stop"), np.random.default_rng(0), 0.3, 0.05
+    )
     for k in range(1, 200):
         stop.advance(0.01 * k)
     assert stop.state[kernels.V] == 0.0 and stop.state[kernels.X] == 0.0

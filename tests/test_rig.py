@@ -38,6 +38,7 @@ SAMPLES_PER_STEP = 50  # 0.05 s at 1 kHz
 STEP_ACCEL_STD = FORCE_STD / math.sqrt(SAMPLES_PER_STEP) / MASS  # m/s^2, ~0.00416
 
 NOISE_FREE = {"thrust_noise": "none"}
+STOP = {"track_ends": "stop"}  # the ends reading these tests check (SPEC §1's first default)
 SENSOR_NOISE_FREE = {"sensor_noise_std": 0.0, "wire_accel_std": 0.0}
 
 
@@ -88,7 +89,7 @@ def hover_profile(**changes) -> dict:
 def test_ideal_noise_free_step_is_eq_10_11_with_the_padded_ends() -> None:
     """Every step of the ideal model with thrust_noise='none' is eq. 10-11 from the current
     state, including steps that hit either end (held in [0, 1.2], velocity into it -> 0)."""
-    state, p = rig(0.3, **NOISE_FREE)
+    state, p = rig(0.3, **NOISE_FREE, **STOP)
     g = np.random.default_rng(7)
     actions = [0] * 40 + [10] * 70 + list(g.integers(0, 11, 60)) + [10] * 80 + [0] * 120
     x, v = 0.3, 0.0
@@ -105,12 +106,12 @@ def test_ideal_noise_free_step_is_eq_10_11_with_the_padded_ends() -> None:
 
 
 def test_a_step_into_the_bottom_end_stops_the_sled() -> None:
-    state, p = rig(0.001, -0.5, **NOISE_FREE)
+    state, p = rig(0.001, -0.5, **NOISE_FREE, **STOP)
     assert rk.step(state, p, 0, np.random.default_rng(0)) == (0.0, 0.0)
 
 
 def test_a_step_into_the_top_end_stops_the_sled() -> None:
-    state, p = rig(1.199, 0.5, **NOISE_FREE)
+    state, p = rig(1.199, 0.5, **NOISE_FREE, **STOP)
     assert rk.step(state, p, 10, np.random.default_rng(0)) == (TRACK, 0.0)
 
 
@@ -119,7 +120,7 @@ def test_only_the_velocity_into_an_end_is_zeroed() -> None:
     x, v, a = 0.0, -0.012, 10
     expected = eq_10_11(x, v, a)
     assert expected[0] == 0.0 and expected[1] > 0.0
-    state, p = rig(x, v, **NOISE_FREE)
+    state, p = rig(x, v, **NOISE_FREE, **STOP)
     np.testing.assert_allclose(rk.step(state, p, a, np.random.default_rng(0)), expected, rtol=1e-12)
 
 

@@ -133,10 +133,10 @@ def test_sensitivity_plan_follows_the_profile():
         assert ("velocity_estimate", "true") in plan
     else:
         assert "velocity_estimate" in skipped
-    if "track_ends" in names:  # restitution only matters under the bounce
-        assert "restitution" not in {n for n, _ in plan} or profile.track_ends == "bounce"
+    if "track_ends" in names:  # the rig's restitution only matters under the bounce
+        assert "rig_restitution" not in {n for n, _ in plan} or profile.track_ends == "bounce"
         bounce, _ = rf.sensitivity_plan(profile.replace(track_ends="bounce"))
-        assert ("restitution", 1.0) in bounce
+        assert ("rig_restitution", 1.0) in bounce
     # a profile whose own value is an alternative is not run twice
     plan, _ = rf.sensitivity_plan(profile.replace(wire_accel=0.45))
     assert ("wire_accel", 0.45) not in plan

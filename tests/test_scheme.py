@@ -115,8 +115,9 @@ def test_traces_restart_at_each_training_episode():
 
 def test_golden_run():
     """A short seeded run's final weights, fixed. A change here changes published numbers:
-    update the constants only with a CHANGELOG entry that says why."""
-    run = _run("a2c", "er", "deterministic", 7)
+    update the constants only with a CHANGELOG entry that says why. The ends are `stop`, the
+    reading these numbers were published under (the `stop` reading still gives them)."""
+    run = _run("a2c", "er", "deterministic", 7, profile=RigProfile(track_ends="stop"))
     theta, w = run.state.theta, run.state.w
     got = (theta[3, 5], theta[10, 0], np.abs(theta).sum(), w.sum(), w[0])
     np.testing.assert_allclose(got, GOLDEN_WEIGHTS, rtol=1e-12, atol=0)

@@ -78,20 +78,30 @@ class RigProfile:
 
     # The track's ends (a reading: the paper does not say how its simulation treated them) --
     track_ends: str = _p(
-        "stop",
+        "bounce",
         "-",
         "paper §4.1 'we included padding at either end of the air-track'; simulation not "
-        "stated: reading (docs/algorithms.md)",
+        "stated: reading chosen by the readings study (docs/algorithms.md, docs/readings.md)",
         "stop: x held in [0, L], velocity into the end set to 0 (no speed limit); bounce: "
-        "velocity reversed and scaled by restitution, overshoot reflected and scaled by it, "
+        "velocity reversed and scaled by the restitution, overshoot reflected and scaled by it, "
         "speed limited to speed_limit; clip: x held at the end, velocity kept, speed limited",
         choices=TRACK_ENDS,
     )
     restitution: float = _p(
+        1.0,
+        "-",
+        "reading: the paper's simulator models no padding, so its ends return the sled "
+        "elastically (readings study, docs/algorithms.md)",
+        "e of track_ends = bounce on the ideal model: the speed after the bounce is e × the "
+        "speed before, e in (0, 1]",
+    )
+    rig_restitution: float = _p(
         0.5,
         "-",
-        "assumed: a padded bumper (paper §4.1 'padding'); calibratable",
-        "e of track_ends = bounce: the speed after the bounce is e × the speed before, e in (0, 1]",
+        "assumed: a padded bumper (paper §4.1 'padding'); calibratable; closest to Table 2 of "
+        "the values tried (docs/rig-fit.md)",
+        "e of track_ends = bounce on the realistic model (the rig's padded ends; also the "
+        "virtual rig and the firmware-in-the-loop plant), e in (0, 1]",
     )
     speed_limit: float = _p(
         1.0,
@@ -218,10 +228,11 @@ class RigProfile:
             )
         if 2 * self.wire_zone > self.track_length:
             raise ParameterError("wire_zone must be at most half the track length")
-        if not 0.0 < self.restitution <= 1.0:
-            raise ParameterError(
-                f"restitution must be in (0, 1] (1 = elastic), got {self.restitution!r}"
-            )
+        for name in ("restitution", "rig_restitution"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ParameterError(
+                    f"{name} must be in (0, 1] (1 = elastic), got {getattr(self, name)!r}"
+                )
         if not self.speed_limit > 0.0:
             raise ParameterError(f"speed_limit must be > 0 m/s, got {self.speed_limit!r}")
 
@@ -248,7 +259,9 @@ class RigProfile:
             n_actions=int(self.n_actions),
             motor_max=float(self.motor_max),
             track_ends=TRACK_ENDS.index(self.track_ends),
-            restitution=float(self.restitution),
+            restitution=float(
+                self.rig_restitution if self.model == "realistic" else self.restitution
+            ),
             speed_limit=float(self.speed_limit),
             thrust_a_max=float(self.thrust_a_max),
             thrust_tau=float(self.thrust_tau),
@@ -290,7 +303,7 @@ class RigKernelParams(NamedTuple):
     n_actions: int
     motor_max: float
     track_ends: int  # index into TRACK_ENDS
-    restitution: float
+    restitution: float  # rig_restitution on the realistic model, else restitution
     speed_limit: float
     thrust_a_max: float
     thrust_tau: float

@@ -87,10 +87,10 @@ FACTORS: tuple[tuple[str, tuple[Any, ...] | None], ...] = (
     ("wire_zone", (0.10, 0.30)),
     ("latency_steps", (0,)),
     ("velocity_estimate", None),  # where the profile has it: every other choice
-    ("restitution", (0.25, 1.0)),  # only under track_ends = "bounce" (no effect otherwise)
+    ("rig_restitution", (0.25, 1.0)),  # only under track_ends = "bounce" (no effect otherwise)
 )
 #: Factors that matter only under one reading: (field, reading field, its value).
-_ONLY_UNDER = {"restitution": ("track_ends", "bounce")}
+_ONLY_UNDER = {"rig_restitution": ("track_ends", "bounce")}
 
 #: The grid of the fit (docs/rig-fit.md says why these). The response surface is quadratic in
 #: the continuous ones, one per value of the integer ones; the fit stays inside the grid's range.
