@@ -141,6 +141,7 @@ def test_an_existing_out_is_never_replaced_silently(quick_run, tmp_path, capsys)
         (["--seeds", "0"], "--seeds"),
         (["--episodes", "3"], "--episodes"),
         (["--jobs", "-1"], "--jobs"),
+        (["--powered-seeds", "1"], "--powered-seeds"),
         (["--sim-selection", "greedy"], "--sim-selection"),
         (["--rig-profile", "no/such/profile.toml"], "no such file"),
     ],
@@ -160,9 +161,11 @@ def test_full_plan_takes_the_papers_settings() -> None:
     agent = AgentParams()
     sim, rig = studies["simulation"].config, studies["rig"].config
     assert sim.selection == "stochastic" and sim.rig.model == "ideal"
-    assert sim.seeds == tuple(range(10)) and sim.agent.alpha == agent.alpha
+    # every study runs the powered count; its first seeds are the paper's count
+    assert sim.seeds == tuple(range(R.POWERED_SEEDS)) and sim.agent.alpha == agent.alpha
+    assert studies["simulation"].n_paper == 10 and studies["rig"].n_paper == 5
     assert rig.selection == "deterministic" and rig.rig.model == "realistic"
-    assert rig.seeds == tuple(range(5)) and rig.agent.alpha == agent.alpha_rig
+    assert rig.seeds == tuple(range(R.POWERED_SEEDS)) and rig.agent.alpha == agent.alpha_rig
     assert len(rig.algos) * len(rig.variants) == 9 == len(sim.algos) * len(sim.variants)
     for mode in ("stochastic", "deterministic"):
         sel = studies[f"selection-{mode}"].config
@@ -173,20 +176,22 @@ def test_full_plan_takes_the_papers_settings() -> None:
 
 
 def test_quick_and_overrides_shrink_every_study_and_are_in_the_command() -> None:
-    quick = {s.name: s.config for s in R.plan_studies(R.Options(quick=True))}
-    assert all(c.seeds == (0, 1, 2) and c.scheme.n_episodes == 21 for c in quick.values())
-    opts = R.Options(seeds=4, episodes=41, jobs=2, sim_selection="deterministic")
+    quick = {s.name: s for s in R.plan_studies(R.Options(quick=True))}
+    assert all(s.n_paper == 3 and s.config.scheme.n_episodes == 21 for s in quick.values())
+    assert all(s.config.seeds == tuple(range(5)) for s in quick.values())  # powered: 5
+    opts = R.Options(seeds=4, episodes=41, jobs=2, sim_selection="deterministic", powered_seeds=0)
     plan = {s.name: s.config for s in R.plan_studies(opts)}
     assert all(len(c.seeds) == 4 and c.scheme.n_episodes == 41 for c in plan.values())
     assert plan["simulation"].selection == "deterministic"
     assert opts.reduced and R.Options(quick=True).reduced
     assert opts.command(Path("out")) == (
-        "airsled reproduce --out out --seeds 4 --episodes 41 --jobs 2 --sim-selection deterministic"
+        "airsled reproduce --out out --seeds 4 --powered-seeds 0 --episodes 41 --jobs 2 "
+        "--sim-selection deterministic"
     )
 
 
 def test_each_study_names_the_train_command_that_reruns_it() -> None:
-    rig = next(s for s in R.plan_studies(R.Options()) if s.name == "rig")
+    rig = next(s for s in R.plan_studies(R.Options(powered_seeds=0)) if s.name == "rig")
     assert rig.train_command(Path("lab.toml")) == (
         "airsled train --algo all --variant all --selection deterministic --seeds 0-4 "
         "--episodes 101 --model realistic --alpha 0.001 --rig-profile lab.toml --out studies/rig"

@@ -452,6 +452,13 @@ def reproduce(
     episodes: Annotated[
         int | None, typer.Option(help="Episodes per run in every study (paper: 101).")
     ] = None,
+    powered_seeds: Annotated[
+        int | None,
+        typer.Option(
+            help="Seeds of the powered verdicts in every study (default: 30; --quick: 5; "
+            "0: only the paper's counts)."
+        ),
+    ] = None,
     jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
     rig_profile: Annotated[
         Path | None,
@@ -482,6 +489,7 @@ def reproduce(
             rig_profile=rig_profile,
             sim_selection=sim_selection,
             overwrite=overwrite,
+            powered_seeds=powered_seeds,
         )
         rp.check_out_dir(out_dir, overwrite)
         total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
@@ -511,12 +519,15 @@ def reproduce(
             err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
             raise typer.Exit(3) from None
         progress.update(task, completed=total, description="done")
-    verdicts = [c.verdict for c in result.claims]
-    out.print(
-        f"claims: {verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
-        f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
-        + (" (reduced run)" if options.reduced else "")
-    )
+    for judgement in result.judgements():
+        verdicts = [c.verdict for c in judgement.claims]
+        seeds = "/".join(str(n) for n in judgement.seeds.values())
+        out.print(
+            f"claims at {judgement.label} seeds ({seeds} simulation/selection/rig): "
+            f"{verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
+            f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
+            + (" (reduced run)" if options.reduced else "")
+        )
     out.print(f"wrote {out_dir / 'REPORT.md'} in {result.wall_s:.1f} s")
 
 

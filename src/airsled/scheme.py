@@ -376,6 +376,9 @@ class EpisodeRecord:
     end_x: float
     end_v: float
     trajectory: np.ndarray | None = field(default=None, repr=False)
+    #: the model's true end state on a simulated rig (None on a physical one): the pinned share
+    end_true_x: float | None = None
+    end_true_v: float | None = None
 
     def row(self) -> dict[str, Any]:
         return {
@@ -517,6 +520,8 @@ class Run:
             v1,
             traj if self.record_trajectories else None,
         )
+        if isinstance(self.rig, SimulatedRig):
+            rec.end_true_x, rec.end_true_v = self.rig.true_state()
         self.records.append(rec)
         self.episode += 1
         return rec

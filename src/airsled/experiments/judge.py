@@ -1,0 +1,169 @@
+"""Judging the paper's claims on finished studies, at the paper's seed count and a powered one.
+
+The claims and their rules are fixed in :mod:`airsled.experiments.claims`; this module only
+assembles the studies' per-seed data into the batches the rules read (:class:`ClaimData`) and
+evaluates them at a given number of seeds per study. Each study runs its powered count of seeds
+once; the verdicts at the paper's count are taken from the *first* seeds of the same runs
+(:func:`first_seeds`). Because every run owns its seeded random streams, the first five seeds of
+a 30-seed study are exactly the runs of a 5-seed study, so nothing is trained twice and the
+paper-count verdicts are those of a study at the paper's count.
+
+The *power* of a part at a seed count is the smallest margin its CI can resolve there: half the
+width of the part's 95 % CI (:func:`resolvable_margin`). A true margin of about that size or less
+gives a CI that reaches 0, so an "inconclusive" at a count whose resolvable margin is small
+means the effect is small, not that the sample is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from airsled.experiments import claims as claims_mod
+from airsled.experiments.claims import (
+    DOES_NOT_HOLD,
+    HOLDS,
+    INCONCLUSIVE,
+    ClaimResult,
+    Key,
+    PartResult,
+)
+
+__all__ = [
+    "STUDIES",
+    "ClaimData",
+    "Judgement",
+    "first_seeds",
+    "resolvable_margin",
+    "judge",
+    "judge_counts",
+    "verdict_counts",
+    "claims_document",
+]
+
+#: The claims' studies (:attr:`ClaimSpec.study`).
+STUDIES = ("simulation", "selection", "rig")
+
+
+@dataclass(frozen=True)
+class ClaimData:
+    """Every study's per-seed data, seeds along axis 0 in seed order.
+
+    ``simulation``, ``rig``: test returns per (algorithm, variant), (n_seeds, n_tests);
+    ``selection``: test returns per ("ppo", selection mode); ``rig_control``: the rig study's
+    control-test rows per (algorithm, variant), (n_seeds, 3) (:data:`claims.CONTROL_COLUMNS`).
+    """
+
+    simulation: Mapping[Key, np.ndarray]
+    selection: Mapping[Key, np.ndarray]
+    rig: Mapping[Key, np.ndarray]
+    rig_control: Mapping[Key, np.ndarray]
+
+    def n_seeds(self) -> dict[str, int]:
+        """The fewest seeds of any variant, per claim study."""
+        return {
+            "simulation": min(a.shape[0] for a in self.simulation.values()),
+            "selection": min(a.shape[0] for a in self.selection.values()),
+            "rig": min(
+                min(a.shape[0] for a in self.rig.values()),
+                min(a.shape[0] for a in self.rig_control.values()),
+            ),
+        }
+
+
+def first_seeds(batch: Mapping[Key, np.ndarray], n: int) -> dict[Key, np.ndarray]:
+    """Each variant's first ``n`` seeds (rows)."""
+    if n < 1:
+        raise ValueError(f"need at least one seed, got {n}")
+    return {k: np.asarray(a)[:n] for k, a in batch.items()}
+
+
+def resolvable_margin(part: PartResult) -> float:
+    """Half the width of the part's CI: the smallest margin it can resolve (nan: no CI)."""
+    if not (math.isfinite(part.low) and math.isfinite(part.high)):
+        return math.nan
+    return (part.high - part.low) / 2.0
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """Every claim's verdict at one seed count per study."""
+
+    label: str  # "paper" or "powered"
+    seeds: dict[str, int]  # claim study -> seeds used
+    claims: list[ClaimResult] = field(default_factory=list)
+
+    def by_id(self) -> dict[str, ClaimResult]:
+        return {c.spec.id: c for c in self.claims}
+
+    def verdicts(self) -> dict[str, str]:
+        return {c.spec.id: c.verdict for c in self.claims}
+
+
+def judge(data: ClaimData, seeds: Mapping[str, int], label: str, **bootstrap: Any) -> Judgement:
+    """Every claim of :func:`claims.evaluate_all` on the first ``seeds[study]`` seeds."""
+    have = data.n_seeds()
+    for study in STUDIES:
+        if seeds[study] > have[study]:
+            raise ValueError(f"{study}: {seeds[study]} seeds asked for, {have[study]} run")
+    results = claims_mod.evaluate_all(
+        first_seeds(data.simulation, seeds["simulation"]),
+        first_seeds(data.selection, seeds["selection"]),
+        first_seeds(data.rig, seeds["rig"]),
+        first_seeds(data.rig_control, seeds["rig"]),
+        **bootstrap,
+    )
+    return Judgement(label, {s: int(seeds[s]) for s in STUDIES}, results)
+
+
+def judge_counts(
+    data: ClaimData, paper: Mapping[str, int], powered: Mapping[str, int], **bootstrap: Any
+) -> tuple[Judgement, Judgement]:
+    """The verdicts at the paper's counts and at the powered counts (evaluated once when the
+    counts agree)."""
+    at_paper = judge(data, paper, "paper", **bootstrap)
+    if all(paper[s] == powered[s] for s in STUDIES):
+        return at_paper, Judgement("powered", at_paper.seeds, at_paper.claims)
+    return at_paper, judge(data, powered, "powered", **bootstrap)
+
+
+def verdict_counts(judgement: Judgement) -> dict[str, int]:
+    """How many claims hold, do not hold and are inconclusive."""
+    vs = [c.verdict for c in judgement.claims]
+    return {v: vs.count(v) for v in (HOLDS, DOES_NOT_HOLD, INCONCLUSIVE)}
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def claims_document(paper: Judgement, powered: Judgement) -> list[dict[str, Any]]:
+    """JSON-ready claims: each claim's paper-count result (:meth:`ClaimResult.to_dict`) with
+    every part's resolvable margin, and the same at the powered count under ``"powered"``."""
+    powered_by_id = powered.by_id()
+    docs = []
+    for c in paper.claims:
+        doc = c.to_dict()
+        doc["n_seeds"] = paper.seeds[c.spec.study]
+        for d, p in zip(doc["parts"], c.parts, strict=True):
+            d["resolvable_margin"] = _finite(resolvable_margin(p))
+        pw = powered_by_id[c.spec.id]
+        pdoc = pw.to_dict()
+        doc["powered"] = {
+            "n_seeds": powered.seeds[c.spec.study],
+            "verdict": pw.verdict,
+            "parts": [
+                {
+                    **{k: d[k] for k in ("part", "values", "point", "ci_low", "ci_high")},
+                    "verdict": d["verdict"],
+                    "resolvable_margin": _finite(resolvable_margin(p)),
+                }
+                for d, p in zip(pdoc["parts"], pw.parts, strict=True)
+            ],
+        }
+        docs.append(doc)
+    return docs

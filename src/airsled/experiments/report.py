@@ -1,0 +1,873 @@
+"""Rendering a reproduction: REPORT.md, its tables (csv, json) and figures.
+
+Shared by ``airsled reproduce`` and ``airsled readings`` (which reuses the table helpers and the
+figures). Everything here reads finished results (:class:`Reproduction`); nothing trains.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+import shutil
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from airsled import __version__
+from airsled.config import atomic_write_bytes, atomic_write_text
+from airsled.experiments import claims as claims_mod
+from airsled.experiments import judge as judge_mod
+from airsled.experiments.claims import (
+    DOES_NOT_HOLD,
+    HOLDS,
+    INCONCLUSIVE,
+    PAPER_CONTROL_TEST,
+    ClaimResult,
+    Key,
+    key_label,
+)
+from airsled.experiments.judge import Judgement
+from airsled.experiments.studies import (
+    MARKER,
+    PIN_V_TOL,
+    PIN_X_TOL,
+    RIG_SEEDS,
+    SIM_SEEDS,
+    Ceiling,
+    Options,
+    Study,
+    StudyResult,
+)
+from airsled.metrics import (
+    CONFIDENCE,
+    FINAL_K,
+    N_RESAMPLES,
+    PAPER_TABLE2,
+    SIGMA_THRESHOLD,
+    variant_label,
+)
+
+__all__ = [
+    "REPORT_SECTIONS",
+    "Reproduction",
+    "render_report",
+    "write_figures",
+    "write_tables",
+    "write_marker",
+    "shrink_png",
+    "write_csv",
+    "md_table",
+    "settings_line",
+]
+
+SETTLE_NEVER = "–"
+FIGURE_DPI = 100  # the report's figures (checked into docs/reproduction/)
+
+#: The report's sections, in order (``tests/test_reproduce.py`` checks each is present).
+REPORT_SECTIONS = (
+    "## Summary",
+    "## Claims",
+    "## Simulation study (Fig. 3)",
+    "## Selection study (Fig. 4)",
+    "## Rig study (Fig. 5, Table 2)",
+    "## Control tests (Fig. 6)",
+    "## The ceiling: optimal control of the ideal model",
+    "## Readings",
+    "## Files",
+    "## Timing",
+)
+
+
+@dataclass
+class Reproduction:
+    """Everything the report is made of."""
+
+    options: Options
+    out: Path
+    command: str
+    studies: dict[str, StudyResult] = field(default_factory=dict)
+    ceilings: dict[str, Ceiling] = field(default_factory=dict)  # study name -> its ceiling
+    claims: list[ClaimResult] = field(default_factory=list)  # at the paper's seed count
+    #: the verdicts at the paper's count (``claims``) and at the powered count
+    paper: Judgement | None = None
+    powered: Judgement | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    figures: dict[str, str] = field(default_factory=dict)  # key -> path relative to DIR
+    tables: dict[str, str] = field(default_factory=dict)
+    started: str = ""
+    wall_s: float = math.nan
+    selection_matches_rig: bool = False
+
+    def judgements(self) -> tuple[Judgement, Judgement]:
+        """(paper count, powered count); a reproduction without a powered count has both equal."""
+        paper = self.paper or Judgement("paper", {}, self.claims)
+        return paper, self.powered or Judgement("powered", paper.seeds, paper.claims)
+
+
+# --------------------------------------------------------------------------------------
+# Figures and tables
+# --------------------------------------------------------------------------------------
+def _control_panels(
+    control: Mapping[Key, Mapping[str, Any]], ceiling: Ceiling
+) -> dict[Any, dict[str, Any]]:
+    panels: dict[Any, dict[str, Any]] = {}
+    for key, entry in control.items():
+        best = entry["best"]
+        panels[key] = {
+            s: {
+                "x": best[s]["x"],
+                "reward": best[s]["reward"],
+                "settling_time": best[s]["settling_time"],
+            }
+            for s in ("x0=0.2", "x0=1.0")
+        }
+    panels["Optimal (DP, ideal model)"] = {
+        s: {
+            "x": ceiling.trajectories[s],
+            "reward": ceiling.values[f"reward_{s[3:]}"],
+            "settling_time": ceiling.settling[s],
+        }
+        for s in ("x0=0.2", "x0=1.0")
+    }
+    return panels
+
+
+def write_figures(rep: Reproduction, root: Path) -> None:
+    from airsled.experiments.figures import plot_control_test, plot_selection
+
+    figs = root / "figures"
+    figs.mkdir()
+    for name, fig in (("simulation", "fig3_simulation.png"), ("rig", "fig5_rig.png")):
+        # write_results drew the study's learning curves (Fig. 3 / Fig. 5 layout) with a title
+        shutil.copyfile(root / "studies" / name / "figures" / "learning_curves.png", figs / fig)
+        rep.figures[name] = f"figures/{fig}"
+    sel = {
+        mode: rep.studies[f"selection-{mode}"].returns[("ppo", "base")]
+        for mode in ("stochastic", "deterministic")
+    }
+    rig_cfg = rep.studies["rig"].study.config
+    plot_selection(
+        sel,
+        figs / "fig4_selection.png",
+        title=f"Fig. 4: PPO action selection ({rig_cfg.rig.model} model, "
+        f"α = {rig_cfg.agent.alpha:g}, {len(rig_cfg.seeds)} seeds)",
+    )
+    rep.figures["selection"] = "figures/fig4_selection.png"
+    for name in ("rig", "simulation"):
+        res = rep.studies[name]
+        cfg = res.study.config
+        path = figs / f"fig6_control_{name}.png"
+        plot_control_test(
+            _control_panels(res.control, rep.ceilings[name]),
+            path,
+            target=cfg.rig.target,
+            dt=cfg.rig.dt,
+            title=f"Fig. 6: control tests of the {name} study's best seeds ({cfg.rig.model} "
+            "model); last panel: the optimal controller of the ideal model",
+        )
+        rep.figures[f"control-{name}"] = f"figures/{path.name}"
+    for png in sorted(figs.glob("*.png")):
+        shrink_png(png)
+
+
+def shrink_png(path: Path, dpi: float = FIGURE_DPI) -> None:
+    """Resample a figure to ``dpi`` and store it with a 256-colour palette (about 3x smaller):
+    the report's figures are checked into docs/, so they are kept small."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        src_dpi = float(im.info.get("dpi", (dpi, dpi))[0]) or dpi
+        rgb = im.convert("RGB")
+    if src_dpi > dpi:
+        w, h = rgb.size
+        rgb = rgb.resize((round(w * dpi / src_dpi), round(h * dpi / src_dpi)), Image.LANCZOS)
+    small = rgb.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    buf = io.BytesIO()
+    small.save(buf, format="PNG", optimize=True, dpi=(dpi, dpi))
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    for row in rows:
+        writer.writerow(["" if v is None or (isinstance(v, float) and not math.isfinite(v))
+                         else v for v in row])  # fmt: skip
+    atomic_write_text(path, buf.getvalue())
+
+
+def _summaries(res: StudyResult) -> list[tuple[str, str, dict[str, Any]]]:
+    v = res.doc["variants"]
+    return [(a, var, v[a][var]) for a in v for var in v[a]]
+
+
+def _early(summary: Mapping[str, Any]) -> float:
+    return float(claims_mod.early_return(np.array([summary["mean"]])[np.newaxis, ...])[0])
+
+
+def write_tables(rep: Reproduction, root: Path) -> None:
+    tdir = root / "tables"
+    tdir.mkdir()
+    paper = {(r.algorithm, r.variant): r for r in PAPER_TABLE2}
+    header = [
+        "algorithm", "variant", "label", "max_avg_reward", "max_avg_ci_low", "max_avg_ci_high",
+        "ttbm", "sigma4_first", "sigma4_total", "early_return", "final_return", "final_ci_low",
+        "final_ci_high", "n_seeds", "n_tests", "pinned_share",
+    ]  # fmt: skip
+    for name in ("simulation", "rig"):
+        rows = []
+        for a, var, s in _summaries(rep.studies[name]):
+            row = [
+                a, var, variant_label(a, var), s["max_avg_reward"], *s["max_avg_reward_ci"],
+                s["ttbm"], s["sigma4_first"], s["sigma4_total"], _early(s), s["final_mean"],
+                *s["final_ci"], s["n_seeds"], s["n_tests"],
+                rep.studies[name].pinned.get((a, var), math.nan),
+            ]  # fmt: skip
+            if name == "rig":
+                p = paper.get((a, var))
+                row += [p.max_avg_reward, p.ttbm, p.sigma4_first, p.sigma4_total] if p else [""] * 4
+            rows.append(row)
+        extra = ["paper_max_avg_reward", "paper_ttbm", "paper_sigma4_first", "paper_sigma4_total"]
+        write_csv(tdir / f"table2_{name}.csv", header + (extra if name == "rig" else []), rows)
+        rep.tables[f"table2-{name}"] = f"tables/table2_{name}.csv"
+
+    rows = []
+    for mode in ("stochastic", "deterministic"):
+        s = rep.studies[f"selection-{mode}"].doc["variants"]["ppo"]["base"]
+        rows.append(
+            [mode, s["max_avg_reward"], *s["max_avg_reward_ci"], _early(s), s["final_mean"],
+             *s["final_ci"], s["n_seeds"]]
+        )  # fmt: skip
+    write_csv(
+        tdir / "selection.csv",
+        ["selection", "max_avg_reward", "max_avg_ci_low", "max_avg_ci_high", "early_return",
+         "final_return", "final_ci_low", "final_ci_high", "n_seeds"],
+        rows,
+    )  # fmt: skip
+    rep.tables["selection"] = "tables/selection.csv"
+
+    for name in ("rig", "simulation"):
+        ceiling = rep.ceilings[name].values["combined"]
+        rows = []
+        for (a, var), e in rep.studies[name].control.items():
+            b = e["best"]
+            rows.append(
+                [a, var, variant_label(a, var), e["best_seed"], b["x0=0.2"]["reward"],
+                 b["x0=1.0"]["reward"], b["combined"], b["combined"] / ceiling,
+                 b["x0=0.2"]["settling_time"], b["x0=1.0"]["settling_time"]]
+            )  # fmt: skip
+        write_csv(
+            tdir / f"control_{name}.csv",
+            ["algorithm", "variant", "label", "best_seed", "reward_0.2", "reward_1.0",
+             "combined", "ratio_to_ceiling", "settling_0.2_s", "settling_1.0_s"],
+            rows,
+        )  # fmt: skip
+        rep.tables[f"control-{name}"] = f"tables/control_{name}.csv"
+
+    rows = []
+    for name, c in rep.ceilings.items():
+        v = c.values
+        rows.append(
+            [name, v["reward_0.2"], v["reward_1.0"], v["combined"], v["predicted_0.2"],
+             v["predicted_1.0"], v["gap_0.2"], v["gap_1.0"], c.settling["x0=0.2"],
+             c.settling["x0=1.0"], v["nx"], v["nv"], v["horizon"], v["solve_seconds"]]
+        )  # fmt: skip
+    write_csv(
+        tdir / "ceiling.csv",
+        ["for_study", "reward_0.2", "reward_1.0", "combined", "predicted_0.2", "predicted_1.0",
+         "gap_0.2", "gap_1.0", "settling_0.2_s", "settling_1.0_s", "nx", "nv", "horizon",
+         "solve_s"],
+        rows,
+    )  # fmt: skip
+    rep.tables["ceiling"] = "tables/ceiling.csv"
+
+    rows = []
+    paper, powered = rep.judgements()
+    powered_by_id = powered.by_id()
+    for c in paper.claims:
+        pw = powered_by_id[c.spec.id]
+        for p, q in zip(c.parts, pw.parts, strict=True):
+            values = "; ".join(f"{key_label(k)}={v:.4g}" for k, v in p.values.items())
+            rows.append(
+                [c.spec.id, c.spec.study, c.spec.text, p.comparison.label, p.comparison.measure,
+                 p.comparison.formula(), values, p.margin, p.low, p.high, p.verdict, c.verdict,
+                 paper.seeds.get(c.spec.study, ""), judge_mod.resolvable_margin(p),
+                 powered.seeds.get(c.spec.study, ""), q.margin, q.low, q.high, q.verdict,
+                 pw.verdict, judge_mod.resolvable_margin(q)]
+            )  # fmt: skip
+    write_csv(
+        tdir / "claims.csv",
+        ["id", "study", "claim", "part", "measure", "margin", "values", "margin_point",
+         "ci_low", "ci_high", "part_verdict", "claim_verdict", "n_seeds", "resolvable_margin",
+         "powered_n_seeds", "powered_margin_point", "powered_ci_low", "powered_ci_high",
+         "powered_part_verdict", "powered_claim_verdict", "powered_resolvable_margin"],
+        rows,
+    )  # fmt: skip
+    rep.tables["claims"] = "tables/claims.csv"
+    claims_doc = {
+        "airsled_version": __version__,
+        "n_seeds": paper.seeds,
+        "powered_n_seeds": powered.seeds,
+        "resolvable_margin": "half the width of the part's 95 % CI at that seed count: the "
+        "smallest margin the CI can resolve",
+        "claims": judge_mod.claims_document(paper, powered),
+    }
+    atomic_write_text(tdir / "claims.json", json.dumps(claims_doc, indent=1, ensure_ascii=False))
+    rep.tables["claims-json"] = "tables/claims.json"
+
+    rows = []
+    for name, res in rep.studies.items():
+        test_every = res.study.config.scheme.test_every
+        for a, var, s in _summaries(res):
+            for i, (m, sd, lo, hi) in enumerate(
+                zip(s["mean"], s["std"], s["ci_low"], s["ci_high"], strict=True)
+            ):
+                rows.append([name, a, var, i, i * test_every, m, sd, lo, hi])
+    write_csv(
+        tdir / "curves.csv",
+        ["study", "algorithm", "variant", "test_index", "episode", "mean", "std", "ci_low",
+         "ci_high"],
+        rows,
+    )  # fmt: skip
+    rep.tables["curves"] = "tables/curves.csv"
+
+
+def write_marker(rep: Reproduction, root: Path) -> None:
+    o = rep.options
+    doc = {
+        "airsled_version": __version__,
+        "command": rep.command,
+        "started": rep.started,
+        "wall_s": round(rep.wall_s, 2),
+        "options": {
+            "quick": o.quick,
+            "seeds": o.seeds if o.seeds is not None else "default",
+            "episodes": o.n_episodes,
+            "jobs": o.n_jobs,
+            "rig_profile": str(o.rig_profile) if o.rig_profile else "",
+            "sim_selection": o.sim_selection,
+            "powered_seeds": o.n_powered,
+        },
+        "verdicts": {c.spec.id: c.verdict for c in rep.claims},
+        "powered_verdicts": rep.judgements()[1].verdicts(),
+        "timings_s": {k: round(v, 3) for k, v in rep.timings.items()},
+    }
+    atomic_write_text(root / MARKER, tomli_w.dumps(doc))
+
+
+# --------------------------------------------------------------------------------------
+# REPORT.md
+# --------------------------------------------------------------------------------------
+def _f(x: Any, digits: int = 2) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return SETTLE_NEVER
+    if isinstance(x, int | np.integer):
+        return str(x)
+    return f"{x:.{digits}f}"
+
+
+def _ci(pair: Sequence[Any], digits: int = 2) -> str:
+    lo, hi = pair
+    if lo is None or hi is None:
+        return "[–]"
+    return f"[{_f(lo, digits)}, {_f(hi, digits)}]"
+
+
+def _signed(x: float, digits: int = 2) -> str:
+    return SETTLE_NEVER if not math.isfinite(x) else f"{x:+.{digits}f}"
+
+
+def _settle(t: float | None) -> str:
+    return SETTLE_NEVER if t is None or not math.isfinite(t) else f"{t:.2f} s"
+
+
+def md_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str = "") -> list[str]:
+    align = align or "l" + "r" * (len(header) - 1)
+    rule = ["---:" if a == "r" else "---" for a in align]
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(rule) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return lines
+
+
+def _resolvable(part: Any) -> str:
+    r = judge_mod.resolvable_margin(part)
+    return SETTLE_NEVER if not math.isfinite(r) else f"±{r:.2f}"
+
+
+def _verdict_md(v: str) -> str:
+    return {HOLDS: "**holds**", DOES_NOT_HOLD: "**does not hold**", INCONCLUSIVE: "inconclusive"}[v]
+
+
+def _measure_value(measure: str, value: float) -> str:
+    m = claims_mod.MEASURES[measure]
+    if m.unit == " tests":
+        return f"{value:.0f}"
+    if m.unit == " s":
+        return f"{value:.2f} s"
+    return f"{value:.2f}"
+
+
+def _study_rows(res: StudyResult, paper: bool) -> list[list[str]]:
+    ref = {(r.algorithm, r.variant): r for r in PAPER_TABLE2}
+    rows = []
+    for a, var, s in _summaries(res):
+        row = [
+            variant_label(a, var),
+            f"{s['max_avg_reward']:.2f} {_ci(s['max_avg_reward_ci'])}",
+        ]
+        p = ref.get((a, var)) if paper else None
+        if paper:
+            row.append(f"{p.max_avg_reward:.2f}" if p else "·")
+        row.append(_f(s["ttbm"]))
+        if paper:
+            row.append(_f(p.ttbm) if p else "·")
+        row.append(f"{_f(s['sigma4_first'])} ({s['sigma4_total']})")
+        if paper:
+            row.append(f"{_f(p.sigma4_first)} ({p.sigma4_total})" if p else "·")
+        row += [f"{_early(s):.2f}", f"{s['final_mean']:.2f} {_ci(s['final_ci'])}"]
+        pinned = res.pinned.get((a, var), math.nan)
+        row.append(SETTLE_NEVER if not math.isfinite(pinned) else f"{pinned:.0%}")
+        rows.append(row)
+    return rows
+
+
+def _study_header(paper: bool) -> list[str]:
+    h = ["Algorithm", "Max avg. reward [95 % CI]"]
+    if paper:
+        h.append("paper")
+    h.append("TTBM")
+    if paper:
+        h.append("paper")
+    h.append("σ<4 (total)")
+    if paper:
+        h.append("paper")
+    return [*h, "Early return (tests 1–5)", "Final return [95 % CI]", "Pinned"]
+
+
+def settings_line(study: Study) -> str:
+    c = study.config
+    return (
+        f"{c.rig.model} model, {c.selection} selection, α = {c.agent.alpha:g}, "
+        f"{len(c.seeds)} seeds ({c.seeds[0]}–{c.seeds[-1]}), {c.scheme.n_episodes} episodes, "
+        f"{study.n_runs} runs"
+    )
+
+
+def _control_section(rep: Reproduction, name: str) -> list[str]:
+    res = rep.studies[name]
+    ceiling = rep.ceilings[name]
+    comb = ceiling.values["combined"]
+    model = res.study.config.rig.model
+    lines = [
+        f"![Fig. 6, {name} study]({rep.figures[f'control-{name}']})",
+        "",
+    ]
+    rows = []
+    for key, e in sorted(res.control.items(), key=lambda kv: -kv[1]["best"]["combined"]):
+        b = e["best"]
+        rows.append(
+            [
+                variant_label(*key),
+                str(e["best_seed"]),
+                f"{b['x0=0.2']['reward']:.2f}",
+                f"{b['x0=1.0']['reward']:.2f}",
+                f"{b['combined']:.2f}",
+                f"{b['combined'] / comb:.2f}",
+                _settle(b["x0=0.2"]["settling_time"]),
+                _settle(b["x0=1.0"]["settling_time"]),
+            ]
+        )
+    rows.append(
+        [
+            "*Optimal (DP, ideal model)*",
+            "",
+            f"{ceiling.values['reward_0.2']:.2f}",
+            f"{ceiling.values['reward_1.0']:.2f}",
+            f"{comb:.2f}",
+            "1.00",
+            _settle(ceiling.settling["x0=0.2"]),
+            _settle(ceiling.settling["x0=1.0"]),
+        ]
+    )
+    if name == "rig":
+        pbest = PAPER_CONTROL_TEST["best_combined"]
+        rows.append(
+            [
+                "*Paper, best (PPO Off-PAC, physical rig)*",
+                "",
+                "",
+                "",
+                f"{pbest:.2f}",
+                f"{pbest / comb:.2f}",
+                f"{PAPER_CONTROL_TEST['best_settling_0.2']:.2f} s (A2C(λ) Off-PAC)",
+                f"{PAPER_CONTROL_TEST['best_settling_1.0']:.2f} s (A2C)",
+            ]
+        )
+    lines += md_table(
+        ["Algorithm (best seed)", "seed", "x₀ = 0.2", "x₀ = 1.0", "Combined", "× ceiling",
+         "Settling 0.2", "Settling 1.0"],
+        rows,
+    )  # fmt: skip
+    bound = (
+        "the ceiling is the optimum of the *ideal* model, an optimistic bound for this "
+        "realistic model"
+        if model == "realistic"
+        else "the ceiling is the optimum of this same (ideal) model"
+    )
+    lines += [
+        "",
+        f"Sorted by combined reward. × ceiling = combined reward / optimal combined reward "
+        f"(1 is optimal, 2 costs twice as much); {bound}. Settling: first time after which "
+        "x stays within ±10 % of the target; – = never within 20 s.",
+        "",
+    ]
+    return lines
+
+
+def render_report(rep: Reproduction) -> str:
+    """REPORT.md: self-contained Markdown, figures linked relative to DIR."""
+    o = rep.options
+    sim, rig = rep.studies["simulation"], rep.studies["rig"]
+    paper, powered = rep.judgements()
+    counts = judge_mod.verdict_counts(paper)
+    pcounts = judge_mod.verdict_counts(powered)
+    seeds_text = ", ".join(f"{n} {s}" for s, n in paper.seeds.items())
+    pseeds_text = ", ".join(f"{n} {s}" for s, n in powered.seeds.items())
+    L: list[str] = ["# airsled reproduction report", ""]
+    if o.reduced:
+        L += [
+            f"> **This is a reduced run** ({'--quick: ' if o.quick else ''}"
+            f"{len(sim.study.config.seeds)} simulation seeds, {len(rig.study.config.seeds)} rig "
+            f"seeds, {o.n_episodes} episodes per run; the paper has {SIM_SEEDS} / {RIG_SEEDS} "
+            "seeds and 101 episodes). Its numbers and verdicts check the machinery, not the "
+            "paper: run `airsled reproduce` for the full studies.",
+            "",
+        ]
+    L += [
+        "Haughn et al., *Autonomous Learning in a Pseudo-Episodic Physical Environment*, "
+        "J Intell Robot Syst 104:32 (2022), regenerated in simulation by airsled. The paper's "
+        "rig is physical; here its studies run on the `realistic` model of it (SPEC §6).",
+        "",
+        "## Summary",
+        "",
+        f"- Command: `{rep.command}`",
+        f"- airsled {__version__}; Python {platform.python_version()}, numpy {np.__version__}; "
+        f"{os.cpu_count()} CPU cores, {o.n_jobs} parallel runs",
+        f"- Started {rep.started}; wall time {rep.wall_s:.1f} s",
+        f"- Claims at the paper's seed counts ({seeds_text} seeds): {counts[HOLDS]} hold, "
+        f"{counts[DOES_NOT_HOLD]} do not hold, {counts[INCONCLUSIVE]} inconclusive, of "
+        f"{len(rep.claims)} (95 % bootstrap CIs over seeds)",
+        f"- Claims at the powered seed counts ({pseeds_text} seeds, the same runs): "
+        f"{pcounts[HOLDS]} hold, {pcounts[DOES_NOT_HOLD]} do not hold, "
+        f"{pcounts[INCONCLUSIVE]} inconclusive",
+    ]
+    rc = rig.control
+    best_rig = max(rc, key=lambda k: rc[k]["best"]["combined"])
+    sc = sim.control
+    best_sim = max(sc, key=lambda k: sc[k]["best"]["combined"])
+    sim_ceiling = rep.ceilings["simulation"].values["combined"]
+    L += [
+        f"- Ceiling (optimal controller, ideal model): combined control-test reward "
+        f"{rep.ceilings['simulation'].values['combined']:.2f}. Best learned: "
+        f"{variant_label(*best_rig)} on the rig study, {rc[best_rig]['best']['combined']:.2f} "
+        f"({rc[best_rig]['best']['combined'] / rep.ceilings['rig'].values['combined']:.2f}× "
+        f"the ceiling; the paper's best, {PAPER_CONTROL_TEST['best_combined']:.2f}, is "
+        f"{PAPER_CONTROL_TEST['best_combined'] / rep.ceilings['rig'].values['combined']:.2f}×); "
+        f"{variant_label(*best_sim)} on the simulation study, "
+        f"{sc[best_sim]['best']['combined']:.2f} "
+        f"({sc[best_sim]['best']['combined'] / sim_ceiling:.2f}×)",
+        "",
+    ]
+    rows = [
+        [
+            f"`{s.study.name}`",
+            s.study.figure,
+            settings_line(s.study),
+            f"`{s.study.train_command(o.rig_profile)}`",
+        ]
+        for s in rep.studies.values()
+    ]
+    L += md_table(["Study", "Paper", "Settings", "Rerun alone with"], rows, "llll")
+    L += [""]
+
+    # ---- claims
+    L += [
+        "## Claims",
+        "",
+        "Each claim of the paper is a rule in `airsled.experiments.claims`. A part compares a "
+        "measure of the *favoured* variant(s) (those the paper says are better) with the "
+        "*others* as one signed **margin**, positive when the paper's ordering is seen. Its "
+        f"{CONFIDENCE:.0%} CI is a bootstrap over seeds (BCa, {N_RESAMPLES} resamples, each "
+        "variant's seeds resampled independently). A part **holds** if the CI lies above 0, "
+        "**does not hold** if it lies below 0, and is *inconclusive* otherwise; a claim holds "
+        "if all its parts hold and does not hold if any part does not. Never-events are "
+        "censored to rank last (TTBM or σ<4 never reached = the number of test episodes; "
+        "never settling = 20 s).",
+        "",
+        "Every claim is judged twice on the same runs: at the paper's seed count (the first "
+        f"seeds of each study: {seeds_text}) and at the powered count ({pseeds_text}). The "
+        "**power** of a part at a count is the smallest margin its CI can resolve there, ± half "
+        "the CI's width: a true margin smaller than that leaves the CI around 0. At the powered "
+        "count an *inconclusive* part with a small ± is a small effect, not a small sample.",
+        "",
+    ]
+    pw_by_id = powered.by_id()
+    L += md_table(
+        ["ID", "Claim (paper's words)", "Source", "Verdict (paper's seeds)",
+         "Verdict (powered)"],
+        [[c.spec.id, c.spec.text, c.spec.source, _verdict_md(c.verdict),
+          _verdict_md(pw_by_id[c.spec.id].verdict)] for c in rep.claims],
+        "lllll",
+    )  # fmt: skip
+    L += [""]
+    for c in rep.claims:
+        generic = {p.formula(generic=True) for p in c.spec.parts}
+        if len(c.spec.parts) > 1 and len(generic) == 1:
+            margin = f"`{generic.pop()}` for each part"
+        elif len(c.spec.parts) == 1:
+            margin = f"`{c.spec.parts[0].formula()}`"
+        else:
+            margin = "; ".join(f"{p.label}: `{p.formula()}`" for p in c.spec.parts)
+        described = "; ".join(claims_mod.MEASURES[k].description for k in c.spec.measures)
+        L += [
+            f"### {c.spec.id}: {c.verdict}",
+            "",
+            f"*{c.spec.text}* ({c.spec.source}; {c.spec.study} study)",
+            "",
+            f"Measure: {described}. Margin: {margin}.",
+        ]
+        if c.spec.note:
+            L += ["", c.spec.note]
+        L += [""]
+        rows = []
+        pw_parts = pw_by_id[c.spec.id].parts
+        for p in c.parts:
+            values = "; ".join(
+                f"{key_label(k)} {_measure_value(p.comparison.measure, v)}"
+                for k, v in p.values.items()
+            )
+            q = pw_parts[len(rows)]
+            rows.append(
+                [
+                    p.comparison.label,
+                    values,
+                    _signed(p.margin),
+                    f"[{_signed(p.low)}, {_signed(p.high)}]",
+                    _verdict_md(p.verdict),
+                    _resolvable(p),
+                    _signed(q.margin),
+                    f"[{_signed(q.low)}, {_signed(q.high)}]",
+                    _verdict_md(q.verdict),
+                    _resolvable(q),
+                ]
+            )
+        n, pn = paper.seeds[c.spec.study], powered.seeds[c.spec.study]
+        L += md_table(
+            ["Part", f"Measured ({n} seeds)", "Margin", "95 % CI", "Verdict", "Power ±",
+             f"Margin ({pn} seeds)", "95 % CI", "Verdict", "Power ±"],
+            rows,
+            "llrrlrrrlr",
+        )  # fmt: skip
+        L += [""]
+
+    # ---- simulation
+    L += [
+        "## Simulation study (Fig. 3)",
+        "",
+        f"{settings_line(sim.study)}. Reading: {sim.study.reading}.",
+        "",
+        f"![Fig. 3]({rep.figures['simulation']})",
+        "",
+        "Top: mean test return over seeds (±1 std band), the base's max avg. reward dashed. "
+        f"Bottom: std across seeds, σ = {SIGMA_THRESHOLD:g} dotted. *Pinned*: the share of "
+        f"test episodes that end pinned at an end of the track (true position within "
+        f"{PIN_X_TOL * 100:g} cm of an end, speed at most {PIN_V_TOL:g} m/s).",
+        "",
+    ]
+    L += md_table(_study_header(False), _study_rows(sim, False))
+    L += [
+        "",
+        "The paper gives no numbers for Fig. 3; its claims are SIM-1 to SIM-4 above.",
+        "",
+    ]
+
+    # ---- selection
+    sel = {m: rep.studies[f"selection-{m}"] for m in ("stochastic", "deterministic")}
+    L += [
+        "## Selection study (Fig. 4)",
+        "",
+        f"{settings_line(sel['stochastic'].study).replace('stochastic selection, ', '')}"
+        f" per selection mode. Reading: {sel['stochastic'].study.reading}.",
+        "",
+        f"![Fig. 4]({rep.figures['selection']})",
+        "",
+        "Line: mean test return over seeds; band: min–max over seeds (as the paper's Fig. 4). "
+        + (
+            "The deterministic arm's runs are identical to the rig study's PPO base runs "
+            "(checked: same settings, same seeds, same test returns)."
+            if rep.selection_matches_rig
+            else "The deterministic arm's test returns differ from the rig study's PPO base "
+            "runs although their settings agree: the runs are not deterministic."
+        ),
+        "",
+    ]
+    rows = []
+    for mode, res in sel.items():
+        s = res.doc["variants"]["ppo"]["base"]
+        rows.append(
+            [
+                f"PPO {mode}",
+                f"{s['max_avg_reward']:.2f} {_ci(s['max_avg_reward_ci'])}",
+                f"{_early(s):.2f}",
+                f"{s['final_mean']:.2f} {_ci(s['final_ci'])}",
+            ]
+        )
+    L += md_table(
+        ["Selection", "Max avg. reward [95 % CI]", "Early return (tests 1–5)",
+         "Final return [95 % CI]"],
+        rows,
+    )  # fmt: skip
+    L += [""]
+
+    # ---- rig
+    L += [
+        "## Rig study (Fig. 5, Table 2)",
+        "",
+        f"{settings_line(rig.study)}. Reading: {rig.study.reading}.",
+        "",
+        f"![Fig. 5]({rep.figures['rig']})",
+        "",
+        "Top: mean test return over seeds (±1 std band), the base's max avg. reward dashed. "
+        f"Bottom: std across seeds, σ = {SIGMA_THRESHOLD:g} dotted.",
+        "",
+        "Table 2, measured beside the paper's (paper: the physical rig, 5 seeds). TTBM and σ<4 "
+        "are test-episode indices (0–25); – = never.",
+        "",
+    ]
+    L += md_table(_study_header(True), _study_rows(rig, True))
+    L += [""]
+
+    # ---- control
+    L += ["## Control tests (Fig. 6)", ""]
+    L += [
+        "Each variant's best seed (highest combined reward), greedy, no learning, 400 steps "
+        "(20 s) from rest at x = 0.2 m and x = 1.0 m, on its study's own model.",
+        "",
+        "### Rig study (realistic model)",
+        "",
+    ]
+    L += _control_section(rep, "rig")
+    L += ["### Simulation study (ideal model)", ""]
+    L += _control_section(rep, "simulation")
+
+    # ---- ceiling
+    L += ["## The ceiling: optimal control of the ideal model", ""]
+    ceil_rows = []
+    shared = rep.ceilings["rig"] is rep.ceilings["simulation"]
+    for name, c in rep.ceilings.items():
+        if shared and name == "rig":
+            continue
+        v = c.values
+        ceil_rows.append(
+            [
+                "both studies" if shared else f"{name} study's rig, ideal model",
+                f"{v['reward_0.2']:.4f}",
+                f"{v['reward_1.0']:.4f}",
+                f"{v['combined']:.4f}",
+                f"{v['predicted_0.2'] + v['predicted_1.0']:.4f}",
+                _settle(c.settling["x0=0.2"]),
+                _settle(c.settling["x0=1.0"]),
+                f"{int(v['nx'])} × {int(v['nv'])}",
+                f"{v['solve_seconds']:.1f} s",
+            ]
+        )
+    L += [
+        "Finite-horizon dynamic programming over an (x, v) grid, 11 actions, 400 steps, "
+        "γ = 1, the mean thrust (no noise), then the policy verified by simulating it "
+        "(`airsled.experiments.optimal`, docs/optimal.md). The rewards below are the "
+        "simulated ones; *DP predicted* is the grid's value at the starts (the gap is the "
+        "grid's error).",
+        "",
+    ]
+    L += md_table(
+        ["Ceiling for", "x₀ = 0.2", "x₀ = 1.0", "Combined", "DP predicted", "Settling 0.2",
+         "Settling 1.0", "Grid", "Solve"],
+        ceil_rows,
+    )  # fmt: skip
+    L += [
+        "",
+        "The ceiling is exact for the `ideal` model (the simulation study's). For the rig "
+        "study's `realistic` model it is an optimistic bound: that model adds IR-sensor noise "
+        "and quantisation, the host's averaging, a one-step actuation latency and the wires' "
+        "push near the ends, and a controller that sees the state only through them is not "
+        "expected to reach the noise-free optimum (this is a reference, not a proof: the wires "
+        "push toward the centre). Settling times count x after each step, as for the learned "
+        "controllers.",
+        "",
+    ]
+
+    # ---- readings
+    n_tests = len(sim.study.config.scheme.test_episodes)
+    every = sim.study.config.scheme.test_every
+    e = claims_mod._early_slice(n_tests)
+    early = f"{e.start}–{e.stop - 1}"
+    early_ep = f"{e.start * every}–{(e.stop - 1) * every}"
+    final_k = max(1, min(FINAL_K, n_tests))
+    final_ep = f"{(n_tests - final_k) * every}–{(n_tests - 1) * every}"
+    L += [
+        "## Readings",
+        "",
+        "Where the paper is ambiguous, this reproduction reads it as follows "
+        "(docs/reproduction.md gives the reasons):",
+        "",
+        f"- Simulation study: {sim.study.reading}.",
+        f"- Rig study: {rig.study.reading}.",
+        f"- Selection study: {sel['stochastic'].study.reading}.",
+        "- Control tests: each variant's best seed is the one with the highest combined "
+        'reward (the paper shows "the random seed of best performance"); the rig policies '
+        "are tested on the realistic model, the simulation policies on the ideal model.",
+        f"- Early learning: the mean test return over test episodes {early} (episodes "
+        f"{early_ep}); final: the mean over the last {final_k} test episodes (episodes "
+        f"{final_ep}); both averaged over seeds.",
+        "- TTBM of a base is where it first reaches its own maximum (Table 2); TTBM and σ<4 are "
+        "test-episode indices (0 = the untrained episode 0); std across seeds with ddof = 0.",
+        "- 'Slightly below' (SIM-2) is tested as 'below'; 'much shorter training period' "
+        "(SEL-1) as a higher early return.",
+        "- CIs are per part at 95 %, without a correction for the number of claims.",
+        "",
+    ]
+
+    # ---- files
+    L += ["## Files", ""]
+    L += [f"- `{p}`" for p in rep.figures.values()]
+    L += [f"- `{p}`" for p in rep.tables.values()]
+    L += [
+        "- `studies/<name>/`: each study in the `airsled train` format (config.toml, "
+        "episodes.parquet, metrics.json, weights/, figures/, control_test.json for rig and "
+        "simulation); `airsled report studies/rig --paper` prints its Table 2.",
+        f"- `{MARKER}`: the options, command, version and verdicts of this run.",
+        "",
+    ]
+
+    # ---- timing
+    L += ["## Timing", ""]
+    L += md_table(
+        ["Stage", "Seconds"],
+        [[k, f"{v:.2f}"] for k, v in rep.timings.items()]
+        + [["**wall time (command start to report)**", f"**{rep.wall_s:.2f}**"]],
+    )
+    L += [
+        "",
+        "Numba kernels compile once per machine (cached); a first run adds the compile time.",
+        "",
+    ]
+    return "\n".join(L)
