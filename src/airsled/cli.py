@@ -33,9 +33,11 @@ def _mount_subcommands() -> None:
     if any(g.name == "calibrate" for g in app.registered_groups):
         return
     from airsled.calibration.cli import app as calibrate_app
+    from airsled.experiments.readings_command import readings_command
     from airsled.hardware.virtual_rig import virtual_rig_command
 
     app.command("virtual-rig")(virtual_rig_command)
+    app.command("readings")(readings_command)
     app.add_typer(
         calibrate_app,
         name="calibrate",

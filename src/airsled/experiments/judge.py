@@ -63,16 +63,21 @@ class ClaimData:
     rig: Mapping[Key, np.ndarray]
     rig_control: Mapping[Key, np.ndarray]
 
-    def n_seeds(self) -> dict[str, int]:
+    def n_seeds(
+        self, studies: tuple[str, ...] = ("simulation", "selection", "rig")
+    ) -> dict[str, int]:
         """The fewest seeds of any variant, per claim study."""
-        return {
-            "simulation": min(a.shape[0] for a in self.simulation.values()),
-            "selection": min(a.shape[0] for a in self.selection.values()),
-            "rig": min(
+        out = {}
+        if "simulation" in studies:
+            out["simulation"] = min(a.shape[0] for a in self.simulation.values())
+        if "selection" in studies:
+            out["selection"] = min(a.shape[0] for a in self.selection.values())
+        if "rig" in studies:
+            out["rig"] = min(
                 min(a.shape[0] for a in self.rig.values()),
                 min(a.shape[0] for a in self.rig_control.values()),
-            ),
-        }
+            )
+        return out
 
 
 def first_seeds(batch: Mapping[Key, np.ndarray], n: int) -> dict[Key, np.ndarray]:
@@ -104,31 +109,57 @@ class Judgement:
         return {c.spec.id: c.verdict for c in self.claims}
 
 
-def judge(data: ClaimData, seeds: Mapping[str, int], label: str, **bootstrap: Any) -> Judgement:
-    """Every claim of :func:`claims.evaluate_all` on the first ``seeds[study]`` seeds."""
-    have = data.n_seeds()
-    for study in STUDIES:
+def judge(
+    data: ClaimData,
+    seeds: Mapping[str, int],
+    label: str,
+    studies: tuple[str, ...] = STUDIES,
+    **bootstrap: Any,
+) -> Judgement:
+    """Every claim of ``studies`` (:func:`claims.evaluate_all`'s claims, in its order) on the
+    first ``seeds[study]`` seeds."""
+    have = data.n_seeds(studies)
+    for study in studies:
         if seeds[study] > have[study]:
             raise ValueError(f"{study}: {seeds[study]} seeds asked for, {have[study]} run")
-    results = claims_mod.evaluate_all(
-        first_seeds(data.simulation, seeds["simulation"]),
-        first_seeds(data.selection, seeds["selection"]),
-        first_seeds(data.rig, seeds["rig"]),
-        first_seeds(data.rig_control, seeds["rig"]),
-        **bootstrap,
-    )
-    return Judgement(label, {s: int(seeds[s]) for s in STUDIES}, results)
+    if studies == STUDIES:
+        results = claims_mod.evaluate_all(
+            first_seeds(data.simulation, seeds["simulation"]),
+            first_seeds(data.selection, seeds["selection"]),
+            first_seeds(data.rig, seeds["rig"]),
+            first_seeds(data.rig_control, seeds["rig"]),
+            **bootstrap,
+        )
+    else:  # the same claims and rules, for a subset of the studies
+        results = []
+        specs = {
+            "simulation": claims_mod.simulation_claims,
+            "selection": claims_mod.selection_claims,
+            "rig": claims_mod.rig_claims,
+        }
+        for study in studies:
+            for spec in specs[study]():
+                if study == "rig" and claims_mod.MEASURES[spec.measure].data == "control":
+                    batch = first_seeds(data.rig_control, seeds["rig"])
+                else:
+                    batch = first_seeds(getattr(data, study), seeds[study])
+                results.append(claims_mod.evaluate(spec, batch, **bootstrap))
+    return Judgement(label, {s: int(seeds[s]) for s in studies}, results)
 
 
 def judge_counts(
-    data: ClaimData, paper: Mapping[str, int], powered: Mapping[str, int], **bootstrap: Any
+    data: ClaimData,
+    paper: Mapping[str, int],
+    powered: Mapping[str, int],
+    studies: tuple[str, ...] = STUDIES,
+    **bootstrap: Any,
 ) -> tuple[Judgement, Judgement]:
     """The verdicts at the paper's counts and at the powered counts (evaluated once when the
     counts agree)."""
-    at_paper = judge(data, paper, "paper", **bootstrap)
-    if all(paper[s] == powered[s] for s in STUDIES):
+    at_paper = judge(data, paper, "paper", studies, **bootstrap)
+    if all(paper[s] == powered[s] for s in studies):
         return at_paper, Judgement("powered", at_paper.seeds, at_paper.claims)
-    return at_paper, judge(data, powered, "powered", **bootstrap)
+    return at_paper, judge(data, powered, "powered", studies, **bootstrap)
 
 
 def verdict_counts(judgement: Judgement) -> dict[str, int]:
