@@ -220,6 +220,16 @@ REGISTRY: tuple[Reading, ...] = (
         "the Fourier basis (§2.1) without the per-feature step sizes its authors recommend",
     ),
     Reading(
+        "agent.feature_clip",
+        (
+            _alt("clip", "the scaled state clipped into [0, 1] before the basis",
+                 agent__feature_clip="clip"),
+            _alt("none", "not clipped (the periodic basis aliases a state outside the box)",
+                 agent__feature_clip="none"),
+        ),
+        "§3.3 scales v over [-1, 1] m/s; a state outside the box is not discussed",
+    ),
+    Reading(
         "scheme.first_explore_half",
         (
             _alt("low", "episode 1 explores the six lowest motor values",
@@ -249,6 +259,7 @@ TODAY: tuple[tuple[str, Any], ...] = (
     ("agent.behaviour_ratio", "paper"),
     ("agent.ppo_epochs", 4),
     ("agent.step_scaling", "none"),
+    ("agent.feature_clip", "clip"),
     ("scheme.first_explore_half", "low"),
     ("rig.velocity_estimate", "difference"),
 )
