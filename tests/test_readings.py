@@ -344,6 +344,16 @@ def test_a_ppo_only_reading_reuses_the_defaults_other_runs() -> None:
         assert same == (cfg.algos[0] != "ppo"), (name, cfg.algos)
 
 
+def test_settings_with_the_same_kernel_parameters_share_their_runs() -> None:
+    runner = RD._Runner(RD.ReadingsOptions(quick=True), lambda d, u: None)
+    reading = RD.registry()["agent.critic_step"]
+    variant = RD._variant(reading, reading.alternative("fixed"))
+    base = {(name, cfg.algos[0]): key for key, name, cfg in runner.jobs(RD.Variant("default", ""))}
+    for key, name, cfg in runner.jobs(variant):
+        # simulation: α = 0.01 is the fixed critic rate already; rig: α_rig = 1e-3 is not
+        assert (key == base[(name, cfg.algos[0])]) == (name == "simulation"), name
+
+
 def _result(label: str, reading: str, value: str, rmse: float) -> RD.VariantResult:
     v = RD.Variant(reading, value) if label != "default" else RD.Variant("default", "")
     empty = J.Judgement("powered", {}, [])

@@ -10,8 +10,10 @@ claim on each (:mod:`airsled.experiments.judge`, the fixed rules of
 then runs the best combination found by :data:`BEST_RULE`, a rule fixed here before any run.
 
 Runs are shared wherever a reading cannot change them: a reading that applies only to the
-realistic model (``rig.velocity_estimate``) reuses the default's simulation study, and one that
-applies only to PPO (``agent.ppo_epochs``) reuses the default's A2C and A2C(λ) runs. Each run is
+realistic model (``rig.velocity_estimate``) reuses the default's simulation study, one that
+applies only to PPO (``agent.ppo_epochs``) reuses the default's A2C and A2C(λ) runs, and runs
+whose settings resolve to the same kernel parameters are shared (``agent.critic_step = fixed``
+in the simulation study, where α is already the fixed 0.01). Each run is
 trained once, its test returns, pinned share and (rig study) control test taken, and dropped.
 
 Output (``DIR``)::
@@ -649,6 +651,16 @@ def best_variant(plan: Plan, chosen: Mapping[str, str | None]) -> Variant | None
 Progress = Callable[[str, float], None]
 
 
+def _run_key(name: str, cfg: RunConfig) -> tuple[Any, ...]:
+    """What a group of runs (one algorithm) depends on: the agent only through its kernel
+    parameters (and initial weights), so two settings that resolve to the same kernel
+    parameters (critic_step = fixed with critic_alpha = α) share their runs."""
+    (algo,) = cfg.algos
+    kernel = tuple(cfg.agent.kernel_params(algo, v, cfg.selection) for v in cfg.variants)
+    return (name, algo, cfg.variants, cfg.selection, cfg.seeds, kernel, cfg.agent.init_weight,
+            cfg.scheme, cfg.rig, cfg.loop)  # fmt: skip
+
+
 class _Runner:
     """Trains each distinct (study, algorithm, config) once and keeps only what is measured."""
 
@@ -673,7 +685,7 @@ class _Runner:
             for algo in study.config.algos:
                 cfg = study.config if algo in variant.algos else base
                 cfg = dataclasses.replace(cfg, algos=(algo,))
-                out.append(((name, cfg), name, cfg))
+                out.append((_run_key(name, cfg), name, cfg))
         return out
 
     def units(self, variant: Variant) -> float:
