@@ -115,6 +115,7 @@ def test_an_existing_out_is_never_replaced_silently(quick_study, tmp_path, capsy
     out, text = quick_study
     code, _, err = run_cli(capsys, "readings", "--quick", "--out", str(out))
     assert code == 2 and "already exists" in err and len(err.strip().splitlines()) == 1
+    assert "\x1b" not in err  # piped: no control characters
     assert (out / "READINGS.md").read_text() == text
     foreign = tmp_path / "mine"
     foreign.mkdir()
@@ -133,6 +134,9 @@ def test_an_existing_out_is_never_replaced_silently(quick_study, tmp_path, capsy
         (["--set", "agent.episode_end=sideways"], "episode_end"),
         (["--set", "agent.no_such_key=1"], "unknown setting 'agent.no_such_key'"),
         (["--set", "episode_end"], "KEY=VALUE"),
+        (["--set", "rig.restitution=1.5"], "rig.restitution: restitution must be in (0, 1]"),
+        (["--set", "rig.speed_limit=-1"], "rig.speed_limit: speed_limit must be > 0"),
+        (["--set", "rig.track_ends=wall"], "track_ends must be one of stop, bounce, clip"),
         (["--studies", "table2"], "choose from simulation, rig"),
         (["--seeds", "1"], "--seeds"),
         (["--episodes", "3"], "--episodes"),
