@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -26,12 +27,19 @@ import tomllib
 from pathlib import Path
 
 
+CPU: list[float] = []  # CPU seconds (user + system) of each process, in order
+
+
 def airsled_reproduce(out: Path, *flags: str, env: dict[str, str] | None = None) -> float:
-    """Wall time of one ``airsled reproduce`` process (seconds)."""
+    """Wall time of one ``airsled reproduce`` process (seconds); its CPU time goes to CPU."""
     cmd = [sys.executable, "-m", "airsled.cli", "reproduce", "--out", str(out), *flags]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run(cmd, check=True, env=env, capture_output=True, text=True)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return wall
 
 
 def main() -> None:
@@ -59,6 +67,7 @@ def main() -> None:
         if not args.quick:
             full = [airsled_reproduce(root / f"f{i}") for i in range(args.repeats)]
             res["full_s"] = full
+            res["full_cpu_s"] = CPU[-args.repeats :]
             marker = tomllib.loads((root / f"f{args.repeats - 1}" / "reproduce.toml").read_text())
             res["full_stages_s"] = marker["timings_s"]
             res["full_wall_in_report_s"] = marker["wall_s"]
@@ -69,7 +78,8 @@ def main() -> None:
     if not args.quick:
         print(
             f"full reproduce, compiled:    {min(full):.1f} s best, "
-            f"{statistics.median(full):.1f} s median of {len(full)}"
+            f"{statistics.median(full):.1f} s median of {len(full)}; CPU "
+            f"{min(res['full_cpu_s']):.1f} s; load average {os.getloadavg()[0]:.1f}"
         )
         for stage, s in res["full_stages_s"].items():
             print(f"  {stage:<38} {s:>6.2f} s")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -114,36 +115,39 @@ def judge(
     seeds: Mapping[str, int],
     label: str,
     studies: tuple[str, ...] = STUDIES,
+    jobs: int = 1,
     **bootstrap: Any,
 ) -> Judgement:
     """Every claim of ``studies`` (:func:`claims.evaluate_all`'s claims, in its order) on the
-    first ``seeds[study]`` seeds."""
+    first ``seeds[study]`` seeds, the claims evaluated on ``jobs`` threads."""
     have = data.n_seeds(studies)
     for study in studies:
         if seeds[study] > have[study]:
             raise ValueError(f"{study}: {seeds[study]} seeds asked for, {have[study]} run")
-    if studies == STUDIES:
-        results = claims_mod.evaluate_all(
-            first_seeds(data.simulation, seeds["simulation"]),
-            first_seeds(data.selection, seeds["selection"]),
-            first_seeds(data.rig, seeds["rig"]),
-            first_seeds(data.rig_control, seeds["rig"]),
-            **bootstrap,
-        )
-    else:  # the same claims and rules, for a subset of the studies
-        results = []
-        specs = {
-            "simulation": claims_mod.simulation_claims,
-            "selection": claims_mod.selection_claims,
-            "rig": claims_mod.rig_claims,
-        }
-        for study in studies:
-            for spec in specs[study]():
-                if study == "rig" and claims_mod.MEASURES[spec.measure].data == "control":
-                    batch = first_seeds(data.rig_control, seeds["rig"])
-                else:
-                    batch = first_seeds(getattr(data, study), seeds[study])
-                results.append(claims_mod.evaluate(spec, batch, **bootstrap))
+    # the claims of evaluate_all, in its order, each with the data its measure reads
+    specs = {
+        "simulation": claims_mod.simulation_claims,
+        "selection": claims_mod.selection_claims,
+        "rig": claims_mod.rig_claims,
+    }
+    tasks = []
+    for study in STUDIES:
+        if study not in studies:
+            continue
+        for spec in specs[study]():
+            if study == "rig" and claims_mod.MEASURES[spec.measure].data == "control":
+                batch = first_seeds(data.rig_control, seeds["rig"])
+            else:
+                batch = first_seeds(getattr(data, study), seeds[study])
+            tasks.append((spec, batch))
+    # each bootstrap is seeded on its own, so threads give the same results in the same order
+    # (claims.bootstrap_margin's warnings filter is process-wide: with threads, its "ignore"
+    # of scipy's degenerate-data warnings may outlive the call; that only silences warnings)
+    if jobs > 1:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            results = list(pool.map(lambda t: claims_mod.evaluate(*t, **bootstrap), tasks))
+    else:
+        results = [claims_mod.evaluate(spec, batch, **bootstrap) for spec, batch in tasks]
     return Judgement(label, {s: int(seeds[s]) for s in studies}, results)
 
 
@@ -152,14 +156,15 @@ def judge_counts(
     paper: Mapping[str, int],
     powered: Mapping[str, int],
     studies: tuple[str, ...] = STUDIES,
+    jobs: int = 1,
     **bootstrap: Any,
 ) -> tuple[Judgement, Judgement]:
     """The verdicts at the paper's counts and at the powered counts (evaluated once when the
     counts agree)."""
-    at_paper = judge(data, paper, "paper", studies, **bootstrap)
+    at_paper = judge(data, paper, "paper", studies, jobs, **bootstrap)
     if all(paper[s] == powered[s] for s in studies):
         return at_paper, Judgement("powered", at_paper.seeds, at_paper.claims)
-    return at_paper, judge(data, powered, "powered", studies, **bootstrap)
+    return at_paper, judge(data, powered, "powered", studies, jobs, **bootstrap)
 
 
 def verdict_counts(judgement: Judgement) -> dict[str, int]:

@@ -765,7 +765,8 @@ def evaluate_variant(
     n = data.n_seeds(claim_studies)
     paper_n = {"simulation": SIM_SEEDS, "selection": RIG_SEEDS, "rig": RIG_SEEDS}
     paper = {s: min(paper_n[s], n[s]) for s in claim_studies}
-    at_paper, powered = judge_mod.judge_counts(data, paper, n, claim_studies)
+    jobs = options.study_options().n_jobs
+    at_paper, powered = judge_mod.judge_counts(data, paper, n, claim_studies, jobs)
     rig = studies.get("rig")
     table2 = table2_groups(rig.returns) if rig is not None and rig.returns else {}
     distance = table2_distance(table2) if table2 else {}

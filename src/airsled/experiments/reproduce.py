@@ -218,7 +218,7 @@ def reproduce(
                 data.selection[("ppo", "deterministic")], data.rig[("ppo", "base")]
             )
             rep.paper, rep.powered = judge_mod.judge_counts(
-                data, paper_counts(rep.studies), data.n_seeds()
+                data, paper_counts(rep.studies), data.n_seeds(), jobs=options.n_jobs
             )
             rep.claims = rep.paper.claims
 
