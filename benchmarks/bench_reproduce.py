@@ -26,7 +26,6 @@ import time
 import tomllib
 from pathlib import Path
 
-
 CPU: list[float] = []  # CPU seconds (user + system) of each process, in order
 
 
