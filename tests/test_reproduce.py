@@ -142,6 +142,8 @@ def test_an_existing_out_is_never_replaced_silently(quick_run, tmp_path, capsys)
         (["--episodes", "3"], "--episodes"),
         (["--jobs", "-1"], "--jobs"),
         (["--powered-seeds", "1"], "--powered-seeds"),
+        (["--set", "rig.track_ends=wall"], "track_ends must be one of stop, bounce, clip"),
+        (["--set", "agent.nope=1"], "unknown setting 'agent.nope'"),
         (["--sim-selection", "greedy"], "--sim-selection"),
         (["--rig-profile", "no/such/profile.toml"], "no such file"),
     ],
@@ -179,14 +181,23 @@ def test_quick_and_overrides_shrink_every_study_and_are_in_the_command() -> None
     quick = {s.name: s for s in R.plan_studies(R.Options(quick=True))}
     assert all(s.n_paper == 3 and s.config.scheme.n_episodes == 21 for s in quick.values())
     assert all(s.config.seeds == tuple(range(5)) for s in quick.values())  # powered: 5
-    opts = R.Options(seeds=4, episodes=41, jobs=2, sim_selection="deterministic", powered_seeds=0)
+    opts = R.Options(
+        seeds=4,
+        episodes=41,
+        jobs=2,
+        sim_selection="deterministic",
+        powered_seeds=0,
+        settings=(("agent.episode_end", "bootstrap"), ("agent.replay_critic", True)),
+    )
     plan = {s.name: s.config for s in R.plan_studies(opts)}
     assert all(len(c.seeds) == 4 and c.scheme.n_episodes == 41 for c in plan.values())
     assert plan["simulation"].selection == "deterministic"
+    assert all(c.agent.episode_end == "bootstrap" and c.agent.replay_critic for c in plan.values())
     assert opts.reduced and R.Options(quick=True).reduced
     assert opts.command(Path("out")) == (
         "airsled reproduce --out out --seeds 4 --powered-seeds 0 --episodes 41 --jobs 2 "
-        "--sim-selection deterministic"
+        "--sim-selection deterministic --set agent.episode_end=bootstrap "
+        "--set agent.replay_critic=true"
     )
 
 

@@ -473,15 +473,30 @@ def reproduce(
             "deterministic (ε-greedy)."
         ),
     ] = "stochastic",
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="A reading or parameter for every study: KEY=VALUE with a dotted key, e.g. "
+            "rig.track_ends=stop (repeatable; airsled readings lists the readings).",
+        ),
+    ] = None,
     overwrite: Annotated[
         bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
     ] = False,
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
+    from airsled.experiments.readings import parse_value
     from airsled.experiments.runner import Interrupted
 
     t0 = time.perf_counter()
+    settings = []
+    for item in set_ or []:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            fail(f"--set takes KEY=VALUE (e.g. rig.track_ends=stop), got {item!r}")
+        settings.append((key.strip(), parse_value(value.strip())))
     try:
         options = rp.Options(
             quick=quick,
@@ -492,6 +507,7 @@ def reproduce(
             sim_selection=sim_selection,
             overwrite=overwrite,
             powered_seeds=powered_seeds,
+            settings=tuple(settings),
         )
         rp.check_out_dir(out_dir, overwrite)
         total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here

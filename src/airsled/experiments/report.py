@@ -356,6 +356,7 @@ def write_marker(rep: Reproduction, root: Path) -> None:
             "rig_profile": str(o.rig_profile) if o.rig_profile else "",
             "sim_selection": o.sim_selection,
             "powered_seeds": o.n_powered,
+            "settings": {k: v for k, v in o.settings},
         },
         "verdicts": {c.spec.id: c.verdict for c in rep.claims},
         "powered_verdicts": rep.judgements()[1].verdicts(),
@@ -531,6 +532,21 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
         "",
     ]
     return lines
+
+
+def _named_readings(study: Study) -> str:
+    """Each reading of the registry with its value in ``study``'s config (the rig study's:
+    every reading applies to the realistic model)."""
+    from airsled.experiments.readings import REGISTRY
+
+    c = study.config
+    sections = {"rig": c.rig, "agent": c.agent, "scheme": c.scheme}
+    out = []
+    for r in REGISTRY:
+        section, _, name = r.name.partition(".")
+        if hasattr(sections[section], name):
+            out.append(f"`{r.name}` = {getattr(sections[section], name)!r}")
+    return ", ".join(out)
 
 
 def render_report(rep: Reproduction) -> str:
@@ -832,6 +848,12 @@ def render_report(rep: Reproduction) -> str:
         f"- Simulation study: {sim.study.reading}.",
         f"- Rig study: {rig.study.reading}.",
         f"- Selection study: {sel['stochastic'].study.reading}.",
+        f"- The named readings (docs/readings.md): {_named_readings(rig.study)}"
+        + (
+            f"; set by --set: {', '.join(f'{k} = {v!r}' for k, v in o.settings)}."
+            if o.settings
+            else "."
+        ),
         "- Control tests: each variant's best seed is the one with the highest combined "
         'reward (the paper shows "the random seed of best performance"); the rig policies '
         "are tested on the realistic model, the simulation policies on the ideal model.",

@@ -224,6 +224,9 @@ class Options:
             args += ["--rig-profile", str(self.rig_profile)]
         if self.sim_selection != "stochastic":
             args += ["--sim-selection", self.sim_selection]
+        for key, value in self.settings:
+            text = ("true" if value else "false") if isinstance(value, bool) else str(value)
+            args += ["--set", f"{key}={text}"]
         if self.overwrite:
             args.append("--overwrite")
         return shlex.join(args)
