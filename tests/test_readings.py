@@ -419,3 +419,18 @@ def test_table2_groups_average_the_papers_count_over_disjoint_seed_groups() -> N
     assert t[("a2c", "er")]["max_avg_all"] == pytest.approx(C.max_avg(r[np.newaxis])[0])
     # max of a mean over 5 seeds is biased upward against the mean over 30
     assert t[("a2c", "er")]["max_avg"] > t[("a2c", "er")]["max_avg_all"]
+
+
+def test_one_side_only_judges_its_own_claims(tmp_path, capsys) -> None:
+    out = tmp_path / "r"
+    code, stdout, err = run_cli(
+        capsys, "readings", "--studies", "rig", "--only", "rig.velocity_estimate=true",
+        "--seeds", "2", "--episodes", "5", "--out", str(out),
+    )  # fmt: skip
+    assert code == 0, err
+    rows = list(csv.DictReader((out / "tables" / "matrix.csv").open()))
+    assert {r["variant"] for r in rows} <= {"default", "rig.velocity_estimate=true", "best"}
+    assert {r["claim"][:3] for r in rows} == {"SEL", "RIG"}
+    summary = json.loads((out / "tables" / "summary.json").read_text())
+    assert all(r["rmse_max_avg"] is not None for r in summary["rows"])
+    assert "simulation_pinned_share" not in summary["rows"][0]
