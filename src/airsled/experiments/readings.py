@@ -548,7 +548,8 @@ class StudyData:
     """One study of one variant: per-seed test returns, pinned counts, control rows."""
 
     returns: dict[Key, np.ndarray] = field(default_factory=dict)
-    pinned: dict[Key, tuple[int, int]] = field(default_factory=dict)  # (pinned, total)
+    #: test episodes ending pinned: (at the bottom end, at the top end, test episodes)
+    pinned: dict[Key, tuple[int, int, int]] = field(default_factory=dict)
     control: dict[Key, np.ndarray] = field(default_factory=dict)
 
     def merge(self, other: StudyData) -> None:
@@ -556,10 +557,13 @@ class StudyData:
         self.pinned.update(other.pinned)
         self.control.update(other.control)
 
-    @property
-    def pinned_share(self) -> float:
-        total = sum(t for _, t in self.pinned.values())
-        return sum(p for p, _ in self.pinned.values()) / total if total else math.nan
+    def pinned_share(self, end: str = "both") -> float:
+        """Share of the test episodes that end pinned at ``end``: "bottom", "top" or "both"."""
+        total = sum(t for *_, t in self.pinned.values())
+        bottom = sum(b for b, _, _ in self.pinned.values())
+        top = sum(t for _, t, _ in self.pinned.values())
+        n = {"bottom": bottom, "top": top, "both": bottom + top}[end]
+        return n / total if total else math.nan
 
 
 @dataclass
@@ -588,7 +592,9 @@ class VariantResult:
                 continue
             finals = [claims_mod.final_return(r[np.newaxis])[0] for r in data.returns.values()]
             maxes = [claims_mod.max_avg(r[np.newaxis])[0] for r in data.returns.values()]
-            row[f"{name}_pinned_share"] = _finite(data.pinned_share)
+            row[f"{name}_pinned_share"] = _finite(data.pinned_share())
+            row[f"{name}_pinned_bottom"] = _finite(data.pinned_share("bottom"))
+            row[f"{name}_pinned_top"] = _finite(data.pinned_share("top"))
             row[f"{name}_final_return"] = _finite(float(np.mean(finals)))
             row[f"{name}_max_avg"] = _finite(float(np.mean(maxes)))
             if name == "simulation":
@@ -720,9 +726,14 @@ class _Runner:
                     recs = [x for x in r.records if x.kind == "test"]
                     xs = [x.end_x if x.end_true_x is None else x.end_true_x for x in recs]
                     vs = [x.end_v if x.end_true_v is None else x.end_true_v for x in recs]
-                    n = int(studies_mod.is_pinned(xs, vs, r.profile.track_length).sum())
-                    p, tot = data.pinned.get((spec.algo, spec.variant), (0, 0))
-                    data.pinned[(spec.algo, spec.variant)] = (p + n, tot + len(recs))
+                    pinned = studies_mod.is_pinned(xs, vs, r.profile.track_length)
+                    top = pinned & (np.asarray(xs, dtype=float) > r.profile.track_length / 2)
+                    b, t, tot = data.pinned.get((spec.algo, spec.variant), (0, 0, 0))
+                    data.pinned[(spec.algo, spec.variant)] = (
+                        b + int(pinned.sum() - top.sum()),
+                        t + int(top.sum()),
+                        tot + len(recs),
+                    )
                 if name == "rig":
                     self.progress(f"control tests: {variant.label} ({cfg.algos[0]})", 0.0)
                     weights = {spec: {"theta": r.state.theta} for spec, r in runs.items()}

@@ -56,6 +56,10 @@ def _f(x: Any, digits: int = 2, signed: bool = False) -> str:
     return f"{x:+.{digits}f}" if signed else f"{x:.{digits}f}"
 
 
+def _pair(row: Mapping[str, Any], study: str) -> str:
+    return f"{_pct(row.get(f'{study}_pinned_bottom'))} / {_pct(row.get(f'{study}_pinned_top'))}"
+
+
 def _pct(x: Any) -> str:
     return "–" if x is None or not math.isfinite(x) else f"{x:.0%}"
 
@@ -305,7 +309,8 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
         f"disjoint groups of the paper's {RIG_SEEDS} seeds; RMSE and Spearman's ρ (rank "
         "agreement, 1 = the paper's order). *Pinned*: the share of test episodes that end "
         f"pinned at an end (true position within {PIN_X_TOL * 100:g} cm of an end, speed at "
-        f"most {PIN_V_TOL:g} m/s). Final / max avg.: means over the nine variants of the final "
+        f"most {PIN_V_TOL:g} m/s), at the bottom end (x = 0) and at the top end. Final / max "
+        "avg.: means over the nine variants of the final "
         f"return and the max avg. reward at {n} seeds. *Min gain*: the simulation study's "
         "smallest final return minus test-episode-0 return over the nine variants (≥ 20 is "
         "issue #9's bar for 'every variant learns').",
@@ -323,8 +328,8 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
                 _f(s.get("rmse_ttbm"), 1),
                 _f(s.get("spearman_max_avg")),
                 _f(s.get("spearman_ttbm")),
-                _pct(s.get("simulation_pinned_share")),
-                _pct(s.get("rig_pinned_share")),
+                _pair(s, "simulation"),
+                _pair(s, "rig"),
                 f"{_f(s.get('simulation_final_return'), 1)} / {_f(s.get('simulation_max_avg'), 1)}",
                 f"{_f(s.get('rig_final_return'), 1)} / {_f(s.get('rig_max_avg'), 1)}",
                 _f(s.get("simulation_min_gain"), 1),
@@ -332,8 +337,8 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
         )
     L += md_table(
         ["Variant", "holds / fails / ?", "RMSE max avg.", "RMSE TTBM", "ρ max avg.", "ρ TTBM",
-         "Pinned (sim)", "Pinned (rig)", "Sim final / max avg.", "Rig final / max avg.",
-         "Min gain (sim)"],
+         "Pinned bottom / top (sim)", "Pinned bottom / top (rig)", "Sim final / max avg.",
+         "Rig final / max avg.", "Min gain (sim)"],
         rows,
     )  # fmt: skip
     L += ["", "⚑ consequential.", ""]
