@@ -106,6 +106,8 @@ def test_quick_summary_has_distance_pinned_and_returns_per_variant(quick_study) 
                     "simulation_final_return", "rig_max_avg", "powered_holds"):  # fmt: skip
             assert row[key] is not None, (row["variant"], key)
         assert 0.0 <= row["rig_pinned_share"] <= 1.0
+        both = row["rig_pinned_bottom"] + row["rig_pinned_top"]
+        assert both == pytest.approx(row["rig_pinned_share"])
     t2 = json.loads((out / "tables" / "table2.json").read_text())["rows"]
     assert {r["variant"] for r in t2} == {r["variant"] for r in doc["rows"]}
     assert all(r["paper_max_avg"] is not None for r in t2)
