@@ -350,6 +350,13 @@ def test_a_ppo_only_reading_reuses_the_defaults_other_runs() -> None:
         assert same == (cfg.algos[0] != "ppo"), (name, cfg.algos)
 
 
+@pytest.mark.parametrize("n", [2, 3, 7, 30])
+def test_every_study_runs_the_asked_number_of_seeds(n) -> None:
+    runner = RD._Runner(RD.ReadingsOptions(seeds=n), lambda d, u: None)
+    assert {name: len(s.config.seeds) for name, s in runner.baseline.items()} == {
+        "simulation": n, "selection-stochastic": n, "rig": n}  # fmt: skip
+
+
 def test_settings_with_the_same_kernel_parameters_share_their_runs() -> None:
     runner = RD._Runner(RD.ReadingsOptions(quick=True), lambda d, u: None)
     reading = RD.registry()["agent.critic_step"]

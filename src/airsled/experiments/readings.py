@@ -21,6 +21,7 @@ Output (``DIR``)::
     READINGS.md               the study: matrix, distances, consequential readings, best
     readings.toml             the options, command, version and wall time of this study
     figures/fig3_*.png        per consequential reading: Fig. 3 under the default and under it
+                              (fig5_*.png: Fig. 5, when the simulation study is unchanged)
     tables/summary.{csv,json} per variant: verdict counts, Table-2 distance, pinned, returns
     tables/matrix.{csv,json}  per variant x claim x part, at the paper's and the powered count
     tables/table2.{csv,json}  per variant x algorithm x variant: the rig study's Table 2
@@ -344,7 +345,9 @@ class ReadingsOptions:
         """The options of the studies: the paper's counts first, every study at n_seeds."""
         return Options(
             quick=self.quick,
-            seeds=min(self.n_seeds, QUICK_SEEDS) if self.quick else None,
+            # every study runs n_seeds (fewer than a paper count: that count is cut too);
+            # judge_counts takes the paper's counts from the first seeds
+            seeds=self.n_seeds if self.n_seeds < SIM_SEEDS else None,
             episodes=self.n_episodes,
             jobs=self.jobs,
             rig_profile=self.rig_profile,

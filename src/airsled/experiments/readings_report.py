@@ -97,20 +97,29 @@ def _summaries(returns: Mapping[Key, np.ndarray]) -> dict[str, dict[str, dict[st
     return out
 
 
-def fig3_pair(default: VariantResult, other: VariantResult, path: Path, tmp: Path) -> Path:
-    """Fig. 3's layout (the simulation study) under the default (top) and under ``other``."""
+def _differs(a: VariantResult, b: VariantResult, study: str) -> bool:
+    ra, rb = a.studies.get(study), b.studies.get(study)
+    if ra is None or rb is None or not ra.returns:
+        return False
+    return any(not np.array_equal(ra.returns[k], rb.returns.get(k)) for k in ra.returns)
+
+
+def fig3_pair(default: VariantResult, other: VariantResult, figs: Path) -> Path:
+    """Fig. 3's layout (the simulation study) under the default (top) and under ``other``;
+    Fig. 5's (the rig study) when ``other`` leaves the simulation study's runs unchanged."""
     from PIL import Image
 
     from airsled.experiments.figures import plot_learning_curves
 
     pngs = []
-    # a reading of the realistic model only leaves the simulation study as it is: show Fig. 5
-    name = (
-        "simulation"
-        if other.variant.settings_for("ideal") or not other.variant.settings_by_model
-        else "rig"
-    )
+    # a reading that leaves the simulation study's runs as they are (one of the realistic model
+    # only, or one that resolves to the same kernel parameters there) is shown on the rig study
+    has_rig = bool(other.studies.get("rig") and other.studies["rig"].returns)
+    name = "rig" if has_rig and not _differs(default, other, "simulation") else "simulation"
     fig = "Fig. 3" if name == "simulation" else "Fig. 5"
+    slug = "".join(c if c.isalnum() else "_" for c in other.variant.label)
+    path = figs / f"{'fig3' if name == 'simulation' else 'fig5'}_{slug}.png"
+    tmp = figs
     for i, res in enumerate((default, other)):
         data = res.studies.get(name)
         n = len(next(iter(data.returns.values())))
@@ -449,12 +458,11 @@ def write_all(study: ReadingsStudy, root: Path, t0: float) -> None:
     tdir = root / "tables"
     tdir.mkdir()
     default = study.results["default"]
-    if "simulation" in study.options.studies:
-        for label in study.consequential:
-            res = study.results[label]
-            name = "fig3_" + "".join(c if c.isalnum() else "_" for c in label) + ".png"
-            fig3_pair(default, res, figs / name, figs)
-            study.figures[label] = f"figures/{name}"
+    # one figure per consequential variant
+    for label in study.consequential:
+        res = study.results[label]
+        path = fig3_pair(default, res, figs)
+        study.figures[label] = f"figures/{path.name}"
     summary = _summary_rows(study)
     meta = {"command": study.command, "n_seeds": study.options.n_seeds}
     _write(tdir, "summary", summary, {**meta, "best_rule": BEST_RULE, "chosen": study.chosen})
