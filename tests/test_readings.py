@@ -270,12 +270,19 @@ def test_equal_counts_are_judged_once_and_the_document_has_both() -> None:
 # --------------------------------------------------------------------------------------
 # Pinned share
 # --------------------------------------------------------------------------------------
-def test_is_pinned_needs_an_end_and_rest() -> None:
+def test_is_pinned_needs_an_end_and_no_motion_away_from_it() -> None:
     L = 1.2
-    x = np.array([0.0, 1.2, 1.195, 0.005, 0.6, 1.2, 0.0, 0.02, 1.18])
-    v = np.array([0.0, 0.0, 0.01, -0.04, 0.0, 0.3, -0.2, 0.0, 0.0])
-    want = [True, True, True, True, False, False, False, False, False]
-    assert S.is_pinned(x, v, L).tolist() == want
+    cases = [  # (x, v, pinned)
+        (0.0, 0.0, True), (1.2, 0.0, True), (1.195, 0.01, True), (0.005, -0.04, True),
+        (1.2, 0.9, True),  # clip: x held at the top, the velocity into the end kept
+        (0.0, -1.0, True),  # ... and at the bottom
+        (0.6, 0.0, False),  # mid-track at rest
+        (1.2, -0.3, False),  # leaving the top end (a bounce)
+        (0.0, 0.2, False),  # leaving the bottom end
+        (0.02, 0.0, False), (1.18, 0.0, False),  # outside the 1 cm zone
+    ]  # fmt: skip
+    x, v, want = (np.array(c) for c in zip(*cases, strict=True))
+    assert S.is_pinned(x, v, L).tolist() == want.tolist()
     assert S.PIN_X_TOL == 0.01 and S.PIN_V_TOL == 0.05
 
 
@@ -301,9 +308,10 @@ def test_pinned_share_counts_test_episodes_of_every_seed_on_the_true_state() -> 
             # the observation says the middle, the true state is at rest at the bottom
             _record("test", 0.6, 0.1, true=(0.0, 0.0)),
             _record("test", 1.2, 0.0, true=(1.1, 0.0)),  # and the reverse
+            _record("test", 0.0, 0.5, true=(0.0, 0.5)),  # leaving the bottom end
         ]),
     }  # fmt: skip
-    assert S.pinned_share(runs) == {("a2c", "base"): pytest.approx(2 / 4)}
+    assert S.pinned_share(runs) == {("a2c", "base"): pytest.approx(2 / 5)}
 
 
 def test_episode_records_carry_the_true_end_state_of_a_simulated_rig() -> None:

@@ -706,7 +706,8 @@ def render_report(rep: Reproduction) -> str:
         "Top: mean test return over seeds (±1 std band), the base's max avg. reward dashed. "
         f"Bottom: std across seeds, σ = {SIGMA_THRESHOLD:g} dotted. *Pinned*: the share of "
         f"test episodes that end pinned at an end of the track (true position within "
-        f"{PIN_X_TOL * 100:g} cm of an end, speed at most {PIN_V_TOL:g} m/s).",
+        f"{PIN_X_TOL * 100:g} cm of an end, not moving away from it faster than "
+        f"{PIN_V_TOL:g} m/s).",
         "",
     ]
     L += md_table(_study_header(False), _study_rows(sim, False))

@@ -74,8 +74,10 @@ DP_GRID = 241  # default (x, v) grid of the optimal controller (docs/optimal.md)
 DP_GRID_QUICK = 121  # --quick: 4x fewer nodes, ceiling 0.5 % lower (docs/optimal.md)
 
 #: An episode *ends pinned* at an end of the track when its last true position is within
-#: PIN_X_TOL of 0 or of track_length and its speed is at most PIN_V_TOL (project definitions,
-#: issue #9: the sled rests against an end; a bounce passing through the end zone does not count).
+#: PIN_X_TOL of 0 or of track_length and the sled is not moving away from that end faster than
+#: PIN_V_TOL: it rests against the end or presses into it (project definitions, issue #9). The
+#: direction matters: under the ``clip`` reading x is held at an end while the velocity into
+#: it is kept, and a bounce leaving the end zone is not pinned.
 PIN_X_TOL = 0.01  # m
 PIN_V_TOL = 0.05  # m/s
 
@@ -482,11 +484,12 @@ def is_pinned(
 ) -> np.ndarray:
     """Whether an episode ended pinned at an end of the track (:data:`PIN_X_TOL`,
     :data:`PIN_V_TOL`): its last position within ``x_tol`` of 0 or ``track_length`` and its
-    speed at most ``v_tol``. Element-wise over arrays."""
+    velocity away from that end at most ``v_tol``. Element-wise over arrays."""
     x = np.asarray(end_x, dtype=float)
     v = np.asarray(end_v, dtype=float)
-    at_end = (x <= x_tol) | (x >= track_length - x_tol)
-    return at_end & (np.abs(v) <= v_tol)
+    bottom = (x <= x_tol) & (v <= v_tol)  # away from the bottom end is v > 0
+    top = (x >= track_length - x_tol) & (v >= -v_tol)
+    return bottom | top
 
 
 def pinned_share(runs: Mapping[Any, Any], kind: str = "test") -> dict[Key, float]:
