@@ -33,6 +33,7 @@ from airsled.hardware.device import NANO
 from airsled.hardware.firmware_rig import (
     F_CPU,
     HARNESS_ENV,
+    FirmwareRig,
     Harness,
     HarnessEvent,
     _BannerRescaler,
@@ -307,47 +308,53 @@ class Transcript:
         return [m for _, m in self.messages if isinstance(m, kind)]
 
 
-def host_script(path: str, speed: float) -> Transcript:
-    """One host, byte for byte the same against either rig (times in physical seconds)."""
+def host_script(path: str) -> Transcript:
+    """One host, byte for byte the same against either rig, both stepped (``--speed 0``): each
+    command goes with a PING and the host waits for its PONG, so what it receives does not
+    depend on how busy the machine is (issue #11)."""
     out = Transcript()
     with serial.Serial(path, 115200, timeout=0.005) as port:
         start = time.perf_counter()
 
-        def pump(physical_s: float, until: Callable[[], bool] | None = None) -> None:
-            end = time.perf_counter() + physical_s / speed
-            while time.perf_counter() < end and not (until and until()):
+        def pump(until: Callable[[], bool], timeout: float = 30.0) -> None:
+            end = time.perf_counter() + timeout
+            while not until():
+                assert time.perf_counter() < end, "the rig did not answer"
                 data = port.read(max(1, port.in_waiting))
-                if not data:
-                    continue
                 now = time.perf_counter() - start
                 for frame in out.decoder.feed(data):
                     out.frames.append(frame.encode())
                     out.messages.append((now, parse_message(frame)))
 
-        pump(3.0 * speed, until=lambda: bool(out.of(Hello)))  # the DTR reset, then the banner
-        pump(0.3)
+        nonces = iter(range(1, 1000))
+
+        def step(motor: int) -> None:
+            nonce = next(nonces)
+            port.write(Motor(motor).encode() + Ping(nonce).encode())
+            pump(lambda: any(p.nonce == nonce for p in out.of(Pong)))
+
+        pump(lambda: bool(out.of(Hello)))  # the DTR reset, then the banner
         for _ in range(20):  # 1 s of full thrust at the host's 20 Hz
-            port.write(Motor(100).encode())
-            pump(0.05)
-        port.write(Motor(100).encode() + Ping(0x1234).encode())  # PONG: the last command's time
-        pump(0.05)
+            step(100)
         port.write(HelloRequest().encode())
         port.write(encode_frame(MsgType.READING, bytes(15)))  # a device-to-host type
         bad = bytearray(Motor(50).encode())
         bad[-2] ^= 0x01
         port.write(bytes(bad))
-        pump(1.6)  # silence: the failsafe trips after 250 ms, the sled coasts and slides back
+        pump(lambda: len(out.of(Hello)) == 2)
+        for _ in range(30):  # motor off: the sled slides back
+            step(0)
     return out
 
 
 @needs_simavr
 def test_the_firmware_and_the_virtual_rig_answer_a_host_alike(elf, harness_bin):
     env = firmware_env(harness_bin)
-    common = ["--speed", str(SPEED), "--seed", "1"]
+    common = ["--speed", "0", "--seed", "1"]
     with rig_process(["airsled.hardware.firmware_rig", str(elf), *common], env) as path:
-        fw = host_script(path, SPEED)
+        fw = host_script(path)
     with rig_process(["airsled.hardware.virtual_rig", *common], env) as path:
-        vr = host_script(path, SPEED)
+        vr = host_script(path)
 
     for name, t in (("firmware", fw), ("virtual rig", vr)):
         # framing: every byte belonged to a CRC-valid frame
@@ -357,37 +364,31 @@ def test_the_firmware_and_the_virtual_rig_answer_a_host_alike(elf, harness_bin):
         assert kinds == ["Hello", "Status", "Reading"], (name, kinds)
         hellos = t.of(Hello)
         assert [h.reason for h in hellos] == [Hello.BOOT, Hello.REQUESTED], name
-        assert [p.nonce for p in t.of(Pong)] == [0x1234], name
+        assert [p.nonce for p in t.of(Pong)] == list(range(1, 51)), name
 
-    # the banner, byte for byte (at --speed K both advertise the periods / K)
-    assert fw.frames[0] == vr.frames[0] == NANO.hello(Hello.BOOT, SPEED).encode()
+    # the banner, byte for byte (stepped: both advertise a control period of 0)
+    assert fw.frames[0] == vr.frames[0] == NANO.hello(Hello.BOOT, stepped=True).encode()
 
-    # the period: pair readings every 2 x 10 ms of device time (the firmware's clock is
-    # simulated microseconds, the virtual rig's wall-clock microseconds: / K)
-    def reading_period(t: Transcript, scale: float) -> float:
+    # the period: pair readings every 2 x 10 ms of device time (both clocks simulated)
+    def reading_period(t: Transcript) -> float:
         times = [r.time_us for r in t.of(Reading)]
-        return statistics.median(b - a for a, b in zip(times, times[1:], strict=False)) * scale
+        return statistics.median(b - a for a, b in zip(times, times[1:], strict=False))
 
-    assert reading_period(fw, 1.0) == pytest.approx(2 * NANO.sample_period_us, rel=0.05)
-    assert reading_period(vr, SPEED) == pytest.approx(2 * NANO.sample_period_us, rel=0.05)
-    # and as the host sees it: readings per wall second agree
-    rates = [len(t.of(Reading)) / t.messages[-1][0] for t in (fw, vr)]
-    assert rates[0] == pytest.approx(rates[1], rel=0.15)
+    for t in (fw, vr):
+        assert reading_period(t) == pytest.approx(2 * NANO.sample_period_us, rel=0.05)
+    # 5 samples per 50 ms command: 2.5 readings a step, 50 steps plus the boot's
+    counts = [len(t.of(Reading)) for t in (fw, vr)]
+    assert all(125 <= n <= 135 for n in counts), counts
 
-    # behaviour: full thrust lifts the sled up-track, then the failsafe lets it slide back
+    # behaviour: full thrust lifts the sled up-track, motor off lets it slide back
     for name, t in (("firmware", fw), ("virtual rig", vr)):
         positions = [r.position for r in t.of(Reading)]
         assert max(positions) - positions[0] > 0.1, name
         assert positions[-1] < max(positions) - 0.02, name
         statuses = t.of(Status)
-        tripped = [s for s in statuses if s.failsafe and s.failsafe_trips == 1]
-        assert tripped, f"{name}: the failsafe did not trip once"
         assert statuses[-1].rx_errors == 2, name  # the wrong type and the bad CRC
-        pong = t.of(Pong)[0]
-        scale = 1.0 if t is fw else SPEED  # device microseconds -> physical microseconds
-        delay = (tripped[0].time_us - pong.time_us) * scale * 1e-6
-        tolerance = TICK_S + 10 * BYTE_S if t is fw else 0.02  # the virtual rig polls the wall
-        assert delay == pytest.approx(FAILSAFE_S, abs=tolerance), (name, delay)
+        # a stepped device's clock only runs with commands: its failsafe never trips
+        assert all(s.failsafe_trips == 0 for s in statuses), name
     # the same physics behind both: the heights reached agree
     tops = [max(r.position for r in t.of(Reading)) for t in (fw, vr)]
     assert tops[0] == pytest.approx(tops[1], abs=0.1)
@@ -403,7 +404,7 @@ def test_airsled_train_runs_against_the_firmware(elf, harness_bin, tmp_path):
     )
     out = tmp_path / "run"
     env = firmware_env(harness_bin)
-    speed = "5"
+    speed = "0"  # stepped: the firmware runs a control period per command, on any machine
     with rig_process(["airsled.hardware.firmware_rig", str(elf), "--speed", speed], env) as path:
         run = subprocess.run(
             [
@@ -416,3 +417,29 @@ def test_airsled_train_runs_against_the_firmware(elf, harness_bin, tmp_path):
     assert (out / "episodes.parquet").exists() and (out / "metrics.json").exists()
     assert list(out.glob("timing-*.parquet")), "the rig's step timing was not written"
     assert "A2C" in run.stdout
+
+
+@needs_simavr
+def test_the_stepped_firmware_and_the_stepped_virtual_rig_answer_a_host_alike(elf, harness_bin):
+    """--speed 0 for both devices: one control period per command, whatever the machine's
+    load, so no step misses its readings and the physics behind them agree."""
+    from airsled.hardware import SerialRig
+    from airsled.hardware.virtual_rig import VirtualRig
+
+    actions = [10] * 30 + [0] * 10
+    seen = {}
+    for name, device in (
+        ("firmware", lambda: FirmwareRig(elf, speed=0, seed=1, harness=harness_bin)),
+        ("virtual rig", lambda: VirtualRig(speed=0, seed=1)),
+    ):
+        with device().start() as dev, SerialRig(dev.path) as rig:
+            assert rig.stepped and rig.hello.control_period_us == 0, name
+            xs = [rig.step(a)[0] for a in actions]
+            records = rig.timing.records
+            assert not any(r.missing or r.overrun for r in records), name
+            # 5 samples of 10 ms per 50 ms period: 2 or 3 pair readings a step
+            assert all(r.readings in (2, 3) for r in records[1:]), (name, records[:5])
+            seen[name] = xs
+    fw, vr = seen["firmware"], seen["virtual rig"]
+    assert max(fw) > 0.3 and max(vr) > 0.3
+    assert max(fw) == pytest.approx(max(vr), abs=0.1)  # the same physics behind both

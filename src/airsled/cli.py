@@ -12,13 +12,13 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from airsled import __version__
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 app = typer.Typer(
     add_completion=False,
@@ -34,9 +34,13 @@ def _mount_subcommands() -> None:
         return
     from airsled.calibration.cli import app as calibrate_app
     from airsled.experiments.readings_command import readings_command
-    from airsled.hardware.virtual_rig import virtual_rig_command
+    from airsled.experiments.rigfit import rig_fit_command
+    from airsled.hardware.virtual_rig_cli import virtual_rig_command
+    from airsled.tune.cli import tune_command
 
     app.command("virtual-rig")(virtual_rig_command)
+    app.command("rig-fit")(rig_fit_command)
+    app.command("tune")(tune_command)
     app.command("readings")(readings_command)
     app.add_typer(
         calibrate_app,
@@ -77,16 +81,11 @@ def _check_new_dir(path: Path, overwrite: bool) -> None:
         fail(f"cannot write into {probe}; choose a writable --out")
 
 
-def _progress() -> Progress:
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        transient=False,
-        disable=not err.is_terminal,
-    )
+def _progress(disable: bool = False) -> Progress:
+    """The shared progress bar on stderr (airsled.progress.progress_bar; off when piped)."""
+    from airsled.progress import progress_bar
+
+    return progress_bar(err, disable=disable)
 
 
 def run_grid_with_progress(
@@ -99,13 +98,47 @@ def run_grid_with_progress(
     rig: Any = None,
     trajectories: bool = False,
     description: str = "",
+    tensorboard: Path | None = None,
+    live: bool = False,
 ) -> dict:
-    """Execute a grid with two progress bars (runs, episodes); returns the finished runs."""
+    """Execute a grid with two progress bars (runs, episodes); returns the finished runs.
+
+    ``tensorboard``: a folder checked by :func:`airsled.tensorboard.check_logdir`; each run's
+    episodes (and, on a rig, its step timing) go there as TensorBoard event files.
+    ``live``: on a rig, the full-terminal live view (:mod:`airsled.hardware.live`) instead of
+    the bars.
+    """
+    import contextlib
+
     from airsled.experiments.runner import execute, grid
+    from airsled.progress import warm_kernels
 
     specs = grid(config)
     n_ep = config.scheme.n_episodes
-    with _progress() as progress:
+    warm_kernels(config, err, loop="python" if rig is not None else None)
+    view: Any = contextlib.nullcontext()
+    tracker = None
+    if live and rig is not None:
+        from airsled.hardware.live import GridTracker, LiveRig, LiveView
+
+        info = rig.info() if hasattr(rig, "info") else {}
+        view = LiveView(
+            profile=rig.profile,
+            scheme=config.scheme,
+            title=f"airsled train · {out_dir}",
+            device=f"{info.get('port', '')} {info.get('device', '')} "
+            f"firmware {info.get('firmware_version', '?')}".strip(),
+        )
+        rig = LiveRig(rig, view)
+        tracker = GridTracker(view, specs, config.scheme, rig, resume=resume)
+    board = None
+    if tensorboard is not None:
+        from airsled.tensorboard import GridLogger
+
+        board = GridLogger(tensorboard, config)
+    timing = getattr(rig, "timing", None)
+    seen = [len(timing) if timing is not None else 0]  # the rig's steps logged so far
+    with view, _progress(disable=tracker is not None) as progress:
         runs_task = progress.add_task(f"{description}runs", total=len(specs))
         ep_task = progress.add_task(f"{description}episodes", total=len(specs) * n_ep)
 
@@ -113,17 +146,29 @@ def run_grid_with_progress(
             progress.advance(ep_task)
             if rec.episode == n_ep - 1:
                 progress.advance(runs_task)
+            if tracker is not None:
+                tracker.on_episode(spec, rec)
+            if board is not None:
+                steps = None
+                if timing is not None:
+                    steps = timing.records[seen[0] :]
+                    seen[0] = len(timing.records)
+                board.episode(spec, rec, steps)
 
-        runs = execute(
-            config,
-            out_dir,
-            jobs=jobs,
-            checkpoint_every=checkpoint_every,
-            resume=resume,
-            rig=rig,
-            record_trajectories=trajectories,
-            on_episode=on_episode,
-        )
+        try:
+            runs = execute(
+                config,
+                out_dir,
+                jobs=jobs,
+                checkpoint_every=checkpoint_every,
+                resume=resume,
+                rig=rig,
+                record_trajectories=trajectories,
+                on_episode=on_episode,
+            )
+        finally:
+            if board is not None:
+                board.close()
         progress.update(runs_task, completed=len(specs))
         progress.update(ep_task, completed=len(specs) * n_ep)
     return runs
@@ -260,14 +305,28 @@ def train(
             "memory or 12 h).",
         ),
     ] = False,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also write TensorBoard event files here, one run per algorithm × variant × "
+            "seed (needs the tensorboard extra); watch with tensorboard --logdir DIR."
+        ),
+    ] = None,
+    live: Annotated[
+        bool,
+        typer.Option(
+            help="With --rig: a full-terminal live view of the sled, the episode, the test "
+            "returns and the loop's timing (needs a terminal)."
+        ),
+    ] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
     from airsled.config import profile_warnings
-    from airsled.experiments import rundir
-    from airsled.experiments.runner import Diverged, Interrupted, estimate
 
     t0 = time.perf_counter()
     if resume is not None:
+        from airsled.experiments import rundir  # pyarrow: after the flags' checks
+
         if out_dir is not None and out_dir != resume:
             fail("--resume DIR continues DIR; do not give a different --out")
         if overwrite:
@@ -306,6 +365,26 @@ def train(
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
     _check_rig_spec(rig)
+    if live and (rig is None or rig == "sim"):
+        fail("--live shows a rig run: give --rig serial:PORT (a physical rig or a virtual-rig)")
+    if live and not err.is_terminal:
+        err.print(
+            "airsled: --live needs a terminal (stderr is not one); running without the live view",
+            soft_wrap=True,
+            markup=False,
+        )
+        live = False
+    if tensorboard is not None:
+        from airsled.tensorboard import check_logdir
+
+        check_logdir(tensorboard)
+    from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
+    from airsled.experiments.runner import Diverged, Interrupted, estimate
+
+    if rig is not None and rig != "sim":
+        from airsled.progress import warm_kernels
+
+        warm_kernels(config, err, loop="python")  # before the rig opens: its clock runs then
     n_jobs = jobs or os.cpu_count() or 1
     size = estimate(
         config, physical=rig not in (None, "sim"), trajectories=trajectories, jobs=n_jobs
@@ -339,6 +418,8 @@ def train(
             err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
         for warning in profile_warnings(config.rig):
             err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
+        if physical is not None:
+            physical.record_to(target)  # timing written per checkpoint: a kill keeps it
         try:
             runs = run_grid_with_progress(
                 config,
@@ -348,6 +429,8 @@ def train(
                 checkpoint_every=checkpoint_every,
                 rig=physical,
                 trajectories=trajectories,
+                tensorboard=tensorboard,
+                live=live,
             )
         except Interrupted as exc:
             ok = True  # what was checkpointed stays: it is what --resume continues
@@ -386,6 +469,13 @@ def train(
                     err.print(f"airsled: the previous run is in {replaced}", markup=False)
     _print_table(doc)
     out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
+    if rig not in (None, "sim"):
+        from airsled.hardware.serial_rig import flag_run_quality
+
+        degraded = flag_run_quality(physical, target)
+        if degraded:
+            err.print(f"airsled: rig error: {degraded}", soft_wrap=True, markup=False)
+            raise typer.Exit(3)
 
 
 def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]:
@@ -395,6 +485,7 @@ def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]
     replaced) and, for ``--overwrite``, the previous run directory renamed aside: the caller
     deletes it once the new run succeeds and renames it back when it fails.
     """
+    from airsled import __version__
     from airsled.config import save_config
     from airsled.experiments import rundir
 
@@ -465,27 +556,19 @@ def _diverged_message(exc: Any, config: Any, target: Path) -> str:
 
 def _write_rig_timing(rig: Any, target: Path) -> None:
     """A physical rig's step timing (period, jitter, over-runs, compute) and its identity."""
-    import json
-
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from airsled.config import atomic_write_text
-    from airsled.hardware.timing import plot_timing
-
-    stamp = time.strftime("%Y%m%d-%H%M%S")  # a resumed run adds a session, never overwrites
-    pq.write_table(pa.table(rig.timing.columns()), target / f"timing-{stamp}.parquet")
-    atomic_write_text(
-        target / f"rig-{stamp}.json",
-        json.dumps({"rig": rig.info(), "timing": rig.timing.summary()}, indent=1),
-    )
-    (target / "figures").mkdir(exist_ok=True)
-    plot_timing(rig.timing, target / "figures" / f"timing-{stamp}.png")
+    if rig.timing.recorder is None:
+        rig.record_to(target)
+    rig.timing.recorder.finish(rig.timing)  # the session's parts become timing-STAMP.parquet
     s = rig.timing.summary()
     if s["steps"]:
         err.print(
             f"rig timing: {s['steps']} steps, compute p99 {1e3 * s['compute_p99_s']:.2f} ms, "
-            f"|jitter| p99 {1e3 * s['abs_jitter_p99_s']:.2f} ms, over-runs {s['overruns']}, "
+            + (
+                "stepped device (no deadline), "
+                if getattr(rig, "stepped", False)
+                else f"|jitter| p99 {1e3 * s['abs_jitter_p99_s']:.2f} ms, "
+            )
+            + f"over-runs {s['overruns']}, "
             f"missing {s['missing_steps']}",
             soft_wrap=True,
             markup=False,
@@ -509,10 +592,11 @@ def report(
     import json
 
     from airsled.config import atomic_write_text
-    from airsled.experiments import rundir
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
+    from airsled.experiments import rundir
+
     table = rundir.read_episodes(run_dir)
     doc = rundir.compute_metrics(table)
     problem = rundir.metrics_problem(run_dir, doc)
@@ -554,14 +638,21 @@ def control_test(
     steps: Annotated[int, typer.Option(help="Steps per start (paper: 400 = 20 s).")] = 400,
 ) -> None:
     """Run the paper's control test (Fig. 6) on every variant's learned policies."""
-    from airsled.experiments.control import control_test_dir
-
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
     if not 0 < steps <= MAX_CONTROL_STEPS:
         fail(f"--steps must be in 1..{MAX_CONTROL_STEPS:,} (paper: 400 = 20 s), got {steps}")
+    from airsled.experiments import rundir
+    from airsled.experiments.control import control_test_dir
+    from airsled.experiments.runner import grid
+
+    n_policies = len(grid(rundir.read_config(run_dir)))
     try:
-        result = control_test_dir(run_dir, steps=steps)
+        with _progress() as progress:  # a bar over the policies (a large grid takes a while)
+            task = progress.add_task("control tests", total=n_policies)
+            result = control_test_dir(
+                run_dir, steps=steps, on_policy=lambda spec: progress.advance(task)
+            )
     except OSError as exc:
         fail(f"{exc.filename or run_dir}: cannot write ({exc.strerror})")
     out.print(result["table"])
@@ -660,11 +751,17 @@ def reproduce(
             "--yes", help="Start even when --seeds × --episodes is over 10 × the paper's 10 × 101."
         ),
     ] = False,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also write TensorBoard event files here: STUDY/ALGO-VARIANT-seedN per run "
+            "(needs the tensorboard extra)."
+        ),
+    ] = None,
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
     from airsled.experiments.readings import parse_value
-    from airsled.experiments.runner import Diverged, Interrupted
 
     t0 = time.perf_counter()
     settings = []
@@ -709,29 +806,51 @@ def reproduce(
         total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
     except rp.ReproduceError as exc:
         fail(str(exc))
-    from rich.progress import TaskProgressColumn
+    if tensorboard is not None:
+        from airsled.tensorboard import check_logdir
 
-    bar = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TaskProgressColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        disable=not err.is_terminal,
-    )
-    with bar as progress:  # one bar over the whole job: training episodes, then the stages
+        check_logdir(tensorboard)
+    import threading
+
+    from airsled.experiments.runner import Diverged, Interrupted  # numba: after the checks
+    from airsled.progress import progress_bar, warm_kernels
+
+    boards: dict[str, Any] = {}
+    boards_lock = threading.Lock()  # episodes end in the grid's pool threads
+
+    def on_episode(study: Any, spec: Any, rec: Any) -> None:
+        from airsled.tensorboard import GridLogger
+
+        with boards_lock:
+            if study.name not in boards:
+                boards[study.name] = GridLogger(tensorboard, study.config, prefix=f"{study.name}/")
+        boards[study.name].episode(spec, rec)
+
+    warm_kernels(rp.plan_studies(options)[0].config, err)
+    with progress_bar(
+        err, percent=True
+    ) as progress:  # one bar over the whole job: training episodes, then the stages
         task = progress.add_task("reproduce", total=total)
 
         def advance(description: str, units: float) -> None:
             progress.update(task, advance=units, description=description)
 
         try:
-            result = rp.reproduce(out_dir, options, progress=advance, started=t0)
+            result = rp.reproduce(
+                out_dir,
+                options,
+                progress=advance,
+                started=t0,
+                on_episode=on_episode if tensorboard is not None else None,
+            )
         except (rp.ReproduceError, Diverged) as exc:
             fail(str(exc))
         except Interrupted as exc:
             err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
             raise typer.Exit(3) from None
+        finally:
+            for board in boards.values():
+                board.close()
         progress.update(task, completed=total, description="done")
     for judgement in result.judgements():
         verdicts = [c.verdict for c in judgement.claims]
@@ -746,15 +865,30 @@ def reproduce(
 
 
 # ----------------------------------------------------------------------------- entry point
+# The exceptions that are the user's to fix (exit 2) or the rig's (exit 3), by module and name:
+# main() looks them up only in modules already imported (an exception of a module never
+# imported cannot have been raised), so that the command line imports none of them up front.
+_USER_ERRORS = (
+    ("airsled.config", "ConfigError"),
+    ("airsled.experiments.checkpoint", "CheckpointError"),
+    ("airsled.experiments.rundir", "RunDirError"),
+    ("airsled.params", "ParameterError"),
+    ("airsled.hardware.firmware_rig", "FirmwareRigError"),
+    ("airsled.tensorboard", "TensorBoardError"),
+)
+_RIG_ERRORS = (("airsled.rig.base", "RigError"),)
+
+
+def _is_one_of(exc: BaseException, names: tuple[tuple[str, str], ...]) -> bool:
+    for module, name in names:
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type) and isinstance(exc, cls):
+            return True
+    return False
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: user errors become one line and exit code 2."""
-    from airsled.config import ConfigError
-    from airsled.experiments.checkpoint import CheckpointError
-    from airsled.experiments.rundir import RunDirError
-    from airsled.hardware.firmware_rig import FirmwareRigError
-    from airsled.params import ParameterError
-    from airsled.rig import RigError
-
     global _ARGV
     _ARGV = list(argv) if argv is not None else sys.argv[1:]
     _mount_subcommands()
@@ -763,19 +897,9 @@ def main(argv: list[str] | None = None) -> None:
         code = app(args=argv, prog_name="airsled", standalone_mode=False)
         if isinstance(code, int) and code != 0:
             sys.exit(code)
-    except (
-        UserError,
-        ConfigError,
-        CheckpointError,
-        RunDirError,
-        ParameterError,
-        FirmwareRigError,
-    ) as exc:
+    except UserError as exc:
         err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
         sys.exit(2)
-    except RigError as exc:
-        err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
-        sys.exit(3)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except OSError as exc:  # a file the command could not read or write (disk full, a folder)
@@ -788,6 +912,12 @@ def main(argv: list[str] | None = None) -> None:
         err.print("airsled: aborted")
         sys.exit(130)
     except Exception as exc:
+        if _is_one_of(exc, _USER_ERRORS):
+            err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
+            sys.exit(2)
+        if _is_one_of(exc, _RIG_ERRORS):
+            err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
+            sys.exit(3)
         # click's (or typer's vendored click's) usage errors: bad option names, types, counts
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             err.print(f"airsled: error: {exc.format_message()}", soft_wrap=True, markup=False)

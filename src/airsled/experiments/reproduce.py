@@ -41,10 +41,11 @@ from __future__ import annotations
 
 import shutil
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -148,8 +149,12 @@ def reproduce(
     *,
     progress: Progress | None = None,
     started: float | None = None,
+    on_episode: Callable[[Study, Any, Any], None] | None = None,
 ) -> Reproduction:
-    """Run every study, the control tests, the ceiling and the claims; write DIR (see module)."""
+    """Run every study, the control tests, the ceiling and the claims; write DIR (see module).
+
+    ``on_episode(study, spec, record)`` is called after every training episode (TensorBoard).
+    """
     from airsled.experiments import rundir
     from airsled.experiments.control import CONTROL_STEPS, control_test_dir
 
@@ -180,7 +185,12 @@ def reproduce(
         for study in studies:
             t = time.perf_counter()
             runs_by_study[study.name] = studies_mod.run_study(
-                study, options.n_jobs, progress, root=staging, rig_profile=options.rig_profile
+                study,
+                options.n_jobs,
+                progress,
+                root=staging,
+                rig_profile=options.rig_profile,
+                on_episode=on_episode,
             )
             rep.timings[f"training: {study.name}"] = time.perf_counter() - t
 

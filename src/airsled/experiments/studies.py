@@ -442,8 +442,10 @@ def run_study(
     *,
     root: Path | None = None,
     rig_profile: Path | None = None,
+    on_episode: Callable[[Study, Any, Any], None] | None = None,
 ) -> dict[Any, Any]:
-    """Train every run of ``study``; ``root``: also write ``root/studies/<name>/config.toml``."""
+    """Train every run of ``study``; ``root``: also write ``root/studies/<name>/config.toml``.
+    ``on_episode(study, spec, record)`` after every training episode (TensorBoard)."""
     from airsled.experiments.runner import execute
 
     if root is not None:
@@ -456,10 +458,12 @@ def run_study(
             command=study.train_command(rig_profile),
         )
 
-    def on_episode(spec: Any, rec: Any) -> None:
+    def episode_done(spec: Any, rec: Any) -> None:
         progress(f"training: {study.name}", 1.0)
+        if on_episode is not None:
+            on_episode(study, spec, rec)
 
-    return execute(study.config, None, jobs=jobs, on_episode=on_episode)
+    return execute(study.config, None, jobs=jobs, on_episode=episode_done)
 
 
 def test_returns(runs: Mapping[Any, Any]) -> dict[Key, np.ndarray]:
