@@ -17,12 +17,14 @@ means the effect is small, not that the sample is.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from airsled.experiments import claims as claims_mod
 from airsled.experiments.claims import (
@@ -141,10 +143,12 @@ def judge(
                 batch = first_seeds(getattr(data, study), seeds[study])
             tasks.append((spec, batch))
     # each bootstrap is seeded on its own, so threads give the same results in the same order
-    # (claims.bootstrap_margin's warnings filter is process-wide: with threads, its "ignore"
-    # of scipy's degenerate-data warnings may outlive the call; that only silences warnings)
+    # (claims.bootstrap_margin ignores the same warnings of a degenerate bootstrap)
     if jobs > 1:
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
+        # the filters are process-wide: set them around the pool, restored after every thread
+        with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=jobs) as pool:
+            warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+            warnings.simplefilter("ignore", RuntimeWarning)
             results = list(pool.map(lambda t: claims_mod.evaluate(*t, **bootstrap), tasks))
     else:
         results = [claims_mod.evaluate(spec, batch, **bootstrap) for spec, batch in tasks]
