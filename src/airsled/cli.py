@@ -33,6 +33,7 @@ def _mount_subcommands() -> None:
     if any(g.name == "calibrate" for g in app.registered_groups):
         return
     from airsled.calibration.cli import app as calibrate_app
+    from airsled.experiments.readings_command import readings_command
     from airsled.experiments.rigfit import rig_fit_command
     from airsled.hardware.virtual_rig_cli import virtual_rig_command
     from airsled.tune.cli import tune_command
@@ -40,6 +41,7 @@ def _mount_subcommands() -> None:
     app.command("virtual-rig")(virtual_rig_command)
     app.command("rig-fit")(rig_fit_command)
     app.command("tune")(tune_command)
+    app.command("readings")(readings_command)
     app.add_typer(
         calibrate_app,
         name="calibrate",
@@ -713,6 +715,13 @@ def reproduce(
     episodes: Annotated[
         int | None, typer.Option(help="Episodes per run in every study (paper: 101).")
     ] = None,
+    powered_seeds: Annotated[
+        int | None,
+        typer.Option(
+            help="Seeds of the powered verdicts in every study (default: 30; --quick: 5; "
+            "0: only the paper's counts)."
+        ),
+    ] = None,
     jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
     rig_profile: Annotated[
         Path | None,
@@ -725,6 +734,14 @@ def reproduce(
             "deterministic (ε-greedy)."
         ),
     ] = "stochastic",
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="A reading or parameter for every study: KEY=VALUE with a dotted key, e.g. "
+            "rig.track_ends=stop (repeatable; airsled readings lists the readings).",
+        ),
+    ] = None,
     overwrite: Annotated[
         bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
     ] = False,
@@ -744,9 +761,20 @@ def reproduce(
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.experiments import reproduce as rp
+    from airsled.experiments.readings import parse_value
 
     t0 = time.perf_counter()
-    n_seeds = seeds if seeds is not None else 10
+    settings = []
+    for item in set_ or []:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            fail(f"--set takes KEY=VALUE (e.g. rig.track_ends=stop), got {item!r}")
+        settings.append((key.strip(), parse_value(value.strip())))
+    # every study runs the larger of its paper-count seeds and the powered count
+    n_seeds = max(
+        seeds if seeds is not None else 10,
+        powered_seeds if powered_seeds is not None else (5 if quick else 30),
+    )
     n_episodes = episodes if episodes is not None else 101
     if n_seeds * n_episodes > REPRODUCE_MAX_SEED_EPISODES and not yes:
         fail(
@@ -771,6 +799,8 @@ def reproduce(
             rig_profile=rig_profile,
             sim_selection=sim_selection,
             overwrite=overwrite,
+            powered_seeds=powered_seeds,
+            settings=tuple(settings),
         )
         rp.check_out_dir(out_dir, overwrite)
         total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
@@ -822,12 +852,15 @@ def reproduce(
             for board in boards.values():
                 board.close()
         progress.update(task, completed=total, description="done")
-    verdicts = [c.verdict for c in result.claims]
-    out.print(
-        f"claims: {verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
-        f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
-        + (" (reduced run)" if options.reduced else "")
-    )
+    for judgement in result.judgements():
+        verdicts = [c.verdict for c in judgement.claims]
+        seeds = "/".join(str(n) for n in judgement.seeds.values())
+        out.print(
+            f"claims at {judgement.label} seeds ({seeds} simulation/selection/rig): "
+            f"{verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
+            f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
+            + (" (reduced run)" if options.reduced else "")
+        )
     out.print(f"wrote {out_dir / 'REPORT.md'} in {result.wall_s:.1f} s")
 
 
