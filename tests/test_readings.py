@@ -333,7 +333,8 @@ def test_episode_records_carry_the_true_end_state_of_a_simulated_rig() -> None:
 def test_registry_names_keys_alternatives_and_models() -> None:
     reg = RD.registry()
     assert list(reg)[:2] == ["rig.track_ends", "agent.episode_end"]
-    assert reg["rig.track_ends"].values == ("stop", "bounce", "clip")
+    assert reg["rig.track_ends"].values == ("stop", "bounce", "bounce-e0.5", "clip")
+    assert reg["rig.rig_restitution"].models == ("realistic",)
     assert "rig.restitution" in reg["rig.track_ends"].keys
     assert reg["rig.velocity_estimate"].models == ("realistic",)
     assert reg["agent.ppo_epochs"].algos == ("ppo",)

@@ -160,12 +160,16 @@ REGISTRY: tuple[Reading, ...] = (
         (
             _alt("stop", "x held in [0, L], the velocity into the end set to 0",
                  rig__track_ends="stop"),
-            _alt("bounce", "the velocity reversed times rig.restitution, the speed limited to "
-                 "rig.speed_limit", rig__track_ends="bounce"),
+            _alt("bounce", "the velocity reversed times the restitution (ideal model: "
+                 "rig.restitution = 1, elastic), the speed limited to rig.speed_limit",
+                 rig__track_ends="bounce", rig__restitution=1.0),
+            _alt("bounce-e0.5", "as bounce, the ideal model's ends half elastic "
+                 "(rig.restitution = 0.5, the rig's padding)",
+                 rig__track_ends="bounce", rig__restitution=0.5),
             _alt("clip", "x held in [0, L], the velocity kept (limited)", rig__track_ends="clip"),
         ),
         "§3.3 gives x ∈ [0, 1.2] m and |v| ≤ 1 m/s, not what happens at an end",
-        related=("rig.restitution", "rig.speed_limit"),
+        related=("rig.restitution", "rig.rig_restitution", "rig.speed_limit"),
     ),
     Reading(
         "agent.episode_end",
@@ -251,6 +255,17 @@ REGISTRY: tuple[Reading, ...] = (
         "§4.1: the rig estimates v from IR positions; how is not given",
         models=("realistic",),
     ),
+    Reading(
+        "rig.rig_restitution",
+        (
+            _alt("0.5", "the rig's padded ends return half the speed", rig__rig_restitution=0.5),
+            _alt("0.25", "a softer padding", rig__rig_restitution=0.25),
+            _alt("1.0", "elastic ends on the rig", rig__rig_restitution=1.0),
+        ),
+        "§4.1 'we included padding at either end of the air-track'; its restitution is not "
+        "measured (used under rig.track_ends = bounce)",
+        models=("realistic",),
+    ),
 )  # fmt: skip
 
 #: The pre-issue-#9 readings (today's report): for regenerating it and for the golden test.
@@ -265,6 +280,7 @@ TODAY: tuple[tuple[str, Any], ...] = (
     ("agent.feature_clip", "clip"),
     ("scheme.first_explore_half", "low"),
     ("rig.velocity_estimate", "difference"),
+    ("rig.rig_restitution", 0.5),
 )
 
 
