@@ -580,6 +580,24 @@ def _print_table(doc: dict, paper: bool = False) -> None:
 
     rows = metrics.table2(doc["variants"])
     out.print(metrics.format_table2(rows, paper=metrics.PAPER_TABLE2 if paper else None))
+    out.print(_learning_lines(doc["variants"]))
+
+
+def _learning_lines(variants: dict) -> str:
+    """Whether each variant learned: its mean test return (over seeds) untrained, at test
+    episode 0, and at the end, the mean of the last tests (metrics' ``final_k``)."""
+    from airsled.metrics import variant_label
+
+    lines = ["Test return (mean over seeds): untrained (episode 0) -> final (last tests)"]
+    width = max(len(variant_label(a, v)) for a, vs in variants.items() for v in vs)
+    for algo, vs in variants.items():
+        for variant, m in vs.items():
+            first, final = m["mean"][0], m["final_mean"]
+            lines.append(
+                f"  {variant_label(algo, variant).ljust(width)}  {first:8.2f} -> {final:8.2f}"
+                f"  ({final - first:+.2f})"
+            )
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------- report
