@@ -55,6 +55,16 @@ def quick_study(tmp_path_factory) -> tuple[Path, str]:
     return out, (out / "READINGS.md").read_text()
 
 
+def test_quick_study_stage_times_are_durations_within_the_wall_time(quick_study) -> None:
+    import tomllib
+
+    out, _ = quick_study
+    doc = tomllib.loads((out / "readings.toml").read_text())
+    times = doc["timings_s"]
+    assert any(k.startswith("training: ") for k in times)
+    assert all(0.0 <= t <= doc["wall_s"] + 1e-6 for t in times.values()), times
+
+
 def test_quick_study_writes_every_section_table_and_figure(quick_study) -> None:
     out, text = quick_study
     positions = [text.find(f"\n{s}\n") for s in READINGS_SECTIONS]

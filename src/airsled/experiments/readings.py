@@ -734,7 +734,7 @@ class _Runner:
         for key, name, cfg in self.jobs(variant):
             if key not in self.cache:
                 label = f"training: {variant.label} ({name}, {cfg.algos[0]})"
-                t = time.perf_counter()
+                started = time.perf_counter()
 
                 def on_episode(spec: Any, rec: Any, label: str = label) -> None:
                     self.progress(label, 1.0)
@@ -747,11 +747,11 @@ class _Runner:
                     vs = [x.end_v if x.end_true_v is None else x.end_true_v for x in recs]
                     pinned = studies_mod.is_pinned(xs, vs, r.profile.track_length)
                     top = pinned & (np.asarray(xs, dtype=float) > r.profile.track_length / 2)
-                    b, t, tot = data.pinned.get((spec.algo, spec.variant), (0, 0, 0))
+                    n_bottom, n_top, n = data.pinned.get((spec.algo, spec.variant), (0, 0, 0))
                     data.pinned[(spec.algo, spec.variant)] = (
-                        b + int(pinned.sum() - top.sum()),
-                        t + int(top.sum()),
-                        tot + len(recs),
+                        n_bottom + int(pinned.sum() - top.sum()),
+                        n_top + int(top.sum()),
+                        n + len(recs),
                     )
                 if name == "rig":
                     self.progress(f"control tests: {variant.label} ({cfg.algos[0]})", 0.0)
@@ -764,7 +764,7 @@ class _Runner:
                     )
                 del runs
                 self.cache[key] = data
-                self.timings[label] = time.perf_counter() - t
+                self.timings[label] = time.perf_counter() - started
             out.setdefault(name, StudyData()).merge(self.cache[key])
         return out
 
