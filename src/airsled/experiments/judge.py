@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from airsled.experiments import claims as claims_mod
 from airsled.experiments.claims import (
@@ -145,6 +144,8 @@ def judge(
     # each bootstrap is seeded on its own, so threads give the same results in the same order
     # (claims.bootstrap_margin ignores the same warnings of a degenerate bootstrap)
     if jobs > 1:
+        from scipy import stats  # here, not at import: reproduce's option checks stay light
+
         # the filters are process-wide: set them around the pool, restored after every thread
         with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=jobs) as pool:
             warnings.simplefilter("ignore", stats.DegenerateDataWarning)

@@ -767,23 +767,9 @@ class Study:
 
 def check_out_dir(out: Path, overwrite: bool) -> None:
     """An existing DIR is replaced only with ``overwrite`` and only if rig-fit wrote it."""
-    if out.exists():
-        if not out.is_dir():
-            raise RigFitError(f"{out} exists and is not a directory; choose another --out")
-        if not overwrite:
-            raise RigFitError(
-                f"{out} already exists; choose another --out or pass --overwrite to replace it"
-            )
-        if any(out.iterdir()) and not (out / MARKER).exists():
-            raise RigFitError(
-                f"{out} exists and was not written by airsled rig-fit (no {MARKER}); "
-                "refusing to replace it"
-            )
-    probe = out.absolute().parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK):
-        raise RigFitError(f"cannot write into {probe}; choose a writable --out")
+    from airsled.experiments.outdir import check_out_dir as check
+
+    check(out, overwrite, MARKER, "airsled rig-fit", RigFitError)
 
 
 def sensitivity_plan(profile: Any) -> tuple[list[tuple[str, Any]], list[str]]:

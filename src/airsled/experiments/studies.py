@@ -374,23 +374,9 @@ def check_out_dir(
 ) -> None:
     """An existing DIR is replaced only with ``overwrite`` and only if ``command`` wrote it
     (it holds ``marker``)."""
-    if out.exists():
-        if not out.is_dir():
-            raise ReproduceError(f"{out} exists and is not a directory; choose another --out")
-        if not overwrite:
-            raise ReproduceError(
-                f"{out} already exists; choose another --out or pass --overwrite to replace it"
-            )
-        if any(out.iterdir()) and not (out / marker).exists():
-            raise ReproduceError(
-                f"{out} exists and was not written by {command} (no {marker}); "
-                "refusing to replace it"
-            )
-    probe = out.absolute().parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK):
-        raise ReproduceError(f"cannot write into {probe}; choose a writable --out")
+    from airsled.experiments.outdir import check_out_dir as check
+
+    check(out, overwrite, marker, command, ReproduceError)
 
 
 def staging_dir(out: Path) -> Path:
