@@ -19,10 +19,10 @@ from airsled.rig import kernels
 
 
 def exact_step(p, x: float, v: float, action: int) -> tuple[float, float]:
-    """The noise-free ideal step straight from the rig kernels (eq. 10-11, padded ends)."""
+    """The noise-free ideal step straight from the rig kernels (eq. 10-11, the profile's ends)."""
     a = kernels.mean_thrust(p, kernels.motor_value(p, action)) - p.gravity
     x2, v2 = kernels.kinematics(x, v, a, p.dt)
-    return kernels.hold_in_track(p, x2, v2)
+    return kernels.track_ends(p, x2, v2)
 
 
 def brute_force_best(profile: RigProfile, x0: float, v0: float, horizon: int) -> float:
@@ -50,9 +50,16 @@ def lattice_profile() -> RigProfile:
     Three motor values 0, 50, 100 with tau = 50 / ln 2 give thrusts 0, a_max/2, 3 a_max/4;
     with a_max = 16 and G = 8 the net accelerations are -2u, 0, +u for u = 4 m/s^2. With
     dv = u dt = 0.2 m/s and dx = dv dt / 2 = 5 mm, a node (i dx, j dv) moves to
-    ((i + 2j + k) dx, (j + k) dv) under acceleration k u: a node again (eq. 10-11).
+    ((i + 2j + k) dx, (j + k) dv) under acceleration k u: a node again (eq. 10-11). The ends
+    stop the sled (``track_ends = "stop"``), which keeps a node on a node; a bounce would not.
     """
-    return RigProfile(n_actions=3, thrust_a_max=16.0, thrust_tau=50.0 / math.log(2.0), gravity=8.0)
+    return RigProfile(
+        n_actions=3,
+        thrust_a_max=16.0,
+        thrust_tau=50.0 / math.log(2.0),
+        gravity=8.0,
+        track_ends="stop",
+    )
 
 
 LATTICE_GRID = {"nx": 241, "nv": 31, "v_range": 3.0}  # dx = 5 mm, dv = 0.2 m/s
