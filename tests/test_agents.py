@@ -343,6 +343,21 @@ def test_ppo_clip_binds_and_stops_the_passes(case, reward: float) -> None:
     assert np.abs(theta - one_a2c_step).max() > 1e-4
 
 
+def test_ppo_with_an_action_of_zero_probability_takes_one_finite_pass(case) -> None:
+    """A saturated policy can give the taken action pi_old(A|S) = 0 (an epsilon-greedy random
+    pick): the first pass (r = 1, A2C's actor step) is taken, then the passes stop, with finite
+    weights instead of a division by zero."""
+    theta, w, phi, phi_next = case
+    a = 3
+    theta[:] = 0.0
+    theta[0] = 800.0 / max(np.abs(phi).sum(), 1e-9)  # action 0 takes all the probability
+    theta[0] *= np.sign(phi)
+    assert pi_of(theta, phi)[a] == 0.0
+    delta, passes, clipped = _ppo_kernel(theta, w, phi, phi_next, 1.0, a)
+    assert (passes, clipped) == (1, 0)
+    assert np.isfinite(theta).all() and np.isfinite(w).all() and np.isfinite(delta)
+
+
 @pytest.mark.parametrize("weight", [1.0, 2.5], ids=["stochastic", "eq12-weight"])
 def test_ppo_clip_idle_when_the_ratio_stays_inside(case, weight: float) -> None:
     """A small delta keeps r inside [1 - eps, 1 + eps] for all passes: every pass is the

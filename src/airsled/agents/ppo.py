@@ -45,8 +45,13 @@ def ppo_update(
     pi_old = probs_old[action]
     probs_scratch[:] = probs_old
     applied = 0
-    for _ in range(epochs):
-        ratio = probs_scratch[action] / pi_old
+    for k in range(epochs):
+        if k == 0:
+            ratio = 1.0  # r(theta_old) = 1 exactly, also when pi_old(A|S) underflowed to 0
+        elif pi_old > 0.0:
+            ratio = probs_scratch[action] / pi_old
+        else:  # pi_old(A|S) = 0 (a saturated policy): no ratio beyond the first pass
+            break
         if (delta > 0.0 and ratio > 1.0 + clip_epsilon) or (
             delta < 0.0 and ratio < 1.0 - clip_epsilon
         ):
