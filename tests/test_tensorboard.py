@@ -204,3 +204,43 @@ def test_reproduce_checks_tensorboard_before_writing(tmp_path, capsys):
     assert code == 2
     assert err.count("\n") == 1 and "--tensorboard" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["events"]
+
+
+def test_tune_writes_one_run_per_trial_algo_variant_seed_with_the_trials_config(tmp_path, capsys):
+    optuna = pytest.importorskip("optuna", reason="the tune extra (Optuna) is not installed")
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    board, out = tmp_path / "tb", tmp_path / "tune"
+    code, _, err = run_cli(
+        capsys, "tune", "--algo", "a2c", "--variant", "base", "--seeds", "0-1", "--episodes",
+        "5", "--trials", "2", "--jobs", "1", "--no-report", "--study", "s", "--out", str(out),
+        "--tensorboard", str(board),
+    )  # fmt: skip
+    assert code == 0, err
+    assert sorted(p.name for p in (board / "s").iterdir()) == ["trial-0000", "trial-0001"]
+    storage = JournalStorage(JournalFileBackend(str(out / "study.journal")))
+    study = optuna.load_study(study_name="s", storage=storage)
+    for trial in study.trials:
+        runs = board / "s" / f"trial-{trial.number:04d}"
+        assert sorted(p.name for p in runs.iterdir()) == ["a2c-base-seed0", "a2c-base-seed1"]
+        acc = read_run(runs / "a2c-base-seed1")
+        # episodes 0..4: test 0 and 4, train 2, explore 1 and 3
+        assert [e.step for e in acc.Scalars("return/test")] == [0, 4]
+        assert [e.step for e in acc.Scalars("return/explore")] == [1, 3]
+        hp = hparams_of_run(acc)
+        assert hp["seed"] == 1
+        assert hp["agent.alpha"] == pytest.approx(trial.params["alpha"])
+
+
+def test_tune_checks_tensorboard_before_writing(tmp_path, capsys):
+    pytest.importorskip("optuna", reason="the tune extra (Optuna) is not installed")
+    target = tmp_path / "events"
+    target.write_text("")
+    code, _, err = run_cli(
+        capsys, "tune", "--trials", "1", "--out", str(tmp_path / "tune"), "--tensorboard",
+        str(target),
+    )  # fmt: skip
+    assert code == 2
+    assert err.count("\n") == 1 and "--tensorboard" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["events"]

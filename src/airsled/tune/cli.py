@@ -164,6 +164,13 @@ def tune_command(
         int,
         typer.Option(help="Seconds without a heartbeat before a trial is failed and retried."),
     ] = 30,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also log every trial's runs for TensorBoard here: one run per trial × algorithm "
+            "× variant × seed (needs the tensorboard extra); watch with tensorboard --logdir DIR."
+        ),
+    ] = None,
     overwrite: Annotated[bool, typer.Option(help="Start the tune directory --out afresh.")] = False,
 ) -> None:
     """Search the learner's hyperparameters with Optuna; report the best on held-out seeds.
@@ -194,6 +201,10 @@ def tune_command(
         fail(f"need 0 < --heartbeat < --grace, got {heartbeat} and {grace}")
     if pruner not in st.PRUNERS:
         fail(f"unknown --pruner {pruner!r}; choose from {', '.join(st.PRUNERS)}")
+    if tensorboard is not None:
+        from airsled.tensorboard import check_logdir
+
+        check_logdir(tensorboard)  # before anything is written
     try:
         settings = obj.Settings(objective=objective, aggregate=aggregate, across=across)
     except ValueError as exc:
@@ -285,7 +296,7 @@ def tune_command(
     counts: dict[str, int] = {}
     wall = 0.0
     try:
-        counts, wall = _run(ts, trials, timeout, n_jobs, stop, err)
+        counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard)
     except obj.Stopped:
         pass
     finally:
@@ -322,7 +333,13 @@ def tune_command(
 
 
 def _run(
-    ts: Any, trials: int | None, timeout: float | None, jobs: int, stop: threading.Event, err: Any
+    ts: Any,
+    trials: int | None,
+    timeout: float | None,
+    jobs: int,
+    stop: threading.Event,
+    err: Any,
+    tensorboard: Path | None = None,
 ) -> tuple[dict[str, int], float]:
     from rich.progress import (
         BarColumn,
@@ -356,7 +373,13 @@ def _run(
                 bar.update(task, advance=1, best=_fmt(p.best))
 
             counts = st.optimize(
-                ts, n_trials=trials, timeout=timeout, jobs=jobs, on_trial=on_trial, stop=stop
+                ts,
+                n_trials=trials,
+                timeout=timeout,
+                jobs=jobs,
+                on_trial=on_trial,
+                stop=stop,
+                tensorboard=tensorboard,
             )
     else:
 
@@ -371,6 +394,12 @@ def _run(
             )
 
         counts = st.optimize(
-            ts, n_trials=trials, timeout=timeout, jobs=jobs, on_trial=on_trial, stop=stop
+            ts,
+            n_trials=trials,
+            timeout=timeout,
+            jobs=jobs,
+            on_trial=on_trial,
+            stop=stop,
+            tensorboard=tensorboard,
         )
     return counts, time.perf_counter() - t0

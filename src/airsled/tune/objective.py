@@ -155,12 +155,14 @@ def evaluate(
     settings: Settings,
     report: Callable[[int, float], bool] | None = None,
     stop: threading.Event | None = None,
+    on_episode: Callable[[RunSpec, Any], None] | None = None,
 ) -> TrialResult:
     """Train ``config``'s grid on its seeds in lockstep and score it.
 
     ``report(step, value)`` is called after every ``settings.report_every``-th test episode
     but the last (``step`` = the test-episode index, ``value`` = the objective so far); when
     it returns True the trial raises :class:`Pruned`. ``stop`` set → :class:`Stopped`.
+    ``on_episode(spec, record)`` sees every finished episode of every run (``--tensorboard``).
     """
     specs = grid(config)
     runs = {spec: make_run(config, spec) for spec in specs}
@@ -197,6 +199,8 @@ def evaluate(
                 rec = runs[spec].run_episode()
             except (ZeroDivisionError, FloatingPointError, OverflowError) as exc:
                 raise Diverged(e, f"{spec.label}: {type(exc).__name__}") from None
+            if on_episode is not None:
+                on_episode(spec, rec)
             if not np.isfinite(rec.ret):
                 raise Diverged(e, f"{spec.label}: return {rec.ret}")
             steps += rec.steps

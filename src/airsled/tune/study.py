@@ -310,8 +310,13 @@ def optimize(
     jobs: int,
     on_trial: Callable[[Progress], None] | None = None,
     stop: threading.Event | None = None,
+    tensorboard: Path | None = None,
 ) -> dict[str, int]:
     """Run trials in this process (``jobs`` threads) until ``n_trials`` or ``timeout``.
+
+    ``tensorboard``: a folder (checked by :func:`airsled.tensorboard.check_logdir`) that gets
+    one TensorBoard run per trial × algorithm × variant × seed, named
+    ``STUDY/trial-NNNN/ALGO-VARIANT-seedN``, with the trial's configuration as its hparams.
 
     Returns counts of this process's trials by final state.
     """
@@ -339,8 +344,20 @@ def optimize(
             trial.report(value, step)
             return trial.should_prune()
 
+        board = None
+        if tensorboard is not None:
+            from airsled.tensorboard import GridLogger
+
+            prefix = f"{study.study_name}/trial-{trial.number:04d}/"
+            board = GridLogger(tensorboard, config, prefix=prefix)
         try:
-            result = evaluate(config, ts.settings, report if reports else None, stop)
+            result = evaluate(
+                config,
+                ts.settings,
+                report if reports else None,
+                stop,
+                on_episode=board.episode if board is not None else None,
+            )
         except Pruned as exc:
             if isinstance(exc, Diverged):
                 trial.set_user_attr("diverged", str(exc))
@@ -348,6 +365,9 @@ def optimize(
         except Stopped:
             study.stop()
             raise
+        finally:
+            if board is not None:
+                board.close()
         trial.set_user_attr("variants", result.variants)
         trial.set_user_attr("seed_values", result.seeds)
         return result.value
