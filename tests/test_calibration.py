@@ -608,7 +608,6 @@ def test_write_error_names_the_users_file_and_leaves_nothing(tmp_path, monkeypat
     import os
 
     from airsled import config
-    from airsled.calibration import cli
 
     def full_disk(src, dst):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(src), str(dst))
@@ -625,7 +624,7 @@ def test_write_error_names_the_users_file_and_leaves_nothing(tmp_path, monkeypat
     def no_space(profile, path, source=""):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
-    monkeypatch.setattr(cli, "save_profile", no_space)
+    monkeypatch.setattr(config, "save_profile", no_space)  # the commands import it on use
     result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", out, "--figure", figure)
     assert result.exit_code == 2 and str(out) in result.stderr
     assert list(tmp_path.iterdir()) == []  # the figure written first went again

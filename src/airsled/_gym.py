@@ -13,12 +13,13 @@ finishes importing. Either order works::
 
 from __future__ import annotations
 
-import importlib.abc
-import importlib.machinery
 import sys
 import threading
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # importlib.abc costs milliseconds of start-up; the hooks are duck-typed
+    import importlib.machinery
 
 __all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "register_envs", "register_when_gymnasium_loads"]
 
@@ -40,10 +41,10 @@ def register_envs() -> None:
     )
 
 
-class _Loader(importlib.abc.Loader):
-    """Runs Gymnasium's own loader, then registers the environment."""
+class _Loader:
+    """Runs Gymnasium's own loader, then registers the environment (an importlib Loader)."""
 
-    def __init__(self, inner: importlib.abc.Loader) -> None:
+    def __init__(self, inner: Any) -> None:
         self.inner = inner
 
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType | None:
@@ -57,8 +58,9 @@ class _Loader(importlib.abc.Loader):
         return getattr(self.inner, name)
 
 
-class _Hook(importlib.abc.MetaPathFinder):
-    """A finder that only wraps the loader of the top-level ``gymnasium`` package, once."""
+class _Hook:
+    """A meta-path finder that only wraps the loader of the top-level ``gymnasium`` package,
+    once."""
 
     _lock = threading.Lock()
 

@@ -29,24 +29,47 @@ app = typer.Typer(
 )
 
 
-def _mount_subcommands() -> None:
-    if any(g.name == "calibrate" for g in app.registered_groups):
-        return
-    from airsled.calibration.cli import app as calibrate_app
-    from airsled.experiments.readings_command import readings_command
-    from airsled.experiments.rigfit import rig_fit_command
-    from airsled.hardware.virtual_rig_cli import virtual_rig_command
-    from airsled.tune.cli import tune_command
+# The commands that live in their own modules, by name: (module, attribute). Each module imports
+# only typer at its top, but importing them all costs start-up time that a command's own --help
+# or run does not need: main() mounts only the command named on its command line, and every one
+# of them for the top-level help (or a name it does not know).
+_SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "virtual-rig": ("airsled.hardware.virtual_rig_cli", "virtual_rig_command"),
+    "rig-fit": ("airsled.experiments.rigfit_command", "rig_fit_command"),
+    "tune": ("airsled.tune.cli", "tune_command"),
+    "readings": ("airsled.experiments.readings_command", "readings_command"),
+    "calibrate": ("airsled.calibration.cli", "app"),
+}
 
-    app.command("virtual-rig")(virtual_rig_command)
-    app.command("rig-fit")(rig_fit_command)
-    app.command("tune")(tune_command)
-    app.command("readings")(readings_command)
-    app.add_typer(
-        calibrate_app,
-        name="calibrate",
-        help="Fit a rig profile to a real rig's own measurements (paper §3.3, Fig. 2).",
-    )
+
+def _command_named(argv: list[str] | None) -> str | None:
+    """The command an argument list names (its first word that is not an option), if any."""
+    return next((a for a in argv or () if not a.startswith("-")), None)
+
+
+def _mount_subcommands(argv: list[str] | None = None) -> None:
+    """Mount the commands of :data:`_SUBCOMMANDS` that ``argv`` needs (all of them for None)."""
+    import importlib
+
+    core = {c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands}
+    name = _command_named(argv) if argv is not None else None
+    if name in core:
+        return
+    wanted = [name] if name in _SUBCOMMANDS else list(_SUBCOMMANDS)
+    mounted = core | {g.name for g in app.registered_groups}
+    for command in wanted:
+        if command in mounted:
+            continue
+        module, attribute = _SUBCOMMANDS[command]
+        target = getattr(importlib.import_module(module), attribute)
+        if command == "calibrate":
+            app.add_typer(
+                target,
+                name="calibrate",
+                help="Fit a rig profile to a real rig's own measurements (paper §3.3, Fig. 2).",
+            )
+        else:
+            app.command(command)(target)
 
 
 err = Console(stderr=True, highlight=False)
@@ -909,7 +932,7 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: user errors become one line and exit code 2."""
     global _ARGV
     _ARGV = list(argv) if argv is not None else sys.argv[1:]
-    _mount_subcommands()
+    _mount_subcommands(_ARGV)
     try:
         # without standalone mode, click returns the code of a typer.Exit instead of raising
         code = app(args=argv, prog_name="airsled", standalone_mode=False)

@@ -18,7 +18,7 @@ import os
 import shutil
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -29,17 +29,12 @@ from airsled.calibration.formats import (
     MIN_SAMPLES_PER_MOTOR,
     SENSOR_HEADER,
 )
-from airsled.config import (
-    ConfigError,
-    atomic_write_bytes,
-    atomic_write_text,
-    load_profile,
-    save_profile,
-)
-from airsled.params import RigProfile
 
-# The fitting code (numpy, scipy, matplotlib) is imported by the commands that run it, so that
-# ``airsled --help`` and ``airsled calibrate --help`` start at once.
+if TYPE_CHECKING:
+    from airsled.params import RigProfile
+
+# The fitting code (numpy, scipy, matplotlib), and even airsled.config, are imported by the
+# commands that run them, so that ``airsled --help`` and ``airsled calibrate --help`` start at once.
 
 __all__ = ["app", "example_command", "sensor_command", "thrust_command"]
 
@@ -70,10 +65,15 @@ def _readable(*paths: Path) -> None:
 
 
 def _base(path: Path | None) -> RigProfile:
+    from airsled.config import load_profile
+    from airsled.params import RigProfile
+
     return RigProfile() if path is None else load_profile(path)
 
 
 def _check_output(path: Path, what: str) -> None:
+    from airsled.config import ConfigError
+
     if path.is_dir():
         raise ConfigError(f"{path}: {what} is a folder; give a file name")
     if not path.parent.is_dir():
@@ -84,6 +84,8 @@ FIGURE_TYPES = ("png", "pdf", "svg")  # the types docs/calibration.md promises
 
 
 def _check_figure_type(path: Path) -> None:
+    from airsled.config import ConfigError
+
     if path.suffix.lstrip(".").lower() not in FIGURE_TYPES:
         raise ConfigError(
             f"{path}: cannot draw a figure of type {path.suffix or '(none)'!r}; "
@@ -98,6 +100,8 @@ def _same_file(a: Path, b: Path | None) -> bool:
 def _check_new_profile(out: Path, base_profile: Path | None, overwrite: bool) -> None:
     """Never replace a profile silently: its other fields (a sensor fit, a mass) would be lost.
     ``--base-profile OUT --out OUT`` updates OUT in place, keeping every other field."""
+    from airsled.config import ConfigError
+
     if out.exists() and not overwrite and not _same_file(out, base_profile):
         raise ConfigError(
             f"{out} exists; to update it and keep its other fields pass --base-profile {out}, "
@@ -106,6 +110,8 @@ def _check_new_profile(out: Path, base_profile: Path | None, overwrite: bool) ->
 
 
 def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
+    from airsled.config import ConfigError
+
     if path.exists() and not overwrite:
         raise ConfigError(f"{path}: the {what} exists; pass --overwrite to replace it")
 
@@ -113,6 +119,8 @@ def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
 def _write_all(writes: list[tuple[Path, object]]) -> None:
     """Run each (path, write) in turn; when one fails, put every file back as it was (remove the
     new ones, restore the replaced ones), so a failure changes nothing."""
+    from airsled.config import atomic_write_bytes
+
     done: list[tuple[Path, bytes | None]] = []
     try:
         for path, write in writes:
@@ -193,6 +201,7 @@ def thrust_command(
 ) -> None:
     """Fit the thrust curve a(m) = a_max (1 − exp(−m/τ)) and the triangular force noise."""
     from airsled.calibration.thrust import fit_thrust, plot_thrust, read_forces, thrust_table
+    from airsled.config import ConfigError, save_profile
 
     console = Console(highlight=False)
     try:
@@ -287,6 +296,7 @@ def sensor_command(
         read_sensor_readings,
         sensor_table,
     )
+    from airsled.config import ConfigError, atomic_write_text, save_profile
 
     console = Console(highlight=False)
     header = header if header is not None else out.parent / HEADER_NAME
@@ -343,6 +353,7 @@ def example_command(
 ) -> None:
     """Copy the shipped SYNTHETIC example files (drawn from the default profile) to try it out."""
     from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
+    from airsled.config import atomic_write_bytes
 
     names = (EXAMPLE_FORCES, EXAMPLE_SENSOR)
     if out_dir.exists() and not out_dir.is_dir():

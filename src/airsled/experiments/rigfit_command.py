@@ -1,0 +1,106 @@
+"""The ``airsled rig-fit`` command (mounted on the CLI by ``cli._mount_subcommands``).
+
+Imports only typer at module level, so ``airsled --help`` stays instant; the study itself is
+:mod:`airsled.experiments.rigfit`.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["rig_fit_command"]
+
+
+def _opt(help_text: str, *names: str) -> Any:
+    return typer.Option(*names, help=help_text)
+
+
+def rig_fit_command(
+    out_dir: Annotated[
+        Path, _opt("New directory for RIGFIT.md, tables, figures, the profile.", "--out")
+    ] = Path("rig-fit"),
+    quick: Annotated[
+        bool, _opt("Reduced run (3 seeds, 21 episodes, a 3-point grid) for CI and tests.")
+    ] = False,
+    seeds: Annotated[
+        int | None, _opt("Seeds 0..N-1 of the sensitivity stage and the fit's check (default 20).")
+    ] = None,
+    fit_seeds: Annotated[int | None, _opt("Seeds 0..N-1 at each grid point (default 6).")] = None,
+    episodes: Annotated[int | None, _opt("Episodes per run (paper: 101).")] = None,
+    jobs: Annotated[int, _opt("Parallel runs (default: all cores).")] = 0,
+    rig_profile: Annotated[
+        Path | None, _opt("Base rig profile TOML (default: the built-in one).", "--rig-profile")
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        _opt(
+            "A reading the fit assumes, [rig|agent|scheme.]KEY=VALUE (repeatable), "
+            "e.g. --set track_ends=bounce --set agent.episode_end=bootstrap.",
+            "--set",
+        ),
+    ] = None,
+    fit_: Annotated[
+        list[str] | None,
+        _opt(
+            "A fitted parameter and its grid, NAME=V1,V2,... (repeatable; replaces the default "
+            "grid wire_accel x wire_zone x latency_steps).",
+            "--fit",
+        ),
+    ] = None,
+    sensitivity: Annotated[
+        bool, _opt("Run the one-at-a-time sensitivity stage.", "--sensitivity/--no-sensitivity")
+    ] = True,
+    overwrite: Annotated[
+        bool, _opt("Replace an existing --out written by airsled rig-fit.")
+    ] = False,
+) -> None:
+    """How the realistic model's assumed values move Table 2, and a fit of them to the paper's.
+
+    Writes DIR/RIGFIT.md and DIR/paper-rig-fitted.toml (FITTED TO THE PAPER'S PUBLISHED
+    RESULTS, NOT MEASURED), which --rig-profile accepts.
+    """
+    from airsled.experiments.rigfit import (
+        LABEL,
+        PROFILE_NAME,
+        Options,
+        _fmt_values,
+        check_out_dir,
+        prepare,
+        rig_fit,
+        rmse,
+    )
+    from airsled.experiments.runner import Interrupted
+
+    options = Options(
+        quick=quick,
+        seeds=seeds,
+        fit_seeds=fit_seeds,
+        episodes=episodes,
+        jobs=jobs,
+        rig_profile=rig_profile,
+        sets=tuple(set_ or ()),
+        fit=tuple(fit_ or ()),
+        sensitivity=sensitivity,
+        overwrite=overwrite,
+    )
+    check_out_dir(out_dir, overwrite)
+    prepare(options)  # a bad --set, --fit or --rig-profile fails here, before any run
+
+    def progress(message: str) -> None:
+        print(f"rig-fit: {message}", file=sys.stderr, flush=True)
+
+    try:
+        study = rig_fit(out_dir, options, progress=progress)
+    except Interrupted as exc:
+        print(f"airsled: stopped: {exc}; {out_dir} was not written", file=sys.stderr)
+        raise typer.Exit(3) from None
+    best = study.result.best
+    print(
+        f"fit ({LABEL}): {_fmt_values(best.values)}; RMSE {best.objective:.2f} "
+        f"(default profile {rmse(study.default.expected, study.paper):.2f})"
+    )
+    print(f"wrote {out_dir / 'RIGFIT.md'} and {out_dir / PROFILE_NAME} in {study.wall_s:.1f} s")
