@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -26,6 +27,7 @@ import pytest
 import serial
 
 from airsled.cli import main as airsled_main
+from airsled.config import load_config
 from airsled.hardware import SerialRig
 from airsled.hardware.firmware_rig import FirmwareRigError, check_avr_elf
 from airsled.hardware.port_lock import PortInUse, lock_path
@@ -150,6 +152,7 @@ def test_a_sigkilled_rig_run_keeps_the_timing_of_its_checkpointed_episodes(tmp_p
         strict_json(path)  # no NaN: a stepped device's steps have no jitter
     quality = json.loads((out / "metrics.json").read_text())["rig_quality"]
     assert quality["sessions"] == 2 and quality["steps"] == total and not quality["degraded"]
+    assert tomllib.loads((out / "config.toml").read_text())["rig_quality"] == quality
 
 
 def test_consolidate_skips_a_part_cut_short(tmp_path):
@@ -247,6 +250,8 @@ def test_a_run_with_too_many_missing_steps_says_so_and_exits_3(tmp_path, config)
     assert quality["degraded"] and quality["missing_steps"] > 0.01 * quality["steps"]
     assert quality["max_bad_step_share"] == 0.01
     assert (out / "episodes.parquet").exists()  # the results are kept, flagged
+    assert tomllib.loads((out / "config.toml").read_text())["rig_quality"] == quality
+    load_config(out / "config.toml")  # the record does not stop the config from being reused
 
 
 # -- item 7 and the tracebacks: virtual-rig's options ----------------------------------------

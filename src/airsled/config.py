@@ -242,6 +242,7 @@ _TOP_KEYS = {
     "rig",
     "airsled_version",
     "command",
+    "rig_quality",  # a rig run's missing and over-run steps (hardware.serial_rig); not a setting
 }
 
 
@@ -251,7 +252,7 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
     if unknown:
         raise ConfigError(
             f"{source}: unknown key {sorted(unknown)[0]!r}; top-level keys are "
-            f"{', '.join(sorted(_TOP_KEYS - {'airsled_version', 'command'}))}"
+            f"{', '.join(sorted(_TOP_KEYS - {'airsled_version', 'command', 'rig_quality'}))}"
         )
     try:
         agent = params_from_dict(AgentParams, data.get("agent", {}), "agent")

@@ -518,9 +518,13 @@ class SerialRig:
 
 def flag_run_quality(rig: SerialRig, target: str | os.PathLike[str]) -> str | None:
     """After a rig run's results are written: record the share of missing and over-run steps
-    of all its sessions in ``metrics.json`` (``"rig_quality"``); return the one-line message
+    of all its sessions as ``rig_quality`` in ``metrics.json`` and in ``config.toml`` (a key
+    that loading the config ignores, like ``airsled_version``); return the one-line message
     when it exceeds ``max_bad_step_share`` (the run is degraded), else None."""
     import json
+    import tomllib
+
+    import tomli_w
 
     from airsled.config import atomic_write_text
     from airsled.hardware.timing import run_quality
@@ -535,14 +539,23 @@ def flag_run_quality(rig: SerialRig, target: str | os.PathLike[str]) -> str | No
     if isinstance(doc, dict):
         doc["rig_quality"] = q
         atomic_write_text(metrics, json.dumps(doc, indent=1))
+    config = target / "config.toml"
+    try:
+        data = tomllib.loads(config.read_text())
+    except (OSError, ValueError):
+        data = None
+    if isinstance(data, dict):
+        data.pop("rig_quality", None)  # a resumed run's record covers all its sessions
+        atomic_write_text(config, tomli_w.dumps({"rig_quality": q} | data))
     if not q["degraded"]:
         return None
     return (
         f"the rig run is degraded: {q['missing_steps']} missing and {q['overruns']} over-run "
         f"steps of {q['steps']} ({100 * q['bad_step_share']:.1f}% > max_bad_step_share "
         f"{100 * q['max_bad_step_share']:g}%); its results are written to {target} and flagged "
-        "in metrics.json (rig_quality). Check the host's load and the cable; on a virtual rig, "
-        "run it stepped (virtual-rig --speed 0), which never loses a step (docs/performance.md)"
+        "in metrics.json and config.toml (rig_quality). Check the host's load and the cable; on "
+        "a virtual rig, run it stepped (virtual-rig --speed 0), which never loses a step "
+        "(docs/performance.md)"
     )
 
 
