@@ -90,6 +90,40 @@ def test_top_level_help_imports_nothing_heavy(tmp_path: Path) -> None:
     assert heavy_in(modules) == []
 
 
+#: The modules of the commands mounted on demand (cli._SUBCOMMANDS), by command.
+OWN_MODULES = {
+    "virtual-rig": "airsled.hardware.virtual_rig_cli",
+    "rig-fit": "airsled.experiments.rigfit_command",
+    "tune": "airsled.tune.cli",
+    "readings": "airsled.experiments.readings_command",
+    "calibrate": "airsled.calibration.cli",
+}
+
+
+@pytest.mark.parametrize("first", ["train", "tune"])
+def test_a_command_mounts_only_its_own_module(tmp_path: Path, first: str) -> None:
+    code, modules, err = imported(tmp_path, first, "--help")
+    assert code == 0, err
+    mounted = {name for name, module in OWN_MODULES.items() if module in modules}
+    assert mounted == ({first} & set(OWN_MODULES))
+
+
+@pytest.mark.parametrize("args", [["--help"], ["--help", "train"]], ids=" ".join)
+def test_the_top_level_help_lists_every_command(tmp_path: Path, args: list[str]) -> None:
+    env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from airsled.cli import main; main(sys.argv[1:])"]
+        + args,
+        capture_output=True,
+        text=True,
+        env={**env, "COLUMNS": "200"},
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("train", "reproduce", *OWN_MODULES):
+        assert f" {name} " in proc.stdout, name
+
+
 @pytest.mark.parametrize("command", all_commands(), ids=" ".join)
 def test_command_help_imports_nothing_heavy(tmp_path: Path, command: list[str]) -> None:
     code, modules, err = imported(tmp_path, *command, "--help")

@@ -43,8 +43,9 @@ _SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _command_named(argv: list[str] | None) -> str | None:
-    """The command an argument list names (its first word that is not an option), if any."""
-    return next((a for a in argv or () if not a.startswith("-")), None)
+    """The command an argument list names: its first word (the top level has no options but
+    --help, and ``airsled --help train`` is the top-level help, which lists every command)."""
+    return argv[0] if argv and not argv[0].startswith("-") else None
 
 
 def _mount_subcommands(argv: list[str] | None = None) -> None:
