@@ -1,5 +1,6 @@
 """airsled tune on a real PostgreSQL server: two worker processes share one study, and a worker
-SIGKILLed mid-trial leaves its trial FAILED and retried (Optuna's heartbeat).
+SIGKILLed mid-trial leaves its trial FAILED and retried (Optuna's heartbeat), and so does a
+worker whose database connections are cut.
 
 The server comes from ``.ci/postgres.sh`` (``.ci/run`` starts it and exports
 ``AIRSLED_TEST_PG_URL``; run ``eval "$(bash .ci/postgres.sh start)"`` to do the same by hand).
@@ -128,3 +129,57 @@ def test_sigkilled_worker_trial_fails_and_is_retried(pg_url):
     # nothing lost or counted twice: the killed trials failed once, the survivor ran the rest
     assert len(s.trials) == before + 1 + len(killed)
     assert all(t.state.name in ("COMPLETE", "FAIL") for t in s.trials)
+
+
+def _terminate_other_backends(url: str) -> int:
+    """Close every connection to the test database but this one, as a server restart or a
+    network cut would (the tests run one at a time, so they are the worker's)."""
+    import psycopg2
+
+    with contextlib.closing(psycopg2.connect(url, connect_timeout=5)) as conn:
+        conn.autocommit = True
+        with conn.cursor() as cur:
+            cur.execute(
+                "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                "WHERE datname = current_database() AND pid <> pg_backend_pid()"
+            )
+            return int(cur.fetchone()[0])
+
+
+def test_a_lost_connection_stops_the_worker_in_one_line_and_the_study_goes_on(pg_url):
+    study = f"lost-{uuid.uuid4().hex[:8]}"
+    slow = ["--algo", "ppo", "--variant", "er", "--seeds", "0-5", "--episodes", "61"]
+    beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
+    victim = worker(pg_url, study, 50, *slow, *beat)
+    try:
+        t0 = time.monotonic()
+        running = []
+        while not running:
+            if victim.poll() is not None:
+                pytest.fail(f"worker exited early: {victim.stderr.read()}")
+            if time.monotonic() - t0 > 300:
+                pytest.fail("no trial started")
+            with contextlib.suppress(KeyError):
+                running = [t for t in load(pg_url, study).trials if t.state.name == "RUNNING"]
+            time.sleep(0.1)
+        assert _terminate_other_backends(pg_url) >= 1
+        _, err = victim.communicate(timeout=600)
+    finally:
+        victim.kill()
+        victim.wait()
+    assert victim.returncode == 3, err
+    assert "Traceback" not in err and "failed with" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("airsled: storage error: lost postgresql://")
+    assert "Continue with:" in last
+    # the study goes on: a new worker fails the lost trials once they are stale and retries them
+    lost = {t.number for t in load(pg_url, study).trials if t.state.name == "RUNNING"}
+    time.sleep(3.5)
+    survivor = worker(pg_url, study, 1 + len(lost), *slow, *beat)
+    _, err = survivor.communicate(timeout=600)
+    assert survivor.returncode == 0, err
+    s = load(pg_url, study)
+    states = {t.number: t.state.name for t in s.trials}
+    assert all(states[n] == "FAIL" for n in lost)
+    retried = [t for t in s.trials if t.system_attrs.get("failed_trial") in lost]
+    assert len(retried) == len(lost) and all(t.state.name == "COMPLETE" for t in retried)

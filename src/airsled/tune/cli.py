@@ -299,6 +299,17 @@ def tune_command(
         counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard)
     except obj.Stopped:
         pass
+    except Exception as exc:
+        if not st.is_storage_error(exc):
+            raise
+        err.print(
+            f"airsled: storage error: lost {label} ({st.storage_error_reason(exc)}); the study "
+            "keeps its finished trials "
+            f"and retries a running one. Continue with: {command}",
+            soft_wrap=True,
+            markup=False,
+        )
+        raise typer.Exit(3) from None
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)

@@ -107,7 +107,10 @@ def open_storage(
             heartbeat_interval=heartbeat_s,
             grace_period=grace_s,
             failed_trial_callback=retry_callback(),
-            engine_kwargs={"pool_pre_ping": True},
+            # no pool_pre_ping: its SELECT 1 before each of a trial's ~35 sessions cost 15-20 ms
+            # a trial (docs/performance.md, "Tuning"). A connection the server dropped fails one
+            # storage call instead; the worker then stops with one line (tune.cli), and its
+            # running trial is failed and retried by the heartbeat, so nothing is lost.
         )
     except ImportError:
         raise StorageError(
@@ -124,6 +127,40 @@ def open_storage(
         raise StorageError(f"cannot open storage {shown}: {text}") from None
 
 
+def _chain(exc: BaseException | None) -> list[BaseException]:
+    seen: list[BaseException] = []
+    while exc is not None and exc not in seen:
+        seen.append(exc)
+        exc = exc.__cause__ or exc.__context__
+    return seen
+
+
+def _is_storage(exc: BaseException) -> bool:
+    import optuna
+
+    if isinstance(exc, optuna.exceptions.StorageInternalError):
+        return True
+    return type(exc).__module__.split(".")[0] in ("sqlalchemy", "psycopg2")
+
+
+def is_storage_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is, or was raised while handling, the storage failing under a running
+    study (a database that went away or dropped the connection). Optuna can replace it: when
+    storing a trial's state fails, its own ``assert False, "Should not reach."`` is raised from
+    the storage error."""
+    return any(_is_storage(e) for e in _chain(exc))
+
+
+def storage_error_reason(exc: BaseException) -> str:
+    """The first line of the deepest storage error behind ``exc`` (the driver's own words, e.g.
+    "terminating connection due to administrator command"), not Optuna's generic wrapper."""
+    storage = [e for e in _chain(exc) if _is_storage(e)] or [exc]
+    deepest = storage[-1]
+    deepest = getattr(deepest, "orig", None) or deepest  # SQLAlchemy wraps the driver's error
+    lines = str(deepest).strip().splitlines()
+    return lines[0] if lines else type(deepest).__name__
+
+
 def quiet_optuna() -> None:
     """Optuna's own log lines and its experimental/deprecation warnings off (ours report)."""
     import warnings
@@ -131,6 +168,14 @@ def quiet_optuna() -> None:
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # Optuna logs a failed trial's traceback; airsled reports every trial (and a storage
+    # failure) in one line of its own, so Optuna's handler stays silent.
+    optuna.logging.disable_default_handler()
+    import logging
+
+    logger = logging.getLogger("optuna")
+    if not any(isinstance(h, logging.NullHandler) for h in logger.handlers):
+        logger.addHandler(logging.NullHandler())  # else logging's last resort prints them
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     warnings.filterwarnings("ignore", category=FutureWarning, module=r"optuna\..*|airsled\.tune.*")
 
