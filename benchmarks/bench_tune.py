@@ -3,9 +3,11 @@
     python benchmarks/bench_tune.py                       # embedded storage only
     python benchmarks/bench_tune.py --pg postgresql://... # and PostgreSQL
     python benchmarks/bench_tune.py --quick               # 40 trials instead of 200
+    python benchmarks/bench_tune.py --algo ppo --variant er   # a costlier trial
 
 What it measures, each trial being A2C, 10 seeds x 101 episodes on the ideal model with the
-default search space (as ``airsled tune --seeds 0-9``):
+default search space (as ``airsled tune --seeds 0-9``; ``--algo``/``--variant`` choose another
+of the nine):
 
 1. one trial against the same ``airsled train`` grid (one thread each; best of 3);
 2. the study's own overhead: N trials through Optuna (TPE sampler, storage, reports to the
@@ -142,13 +144,20 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--pg", help="PostgreSQL URL for the shared-storage overhead")
     ap.add_argument("--trials", type=int, default=None)
+    ap.add_argument("--algo", default="a2c", help="the trial's algorithm (default: a2c)")
+    ap.add_argument("--variant", default="base", help="the trial's variant (default: base)")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     parts = ("trial", "embedded", "postgresql", "processes", "pruning")
     ap.add_argument("--only", nargs="+", choices=parts, default=list(parts), help="parts to run")
     a = ap.parse_args()
     n = a.trials or (40 if a.quick else 200)
+    global CONFIG
+    CONFIG = RunConfig(algos=(a.algo,), variants=(a.variant,), seeds=tuple(range(10)))
     load0 = os.getloadavg()[0]
-    res: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load {load0:.1f}"}
+    res: dict = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load {load0:.1f}",
+        "trial": f"{a.algo}/{a.variant}, 10 seeds x 101 episodes",
+    }
     if "trial" in a.only:
         res["trial_vs_train"] = trial_vs_train()
         print("trial vs train:", res["trial_vs_train"], flush=True)
