@@ -55,8 +55,11 @@ fuzz: venv-test
 
 # configs/tuned-ideal.toml and configs/tuned-realistic.toml (docs/tuning.md): one study per
 # variant and model, each reported on the held-out seeds 100-109, then the variant whose study
-# found the best in-search value is shipped. TUNE_TRIALS trials per study (the shipped configs: 30).
-TUNE_TRIALS ?= 30
+# found the best in-search value is shipped. TUNE_TRIALS trials per study on the search seeds
+# TUNE_SEEDS (the shipped configs: 100 trials, seeds 0-19). The realistic model's objective is
+# the paper's own max avg. reward (the mean over seeds, --aggregate mean).
+TUNE_TRIALS ?= 100
+TUNE_SEEDS  ?= 0-19
 TUNE_DIR    ?= tuning
 NINE        := a2c:base a2c:offpac a2c:er a2c-lambda:base a2c-lambda:offpac a2c-lambda:er \
                ppo:base ppo:offpac ppo:er
@@ -67,10 +70,12 @@ venv-tune: venv
 tuned-configs: venv-tune
 	@set -e; for av in $(NINE); do a=$${av%:*}; v=$${av#*:}; \
 	  $(BIN)/airsled tune --model ideal --objective control --algo $$a --variant $$v \
-	    --trials $(TUNE_TRIALS) --study ideal-$$a-$$v --out $(TUNE_DIR)/ideal/$$a-$$v --overwrite; \
+	    --seeds $(TUNE_SEEDS) --trials $(TUNE_TRIALS) --study ideal-$$a-$$v \
+	    --out $(TUNE_DIR)/ideal/$$a-$$v --overwrite; \
 	  $(BIN)/airsled tune --model realistic --selection deterministic --alpha 0.001 \
-	    --objective max-avg --algo $$a --variant $$v --trials $(TUNE_TRIALS) \
-	    --study realistic-$$a-$$v --out $(TUNE_DIR)/realistic/$$a-$$v --overwrite; \
+	    --objective max-avg --aggregate mean --algo $$a --variant $$v --seeds $(TUNE_SEEDS) \
+	    --trials $(TUNE_TRIALS) --study realistic-$$a-$$v --out $(TUNE_DIR)/realistic/$$a-$$v \
+	    --overwrite; \
 	done
 	$(BIN)/python -m airsled.tune.summary $(TUNE_DIR)/ideal --config-out configs/tuned-ideal.toml \
 	  --markdown $(TUNE_DIR)/ideal/SUMMARY.md
