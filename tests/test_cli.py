@@ -12,16 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from airsled.cli import main
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
+from clitools import run_cli
 
 
 def test_train_report_control_test_end_to_end(tmp_path, capsys):

@@ -25,19 +25,10 @@ from airsled.experiments import readings as RD
 from airsled.experiments import studies as S
 from airsled.experiments.readings_report import READINGS_SECTIONS
 from airsled.params import ALGORITHMS, VARIANTS
+from clitools import run_cli
 
 GOLDEN = Path(__file__).parent / "data" / "golden_quick_stop.json"
 ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 # --------------------------------------------------------------------------------------

@@ -15,7 +15,6 @@ from airsled.agents.a2c import a2c_update
 from airsled.agents.policy import softmax_policy
 from airsled.agents.ppo import ppo_update
 from airsled.agents.replay import new_buffer
-from airsled.cli import main
 from airsled.config import RunConfig, load_config, save_config
 from airsled.features import fourier_basis, fourier_features, fourier_step_scale
 from airsled.params import (
@@ -28,6 +27,7 @@ from airsled.params import (
 )
 from airsled.rig import kernels
 from airsled.scheme import Run, SchemeKernelParams, explore_learn, train_learn
+from clitools import run_cli
 
 L = 1.2
 SHORT = SchemeParams(n_episodes=9, train_steps=60, explore_steps=40)
@@ -488,16 +488,6 @@ def test_bad_values_name_the_key_and_the_allowed_values(cls, kw, message):
     with pytest.raises(ParameterError) as info:
         cls(**kw)
     assert message in str(info.value)
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 @pytest.mark.parametrize(

@@ -23,18 +23,9 @@ from airsled.cli import main
 from airsled.experiments import claims as C
 from airsled.experiments import reproduce as R
 from airsled.params import AgentParams
+from clitools import run_cli
 
 ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 # --------------------------------------------------------------------------------------

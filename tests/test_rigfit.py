@@ -11,21 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airsled.cli import main
 from airsled.config import ConfigError, load_profile
 from airsled.experiments import rigfit as rf
+from clitools import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 # ------------------------------------------------------------------ statistics

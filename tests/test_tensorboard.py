@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from airsled.cli import main
+from clitools import run_cli
 
 pytest.importorskip("tensorboardX", reason="the tensorboard extra (tensorboardX) is not installed")
 event_accumulator = pytest.importorskip(
@@ -16,16 +16,6 @@ event_accumulator = pytest.importorskip(
     reason="TensorBoard's reader (the test extra's tensorboard) is not installed",
 )
 from tensorboard.plugins.hparams import plugin_data_pb2  # noqa: E402
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def read_run(path: Path):

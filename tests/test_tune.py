@@ -16,23 +16,13 @@ import pytest
 
 optuna = pytest.importorskip("optuna", reason="the tune extra is not installed")
 
-from airsled.cli import main  # noqa: E402
 from airsled.config import RunConfig  # noqa: E402
 from airsled.params import SchemeParams  # noqa: E402
 from airsled.tune import objective as obj  # noqa: E402
 from airsled.tune.space import SpaceError, apply, default_space, parse_space  # noqa: E402
+from clitools import run_cli  # noqa: E402
 
 SMALL = ["--algo", "a2c", "--variant", "base", "--seeds", "0-1", "--episodes", "9"]
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
 
 
 def load(out: Path, name: str = "airsled"):
