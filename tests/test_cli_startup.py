@@ -92,6 +92,7 @@ def test_top_level_help_imports_nothing_heavy(tmp_path: Path) -> None:
 
 #: The modules of the commands mounted on demand (cli._SUBCOMMANDS), by command.
 OWN_MODULES = {
+    "reproduce": "airsled.experiments.reproduce_command",
     "virtual-rig": "airsled.hardware.virtual_rig_cli",
     "rig-fit": "airsled.experiments.rigfit_command",
     "tune": "airsled.tune.cli",
@@ -120,7 +121,7 @@ def test_the_top_level_help_lists_every_command(tmp_path: Path, args: list[str])
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    for name in ("train", "reproduce", *OWN_MODULES):
+    for name in ("train", "report", "control-test", "params", *OWN_MODULES):
         assert f" {name} " in proc.stdout, name
 
 
