@@ -140,6 +140,10 @@ def test_other_bad_flags(tmp_path, capsys):
         (["--trials", "1", "--pruner", "hyperband"], "unknown --pruner"),
         (["--trials", "0"], "only reports an existing study"),
         (["--trials", "1", "--heartbeat", "30", "--grace", "10"], "--heartbeat < --grace"),
+        (["--trials", "1", "--validation-seeds", "1-30"], "are also --seeds"),
+        (["--trials", "1", "--validation-seeds", "105"], "are also --heldout-seeds"),
+        (["--trials", "1", "--validation-seeds", "x"], "seed"),
+        (["--trials", "1", "--validate", "-1"], "--validate must be >= 0"),
     ):
         code, _, stderr = run_cli(capsys, "tune", *SMALL, *args, "--out", str(out))
         assert code == 2 and words in stderr and stderr.count("\n") == 1, (args, stderr)
@@ -185,6 +189,9 @@ def test_short_study_writes_a_best_config_that_train_runs_and_continues(tmp_path
         assert (out / name).exists(), name
     text = (out / "TUNING.md").read_text()
     assert "Held-out evaluation" in text and "Held-out seeds: 100,101" in text
+    # chosen among the best trials and the paper's settings on the validation seeds
+    assert "## How it was chosen" in text and "Validation seeds: 200-219" in text
+    assert "(paper's settings)" in text and "**chosen**" in text
     assert "| A2C |" in text
     study = load(out)
     assert len(study.trials) == 3
@@ -204,7 +211,11 @@ def test_short_study_writes_a_best_config_that_train_runs_and_continues(tmp_path
 
     config = load_config(run / "config.toml")
     assert config.seeds == (100, 101)
-    assert config.agent.alpha == pytest.approx(study.best_trial.params["alpha"])
+    import json
+
+    chosen = json.loads((out / "heldout.json").read_text())["selection"]["trial"]
+    assert config.agent.alpha == pytest.approx(study.trials[chosen].params["alpha"])
+    assert f"(trial {chosen} of 3)" in best
 
     # the same --out and study name continue the study
     code, stdout, stderr = run_cli(
@@ -220,6 +231,70 @@ def test_short_study_writes_a_best_config_that_train_runs_and_continues(tmp_path
     )
     assert code == 2 and "objective" in stderr and stderr.count("\n") == 1
     assert len(load(out).trials) == 5
+
+
+# ----------------------------------------------------------------------------- selection
+def _study_with(values: dict[float, float]):
+    """An in-memory study of A2C trials, one per α, each with the given in-search value; the
+    trial of α = 0.01 (the paper's) is marked as the baseline."""
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import create_trial
+
+    from airsled.tune.study import TuneStudy
+
+    base = RunConfig(algos=("a2c",), variants=("base",), seeds=(0, 1))
+    study = optuna.create_study(direction="maximize")
+    for alpha, value in values.items():
+        study.add_trial(
+            create_trial(
+                params={"alpha": alpha},
+                distributions={"alpha": FloatDistribution(1e-4, 0.1, log=True)},
+                value=value,
+                user_attrs={"baseline": True} if alpha == 0.01 else {},
+            )
+        )
+    space = parse_space({"alpha": {"low": 1e-4, "high": 0.1, "log": True}}, base, "test")
+    return TuneStudy(study, base, space, obj.Settings(), "memory", created=True)
+
+
+def test_selection_re_scores_the_best_trials_and_the_paper_on_validation_seeds(monkeypatch):
+    from airsled.tune import select as sel
+
+    ts = _study_with({0.05: -1.0, 0.02: -2.0, 0.001: -3.0, 0.01: -9.0})
+    seen = []
+
+    def fake(config, settings, *a, **k):  # validation: the smaller α, the better
+        seen.append((config.agent.alpha, config.seeds))
+        return obj.TrialResult(-config.agent.alpha, {}, {}, 0)
+
+    monkeypatch.setattr(obj, "evaluate", fake)
+    s = sel.select(ts, 2, (200, 201), jobs=2)
+    # the 2 best in search (α 0.05, 0.02) and the paper's (0.01, last in search) compete
+    assert sorted(a for a, _ in seen) == [0.01, 0.02, 0.05]
+    assert {seeds for _, seeds in seen} == {(200, 201)}
+    assert [c.number for c in s.candidates] == [0, 1, 3] and s.candidates[2].baseline
+    assert s.trial.params["alpha"] == 0.01 and s.chosen.validation_value == -0.01
+    assert s.to_dict()["validation_seeds"] == [200, 201]
+    # without validation: the in-search best, nothing retrained
+    seen.clear()
+    s = sel.select(ts, 0, (200, 201), jobs=1)
+    assert s.trial.params["alpha"] == 0.05 and not s.validated and seen == []
+
+
+def test_a_candidate_that_diverges_on_validation_is_never_chosen(monkeypatch):
+    from airsled.tune import select as sel
+
+    ts = _study_with({0.05: -1.0, 0.01: -2.0})
+
+    def fake(config, settings, *a, **k):
+        if config.agent.alpha == 0.05:
+            raise obj.Diverged(3, "a2c-base-seed200: ZeroDivisionError")
+        return obj.TrialResult(-50.0, {}, {}, 0)
+
+    monkeypatch.setattr(obj, "evaluate", fake)
+    s = sel.select(ts, 1, (200,), jobs=1)
+    assert s.trial.params["alpha"] == 0.01
+    assert s.candidates[0].validation_value == float("-inf")
 
 
 # ----------------------------------------------------------------------------- objectives

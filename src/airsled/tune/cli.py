@@ -127,6 +127,17 @@ def tune_command(
     heldout_seeds: Annotated[
         str, typer.Option(help="Seeds of the held-out evaluation (never searched).")
     ] = "100-109",
+    validate: Annotated[
+        int,
+        typer.Option(
+            help="Re-score this many of the best trials, and the paper's settings, on "
+            "--validation-seeds and report the best there (0: the best in-search trial)."
+        ),
+    ] = 5,
+    validation_seeds: Annotated[
+        str,
+        typer.Option(help="Seeds that choose among the best trials (not searched, not held out)."),
+    ] = "200-219",
     report: Annotated[
         bool, typer.Option(help="Write best.toml and TUNING.md (held-out evaluation) at the end.")
     ] = True,
@@ -230,6 +241,16 @@ def tune_command(
             f"held-out seeds {common} are also search seeds; choose disjoint --seeds and "
             "--heldout-seeds"
         )
+    if validate < 0:
+        fail(f"--validate must be >= 0 (0: no validation), got {validate}")
+    valid = parse_seeds(validation_seeds) if validate else ()
+    for other, flag in ((base.seeds, "--seeds"), (held, "--heldout-seeds")):
+        common = sorted(set(valid) & set(other))
+        if common:
+            fail(
+                f"validation seeds {common} are also {flag}; choose disjoint --validation-seeds "
+                f"and {flag}"
+            )
     continuing = _check_out(out_dir, overwrite) if out_dir is not None else False
     if trials == 0 and storage is None and not continuing:
         fail(f"--trials 0 only reports an existing study, and {out_dir} holds none")
@@ -329,7 +350,14 @@ def tune_command(
             fail(f"study {study_name!r} has no complete trial to report yet; run trials first")
         try:
             path = rep.write_report(
-                ts, out_dir, heldout=held, jobs=n_jobs, command=command, wall_s=wall
+                ts,
+                out_dir,
+                heldout=held,
+                jobs=n_jobs,
+                command=command,
+                wall_s=wall,
+                validate=validate,
+                validation_seeds=valid,
             )
         except ConfigError as exc:
             fail(str(exc))

@@ -27,22 +27,34 @@ import numpy as np
 
 from airsled import __version__
 from airsled.config import RunConfig, atomic_write_text, save_config
+from airsled.tune.select import Selection, select
 from airsled.tune.study import TuneStudy, config_of, finished_trials
 
 __all__ = ["write_report", "write_best_config", "heldout_evaluation"]
 
 
 def write_best_config(
-    ts: TuneStudy, out_dir: Path, heldout: tuple[int, ...], command: str
+    ts: TuneStudy,
+    out_dir: Path,
+    heldout: tuple[int, ...],
+    command: str,
+    selection: Selection | None = None,
 ) -> tuple[Any, RunConfig]:
-    """``DIR/best.toml``: the best trial's configuration on the held-out seeds."""
-    best = ts.study.best_trial
+    """``DIR/best.toml``: the chosen trial's configuration on the held-out seeds (the best
+    in-search trial without a ``selection``)."""
+    best = ts.study.best_trial if selection is None else selection.trial
     config = dataclasses.replace(config_of(ts, best.params), seeds=heldout)
     path = out_dir / "best.toml"
     save_config(config, path, airsled_version=__version__)
+    how = ""
+    if selection is not None and selection.validated:
+        how = (
+            f"\n# Chosen of the {len(selection.candidates)} candidates (the best in-search trials "
+            f"and the paper's settings) by its value on validation seeds {_seeds(selection.seeds)}."
+        )
     header = (
         f"# The best configuration of study {ts.study.study_name!r} (trial {best.number} of "
-        f"{len(ts.study.trials)}), found by:\n#   {command}\n# Its seeds are the held-out "
+        f"{len(ts.study.trials)}), found by:\n#   {command}{how}\n# Its seeds are the held-out "
         "seeds; train it with: airsled train --config FILE --out DIR\n"
     )
     atomic_write_text(path, header + path.read_text())
@@ -176,8 +188,14 @@ def write_report(
     jobs: int,
     command: str,
     wall_s: float | None = None,
+    validate: int = 0,
+    validation_seeds: tuple[int, ...] = (),
 ) -> Path:
-    """best.toml, figures, trials.csv, the held-out runs and TUNING.md in ``out_dir``."""
+    """best.toml, figures, trials.csv, the held-out runs and TUNING.md in ``out_dir``.
+
+    With ``validate`` = k > 0 the configuration is chosen by :func:`airsled.tune.select.select`
+    (the k best in-search trials and the paper's settings re-scored on ``validation_seeds``);
+    otherwise it is the best in-search trial."""
     from optuna.trial import TrialState
 
     from airsled.metrics import variant_label
@@ -187,7 +205,8 @@ def write_report(
     if not complete:
         raise ValueError(f"study {study.study_name!r} has no complete trial yet")
     t0 = time.perf_counter()
-    best, tuned = write_best_config(ts, out_dir, heldout, command)
+    selection = select(ts, validate, validation_seeds, jobs)
+    best, tuned = write_best_config(ts, out_dir, heldout, command, selection)
     paper = dataclasses.replace(ts.base, seeds=heldout)
     figs = _figures(ts, out_dir / "figures")
     _trials_csv(ts, out_dir / "trials.csv")
@@ -221,13 +240,23 @@ def write_report(
         f"- Objective: `{s.objective}` per variant, the {s.aggregate} over the "
         f"{len(seeds)} search seeds ({_seeds(seeds)}), then the {s.across} over the variants",
         f"- Held-out seeds: {_seeds(heldout)} (no trial trained on them)",
+        (
+            f"- Validation seeds: {_seeds(selection.seeds)} (the choice among the "
+            f"{len(selection.candidates)} candidates; neither searched nor held out)"
+            if selection.validated
+            else "- Chosen: the best in-search trial (no validation)"
+        ),
         f"- Search space: {ts.space.source}",
         "",
         "## The best configuration",
         "",
         f"Trial {best.number}"
         + (
-            " (the paper's settings: no trial beat them on the search seeds)"
+            (
+                " (the paper's settings: no candidate beat them on the validation seeds)"
+                if selection.validated
+                else " (the paper's settings: no trial beat them on the search seeds)"
+            )
             if best.user_attrs.get("baseline")
             else ""
         )
@@ -237,12 +266,14 @@ def write_report(
         "| parameter | range | paper | best |",
         "|---|---|---|---|",
     ]
+    chooser = _selection_lines(selection, ts.settings)
     baseline = ts.space.baseline(ts.base)
     for d in ts.space.dimensions:
         cur = baseline.get(d.name, "(outside)")
         lines.append(
             f"| `{d.name}` | {d.describe()} | {_value(cur)} | {_value(best.params.get(d.name))} |"
         )
+    lines += chooser
     lines += [
         "",
         "## Held-out evaluation",
@@ -319,9 +350,42 @@ def write_report(
 
     atomic_write_text(
         out_dir / "heldout.json",
-        json.dumps({"tuned": ev_tuned, "paper": ev_paper, "ceiling": ceiling}, indent=1),
+        json.dumps(
+            {
+                "tuned": ev_tuned,
+                "paper": ev_paper,
+                "ceiling": ceiling,
+                "selection": selection.to_dict(),
+            },
+            indent=1,
+        ),
     )
     return path
+
+
+def _selection_lines(selection: Selection, settings: Any) -> list[str]:
+    """How the configuration was chosen: each candidate's in-search and validation value."""
+    if not selection.validated:
+        return []
+    lines = [
+        "",
+        "## How it was chosen",
+        "",
+        f"The {len(selection.candidates)} candidates below, the best complete trials in search "
+        "and the paper's settings, were each retrained on the validation seeds "
+        f"{_seeds(selection.seeds)} and scored with the study's objective (`{settings.objective}`"
+        f", {settings.aggregate} over seeds). The best there is reported; its in-search value "
+        "alone is an optimistic estimate (the best of many noisy trials).",
+        "",
+        "| trial | in search | validation | |",
+        "|---|---|---|---|",
+    ]
+    for c in selection.candidates:
+        mark = "**chosen**" if c.number == selection.trial.number else ""
+        name = f"{c.number} (paper's settings)" if c.baseline else str(c.number)
+        val = _fmt(c.validation_value, 3) if c.validation_value is not None else "–"
+        lines.append(f"| {name} | {_fmt(c.search_value, 3)} | {val} | {mark} |")
+    return lines
 
 
 def _seeds(seeds: tuple[int, ...]) -> str:

@@ -6,8 +6,9 @@
 Each DIR/*/ holds an ``airsled tune`` directory (``heldout.json``, ``best.toml``, the study
 file). The table gives every variant's held-out numbers for its tuned configuration and for the
 paper's settings. The configuration shipped with ``--config-out`` is the variant whose study
-found the best *in-search* value (search seeds, ``trials.csv``), so that the held-out numbers
-reported for it were not used to choose it.
+chose the best value on its validation seeds (or, for a study reported without validation, the
+best *in-search* value: search seeds, ``trials.csv``), so that the held-out numbers reported for
+it were not used to choose it.
 """
 
 from __future__ import annotations
@@ -30,11 +31,22 @@ def _best_in_search(d: Path) -> float:
     return max(values)
 
 
+def _choice(doc: dict[str, Any], search_best: float) -> tuple[float, str]:
+    """The value a study's configuration was chosen on, and on which seeds."""
+    sel = doc.get("selection") or {}
+    if sel.get("validation_seeds"):
+        chosen = next(c for c in sel["candidates"] if c["number"] == sel["trial"])
+        return float(chosen["validation_value"]), "validation"
+    return search_best, "in-search"
+
+
 def collect(root: Path) -> list[dict[str, Any]]:
     """Every tune directory under ``root``: its held-out results and in-search best value."""
     rows = []
     for d in sorted(p for p in root.iterdir() if (p / "heldout.json").exists()):
         doc = json.loads((d / "heldout.json").read_text())
+        search_best = _best_in_search(d)
+        choice, on = _choice(doc, search_best)
         for key, tuned in doc["tuned"].items():
             rows.append(
                 {
@@ -43,7 +55,9 @@ def collect(root: Path) -> list[dict[str, Any]]:
                     "tuned": tuned,
                     "paper": doc["paper"][key],
                     "ceiling": doc.get("ceiling"),
-                    "search_best": _best_in_search(d),
+                    "search_best": search_best,
+                    "choice": choice,
+                    "chosen_on": on,
                     "trials": sum(1 for _ in (d / "trials.csv").open()) - 1,
                 }
             )
@@ -80,12 +94,13 @@ def table(rows: list[dict[str, Any]]) -> str:
         )
     better = sum(r["tuned"]["max_avg_reward"] > r["paper"]["max_avg_reward"] for r in rows)
     worst = min(rows, key=lambda r: r["tuned"]["control_median"])
-    best = max(rows, key=lambda r: r["search_best"])
+    best = max(rows, key=lambda r: r["choice"])
     lines += [
         "",
         f"Tuned beats the paper's settings by max avg. reward (held-out) in {better} of "
         f"{len(rows)} variants. Worst tuned control median: {_f(worst['tuned']['control_median'])}"
-        f" ({worst['variant']}). Best in-search study: {best['variant']} (held-out control "
+        f" ({worst['variant']}). Best study by its {best['chosen_on']} value: {best['variant']} "
+        "(held-out control "
         f"median {_f(best['tuned']['control_median'])}, best seed "
         f"{_f(best['tuned']['control_best'])}, max avg. {_f(best['tuned']['max_avg_reward'])}).",
     ]
@@ -108,10 +123,11 @@ def main(argv: list[str] | None = None) -> None:
     if a.markdown:
         atomic_write_text(a.markdown, text + "\n")
     if a.config_out:
-        best = max(rows, key=lambda r: r["search_best"])
+        best = max(rows, key=lambda r: r["choice"])
         header = (
             f"# Shipped by `make tuned-configs` (docs/tuning.md): of the studies in {a.root}, "
-            f"{best['variant']}'s found\n# the best in-search value. Held-out (seeds of this "
+            f"{best['variant']}'s chose\n# the best {best['chosen_on']} value "
+            f"({_f(best['choice'])}). Held-out (seeds of this "
             f"file): control median {_f(best['tuned']['control_median'])}, max avg. "
             f"{_f(best['tuned']['max_avg_reward'])}.\n"
         )
