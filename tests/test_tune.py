@@ -421,3 +421,33 @@ def test_shipped_tuned_configs_train(tmp_path, capsys, model):
         str(out),
     )
     assert code == 0, stderr
+
+
+def test_summary_ships_the_study_chosen_by_its_validation_value(tmp_path):
+    import json
+
+    from airsled.tune import summary
+
+    def study_dir(name, search_best, validation):
+        d = tmp_path / "ideal" / name
+        d.mkdir(parents=True)
+        stats = {
+            "max_avg_reward": -5.0, "max_avg_reward_ci": [-6.0, -4.0], "control_median": -6.0,
+            "control_median_ci": [-7.0, -5.5], "control_best": -5.3,
+        }  # fmt: skip
+        key = name.replace("-", "/")
+        sel = {"trial": 4, "validation_seeds": [200, 201],
+               "candidates": [{"number": 4, "search_value": search_best,
+                               "validation_value": validation, "baseline": False}]}  # fmt: skip
+        doc = {"tuned": {key: stats}, "paper": {key: stats}, "ceiling": -5.16, "selection": sel}
+        (d / "heldout.json").write_text(json.dumps(doc))
+        (d / "trials.csv").write_text(f"number,state,value\n4,COMPLETE,{search_best}\n")
+        (d / "best.toml").write_text(f"# {name}\n")
+
+    study_dir("a2c-base", search_best=-1.0, validation=-9.0)  # best in search, worse after
+    study_dir("ppo-er", search_best=-3.0, validation=-4.0)
+    out = tmp_path / "tuned.toml"
+    summary.main([str(tmp_path / "ideal"), "--config-out", str(out)])
+    text = out.read_text()
+    assert "ppo/er's chose" in text and "best validation value (-4.00)" in text
+    assert text.endswith("# ppo-er\n")
