@@ -60,6 +60,8 @@ fuzz: venv-test
 # the paper's own max avg. reward (the mean over seeds, --aggregate mean).
 TUNE_TRIALS ?= 100
 TUNE_SEEDS  ?= 0-19
+# `make tuned-configs TUNE_TRIALS=0 TUNE_FRESH=` reports the existing studies again, no trials
+TUNE_FRESH  ?= --overwrite
 TUNE_DIR    ?= tuning
 NINE        := a2c:base a2c:offpac a2c:er a2c-lambda:base a2c-lambda:offpac a2c-lambda:er \
                ppo:base ppo:offpac ppo:er
@@ -71,11 +73,11 @@ tuned-configs: venv-tune
 	@set -e; for av in $(NINE); do a=$${av%:*}; v=$${av#*:}; \
 	  $(BIN)/airsled tune --model ideal --objective control --algo $$a --variant $$v \
 	    --seeds $(TUNE_SEEDS) --trials $(TUNE_TRIALS) --study ideal-$$a-$$v \
-	    --out $(TUNE_DIR)/ideal/$$a-$$v --overwrite; \
+	    --out $(TUNE_DIR)/ideal/$$a-$$v $(TUNE_FRESH); \
 	  $(BIN)/airsled tune --model realistic --selection deterministic --alpha 0.001 \
 	    --objective max-avg --aggregate mean --algo $$a --variant $$v --seeds $(TUNE_SEEDS) \
 	    --trials $(TUNE_TRIALS) --study realistic-$$a-$$v --out $(TUNE_DIR)/realistic/$$a-$$v \
-	    --overwrite; \
+	    $(TUNE_FRESH); \
 	done
 	$(BIN)/python -m airsled.tune.summary $(TUNE_DIR)/ideal --config-out configs/tuned-ideal.toml \
 	  --markdown $(TUNE_DIR)/ideal/SUMMARY.md

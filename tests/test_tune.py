@@ -231,6 +231,18 @@ def test_short_study_writes_a_best_config_that_train_runs_and_continues(tmp_path
     )
     assert code == 2 and "objective" in stderr and stderr.count("\n") == 1
     assert len(load(out).trials) == 5
+    # a report-only rerun names the command that ran the trials, and itself as the reporter
+    code, _, stderr = run_cli(
+        capsys, "tune", *SMALL, "--trials", "0", "--heldout-seeds", "100-101", "--out", str(out)
+    )
+    assert code == 0, stderr
+    assert len(load(out).trials) == 5
+    best = (out / "best.toml").read_text()
+    assert "--trials 2" in best.splitlines()[1] and "--trials 0" not in best
+    written = (out / "TUNING.md").read_text().splitlines()[2]
+    assert "(this report by `airsled tune " in written
+    at = written.index
+    assert at("--trials 2") < at("this report by") < at("--trials 0")
 
 
 # ----------------------------------------------------------------------------- selection

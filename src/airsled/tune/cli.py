@@ -6,6 +6,7 @@ Mounted on the ``airsled`` app by one line in :func:`airsled.cli._mount_subcomma
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -293,13 +294,19 @@ def tune_command(
     if not embedded:  # a shared study is checked before anything is written here
         make_out()
     command = command_line(ctx)
+    found_by = command  # what ran the trials: a report-only rerun (--trials 0) keeps the earlier
     if out_dir is not None:
+        import tomllib
+
         import tomli_w
 
+        if trials == 0 and continuing:
+            with contextlib.suppress(OSError, ValueError):
+                found_by = tomllib.loads((out_dir / MARKER).read_text()).get("command") or command
         marker = {
             "study": study_name,
             "storage": label,
-            "command": command,
+            "command": found_by,
             "settings": settings.to_dict(),
         }
         atomic_write_text(out_dir / MARKER, tomli_w.dumps(marker))
@@ -354,8 +361,9 @@ def tune_command(
                 out_dir,
                 heldout=held,
                 jobs=n_jobs,
-                command=command,
+                command=found_by,
                 wall_s=wall,
+                reported_by=command if command != found_by else None,
                 validate=validate,
                 validation_seeds=valid,
             )

@@ -190,6 +190,7 @@ def write_report(
     wall_s: float | None = None,
     validate: int = 0,
     validation_seeds: tuple[int, ...] = (),
+    reported_by: str | None = None,
 ) -> Path:
     """best.toml, figures, trials.csv, the held-out runs and TUNING.md in ``out_dir``.
 
@@ -228,7 +229,7 @@ def write_report(
         f"# Tuning: study `{study.study_name}`",
         "",
         f"Written by airsled {__version__} on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-        f" from `{command}`.",
+        f" from `{command}`" + (f" (this report by `{reported_by}`)" if reported_by else "") + ".",
         "",
         f"- Storage: {ts.storage_label}",
         f"- Trials: {len(study.trials)} ({states.get('COMPLETE', 0)} complete, "
