@@ -234,3 +234,25 @@ def test_tune_checks_tensorboard_before_writing(tmp_path, capsys):
     assert code == 2
     assert err.count("\n") == 1 and "--tensorboard" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["events"]
+
+
+def test_grid_logger_closes_a_run_after_its_last_episode(tmp_path):
+    import dataclasses
+
+    from airsled.config import RunConfig
+    from airsled.experiments.runner import RunSpec
+    from airsled.params import SchemeParams
+    from airsled.tensorboard import GridLogger
+
+    config = dataclasses.replace(RunConfig(), scheme=SchemeParams(n_episodes=3))
+    board = GridLogger(tmp_path, config)
+    for e in range(3):
+        kind = "test" if e == 0 else ("explore" if e % 2 else "train")
+        row = {"episode": e, "kind": kind, "return": -1.0, "steps": 1, "safety_overrides": 0,
+               "ppo_clips": 0, "end_x": 0.6}  # fmt: skip
+        board.episode(RunSpec("a2c", "base", 0), row)
+        assert board.runs["a2c-base-seed0"]._closed is (e == 2)
+    board.close()  # closing again changes nothing
+    acc = read_run(tmp_path / "a2c-base-seed0")
+    assert [e.step for e in acc.Scalars("return/test")] == [0]
+    assert hparams_of_run(acc)["seed"] == 0

@@ -150,7 +150,10 @@ class RunLogger:
             raise TensorBoardError(f"--tensorboard needs tensorboardX: {INSTALL_HINT}") from None
         self.path = Path(logdir) / run_name
         self.hparams = dict(hparams)
-        self.writer = SummaryWriter(logdir=str(self.path), flush_secs=5)
+        # max_queue: tensorboardX's default of 10 events makes every add_scalar wait on its
+        # writer thread; 1000 halves the cost of a logged run (docs/performance.md). The events
+        # still reach the file every flush_secs, for TensorBoard to show while a run goes on.
+        self.writer = SummaryWriter(logdir=str(self.path), flush_secs=5, max_queue=1000)
         self.tests: list[float] = []
         self._last = -1
         self._closed = False
@@ -209,8 +212,8 @@ class RunLogger:
 
 
 class GridLogger:
-    """A RunLogger per run of a grid, made on each run's first episode; thread-safe (the grid's
-    runs call it from their pool threads)."""
+    """A RunLogger per run of a grid, made on each run's first episode and closed after its last;
+    thread-safe (the grid's runs call it from their pool threads)."""
 
     def __init__(self, logdir: str | os.PathLike[str], config: Any, prefix: str = "") -> None:
         self.logdir = Path(logdir)
@@ -235,6 +238,11 @@ class GridLogger:
         log.episode(record)
         if step_records is not None:
             log.timing(step_records)
+        # a run's last episode closes its writer (and that writer's thread) at once: a grid of
+        # hundreds of runs would otherwise keep hundreds of writer threads waking up
+        if log._last >= self.config.scheme.n_episodes - 1:
+            with self._lock:
+                log.close()
 
     def close(self) -> None:
         with self._lock:
