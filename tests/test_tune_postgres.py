@@ -76,6 +76,20 @@ def load(url: str, study: str):
     return optuna.load_study(study_name=study, storage=_rdb_url(url))
 
 
+def wait_running(url: str, study: str, proc: subprocess.Popen, timeout: float = 300.0) -> None:
+    """Until the study has a RUNNING trial (the worker ``proc`` must not exit first)."""
+    t0 = time.monotonic()
+    while True:
+        if proc.poll() is not None:
+            pytest.fail(f"worker exited early: {proc.stderr.read()}")
+        if time.monotonic() - t0 > timeout:
+            pytest.fail("no trial started")
+        with contextlib.suppress(KeyError):  # KeyError: the study does not exist yet
+            if any(t.state.name == "RUNNING" for t in load(url, study).trials):
+                return
+        time.sleep(0.1)
+
+
 def test_two_workers_share_one_study(pg_url):
     study = f"two-{uuid.uuid4().hex[:8]}"
     procs = [worker(pg_url, study, 3, *COMMON) for _ in range(2)]
@@ -98,16 +112,7 @@ def test_sigkilled_worker_trial_fails_and_is_retried(pg_url):
     beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
     victim = worker(pg_url, study, 5, *slow, *beat)
     try:
-        t0 = time.monotonic()
-        running = []
-        while not running:
-            if victim.poll() is not None:
-                pytest.fail(f"worker exited early: {victim.stderr.read()}")
-            if time.monotonic() - t0 > 300:
-                pytest.fail("no trial started")
-            with contextlib.suppress(KeyError):  # KeyError: the study does not exist yet
-                running = [t for t in load(pg_url, study).trials if t.state.name == "RUNNING"]
-            time.sleep(0.1)
+        wait_running(pg_url, study, victim)
         time.sleep(1.5)  # at least one heartbeat recorded
         os.kill(victim.pid, signal.SIGKILL)
     finally:
@@ -152,16 +157,7 @@ def test_a_lost_connection_stops_the_worker_in_one_line_and_the_study_goes_on(pg
     beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
     victim = worker(pg_url, study, 50, *slow, *beat)
     try:
-        t0 = time.monotonic()
-        running = []
-        while not running:
-            if victim.poll() is not None:
-                pytest.fail(f"worker exited early: {victim.stderr.read()}")
-            if time.monotonic() - t0 > 300:
-                pytest.fail("no trial started")
-            with contextlib.suppress(KeyError):
-                running = [t for t in load(pg_url, study).trials if t.state.name == "RUNNING"]
-            time.sleep(0.1)
+        wait_running(pg_url, study, victim)
         assert _terminate_other_backends(pg_url) >= 1
         _, err = victim.communicate(timeout=600)
     finally:

@@ -323,6 +323,19 @@ def tune_command(
         previous = signal.signal(signal.SIGINT, on_sigint)
     counts: dict[str, int] = {}
     wall = 0.0
+    # A storage error can come first in Optuna's heartbeat thread, which would print a traceback
+    # and die while the trial goes on: it stops this worker instead, like one in the main thread.
+    lost: list[BaseException] = []
+    previous_hook = threading.excepthook
+
+    def on_thread_error(args: Any) -> None:
+        if args.exc_value is not None and st.is_storage_error(args.exc_value):
+            lost.append(args.exc_value)
+            stop.set()
+            return
+        previous_hook(args)
+
+    threading.excepthook = on_thread_error
     try:
         counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard)
     except obj.Stopped:
@@ -330,17 +343,20 @@ def tune_command(
     except Exception as exc:
         if not st.is_storage_error(exc):
             raise
+        lost.insert(0, exc)
+    finally:
+        threading.excepthook = previous_hook
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    if lost:
         err.print(
-            f"airsled: storage error: lost {label} ({st.storage_error_reason(exc)}); the study "
-            "keeps its finished trials "
-            f"and retries a running one. Continue with: {command}",
+            f"airsled: storage error: lost {label} ({st.storage_error_reason(lost[0])}); the "
+            "study keeps its finished trials, and the next worker fails and retries any trial "
+            f"this one left running. Continue with: {command}",
             soft_wrap=True,
             markup=False,
         )
-        raise typer.Exit(3) from None
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        raise typer.Exit(3)
     if stop.is_set():
         err.print(
             f"airsled: stopped by Ctrl-C; the study keeps its finished trials. Continue with: "
@@ -403,7 +419,7 @@ def _run(
     if trials == 0:
         return {}, 0.0
     if err.is_terminal:
-        bar = Progress(
+        bar: Any = Progress(
             TextColumn("[bold]trials"),
             BarColumn(),
             MofNCompleteColumn(),
@@ -413,22 +429,13 @@ def _run(
             TimeRemainingColumn(),
             console=err,
         )
-        with bar:
-            task = bar.add_task("trials", total=trials, best="–")
+        task = bar.add_task("trials", total=trials, best="–")
 
-            def on_trial(p: Any) -> None:
-                bar.update(task, advance=1, best=_fmt(p.best))
+        def on_trial(p: Any) -> None:
+            bar.update(task, advance=1, best=_fmt(p.best))
 
-            counts = st.optimize(
-                ts,
-                n_trials=trials,
-                timeout=timeout,
-                jobs=jobs,
-                on_trial=on_trial,
-                stop=stop,
-                tensorboard=tensorboard,
-            )
-    else:
+    else:  # piped: one plain line per trial, no control characters
+        bar = contextlib.nullcontext()
 
         def on_trial(p: Any) -> None:
             of = f"/{p.target}" if p.target else ""
@@ -440,6 +447,7 @@ def _run(
                 soft_wrap=True,
             )
 
+    with bar:
         counts = st.optimize(
             ts,
             n_trials=trials,
