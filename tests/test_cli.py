@@ -528,3 +528,21 @@ def test_config_toml_records_this_invocations_command(tmp_path, capsys):
     assert run_cli(capsys, "train", "--seeds", "0", "--episodes", "1", "--out", str(out))[0] == 0
     command = tomllib.loads((out / "config.toml").read_text())["command"]
     assert command == f"airsled train --seeds 0 --episodes 1 --out {out}"
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["report", "\x00"],
+        ["control-test", "run\x00"],
+        ["train", "--out", "a\x00b", "--episodes", "5"],
+        ["train", "--config", "c\x00.toml", "--out", "x"],
+    ],
+    ids=["report", "control-test", "train --out", "train --config"],
+)
+def test_a_nul_byte_in_a_path_is_one_line(tmp_path, capsys, monkeypatch, args):
+    """Found by tests/test_fuzz_cli.py: a path holding a NUL byte raised ValueError."""
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli(capsys, *args)
+    assert code == 2 and err.count("\n") == 1 and "NUL byte" in err
+    assert list(tmp_path.iterdir()) == []

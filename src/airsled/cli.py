@@ -792,6 +792,16 @@ def main(argv: list[str] | None = None) -> None:
         if _is_one_of(exc, _RIG_ERRORS):
             err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
             sys.exit(3)
+        # a NUL byte in a path: os.stat and open refuse it (typer checks an existing path's
+        # argument with os.stat before any command code runs)
+        if isinstance(exc, ValueError) and "null byte" in str(exc):
+            err.print(
+                "airsled: error: an argument contains a NUL byte (\\x00), which no file name "
+                "can hold; remove it",
+                soft_wrap=True,
+                markup=False,
+            )
+            sys.exit(2)
         # click's (or typer's vendored click's) usage errors: bad option names, types, counts
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             err.print(f"airsled: error: {exc.format_message()}", soft_wrap=True, markup=False)

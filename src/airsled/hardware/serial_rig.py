@@ -244,6 +244,17 @@ class SerialRig:
             for timed in self.link.take_readings():
                 if not timed.reading.out_of_range:
                     self._recent.append(timed.reading.position)
+        if self.stepped:
+            # A stepped device sent its opening period's readings before the PONG of this PING:
+            # take them all now, so that none is left to count in the first step (on a loaded
+            # machine the last of them could arrive after the first two).
+            try:
+                self.link.ping(max(0.0, deadline - time.perf_counter()))
+            except LinkError as exc:
+                raise RigError(str(exc)) from exc
+            for timed in self.link.take_readings():
+                if not timed.reading.out_of_range:
+                    self._recent.append(timed.reading.position)
         self._x = sum(self._recent) / len(self._recent)
         self._v = 0.0
 
