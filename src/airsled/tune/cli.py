@@ -371,6 +371,13 @@ def tune_command(
     if report and out_dir is not None:
         if not st.finished_trials(ts.study):
             fail(f"study {study_name!r} has no complete trial to report yet; run trials first")
+        steps = f"the held-out evaluation on seeds {heldout_seeds}"
+        if validate:
+            steps = (
+                f"re-scoring the {validate} best trials and the paper's settings on seeds "
+                f"{validation_seeds}, then {steps}"
+            )
+        err.print(f"report: {steps}", markup=False, highlight=False, soft_wrap=True)
         try:
             path = rep.write_report(
                 ts,
