@@ -31,6 +31,7 @@ from airsled.config import load_config
 from airsled.hardware import SerialRig
 from airsled.hardware.firmware_rig import FirmwareRigError, check_avr_elf
 from airsled.hardware.port_lock import PortInUse, lock_path
+from airsled.hardware.protocol import Hello
 from airsled.hardware.timing import consolidate_parts
 from airsled.hardware.virtual_rig import Faults, VirtualRig
 
@@ -381,3 +382,19 @@ def test_stepped_faults_happen_at_the_same_step(stepped_rig):
 
     first = steps_until_disconnect()
     assert first == steps_until_disconnect() and 20 < first < 40  # (2 s - boot) / 50 ms
+
+
+def test_a_stepped_device_that_missed_a_reopen_boots_on_the_hosts_banner_request(stepped_rig):
+    """Found under load: a close and a reopen between two of the device's looks at the port
+    left a stepped device unreset; it answered the host's banner request but, its clock
+    standing still, sent no reading, and the host gave up after 2 s."""
+    vr = stepped_rig()
+    with SerialRig(vr.path) as first:
+        first.step(0)
+    vr.pty.watch = lambda: None  # the device sees neither the close nor the reopen
+    boots = vr.boots
+    with SerialRig(vr.path) as again:
+        assert again.hello.reason == Hello.BOOT  # rebooted, as the open would have done
+        again.step(0)
+        assert not again.timing.records[-1].missing
+    assert vr.boots == boots + 1
