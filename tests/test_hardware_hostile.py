@@ -13,6 +13,7 @@ The rigs run stepped (``--speed 0``), so nothing here depends on the machine bei
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -384,17 +385,18 @@ def test_stepped_faults_happen_at_the_same_step(stepped_rig):
     assert first == steps_until_disconnect() and 20 < first < 40  # (2 s - boot) / 50 ms
 
 
-def test_a_stepped_device_that_missed_a_reopen_boots_on_the_hosts_banner_request(stepped_rig):
+def test_a_stepped_device_that_missed_a_reopen_still_gives_the_host_its_state(stepped_rig):
     """Found under load: a close and a reopen between two of the device's looks at the port
-    left a stepped device unreset; it answered the host's banner request but, its clock
-    standing still, sent no reading, and the host gave up after 2 s."""
+    left a stepped device unreset; it answered the host's banner request, but its clock stood
+    still, so it sent no reading, and the host gave up after 2 s."""
     vr = stepped_rig()
     with SerialRig(vr.path) as first:
         first.step(0)
     vr.pty.watch = lambda: None  # the device sees neither the close nor the reopen
     boots = vr.boots
     with SerialRig(vr.path) as again:
-        assert again.hello.reason == Hello.BOOT  # rebooted, as the open would have done
+        assert again.hello.reason == Hello.REQUESTED  # no reset: the banner it asked for
+        assert math.isfinite(again.observe()[0])
         again.step(0)
         assert not again.timing.records[-1].missing
-    assert vr.boots == boots + 1
+    assert vr.boots == boots

@@ -231,6 +231,15 @@ class SerialRig:
     def _await_first_state(self, timeout: float) -> None:
         need = self.profile.host_average
         deadline = time.perf_counter() + timeout
+        if self.stepped and self.hello.reason == Hello.REQUESTED:
+            # The banner came only on request: the device did not reset when the port opened
+            # (a virtual device can miss a close and a reopen between two looks at the port),
+            # and a stepped device's clock stands still until a command. One period with the
+            # motor off, as after a reset, gives the host its readings.
+            try:
+                self.link.command_and_sync(0, max(0.0, deadline - time.perf_counter()))
+            except LinkError as exc:
+                raise RigError(str(exc)) from exc
         while len(self._recent) < need:
             left = deadline - time.perf_counter()
             try:

@@ -424,14 +424,6 @@ class VirtualRig(EmulatedDevice):
             elif isinstance(msg, Ping):
                 self._send(Pong(msg.nonce, fw.time_us(now)).encode())
             elif isinstance(msg, HelloRequest):
-                if self.stepped:
-                    # A host asks for the banner only when it saw none after opening the port,
-                    # so the port was opened and this device missed it (a close and a reopen
-                    # between two looks at the port, on a busy machine). Opening resets a Nano
-                    # (DTR): do what the open would have done. A stepped device's clock stands
-                    # still, so without the boot the host would wait in vain for readings.
-                    self._reset(now)
-                    return False
                 self._send(self.hello_as(Hello.REQUESTED).encode())
             else:  # device-to-host types sent to the device
                 fw.invalid_frames += 1
