@@ -390,9 +390,13 @@ def test_a_stepped_device_that_missed_a_reopen_still_gives_the_host_its_state(st
     left a stepped device unreset; it answered the host's banner request, but its clock stood
     still, so it sent no reading, and the host gave up after 2 s."""
     vr = stepped_rig()
+
+    def missed() -> None:  # the device sees neither the close nor the reopen
+        vr.pty.is_open = True  # (a read in the gap finds EIO and would say closed)
+
     with SerialRig(vr.path) as first:
         first.step(0)
-    vr.pty.watch = lambda: None  # the device sees neither the close nor the reopen
+        vr.pty.watch = missed
     boots = vr.boots
     with SerialRig(vr.path) as again:
         assert again.hello.reason == Hello.REQUESTED  # no reset: the banner it asked for
