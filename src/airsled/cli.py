@@ -17,6 +17,14 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.console import Console
 
+from airsled.cli_options import (
+    AlgoOption,
+    EpisodesOption,
+    ModelOption,
+    RigProfileOption,
+    VariantOption,
+)
+
 if TYPE_CHECKING:
     from rich.progress import Progress
 
@@ -276,19 +284,15 @@ def _open_rig(spec: str | None, profile: Any) -> Any:
 @app.command()
 def train(
     out_dir: Annotated[Path | None, typer.Option("--out", help="New run directory.")] = None,
-    algo: Annotated[
-        list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
-    ] = None,
-    variant: Annotated[
-        list[str] | None, typer.Option("--variant", help="base, offpac, er or all (repeatable).")
-    ] = None,
+    algo: AlgoOption = None,
+    variant: VariantOption = None,
     selection: Annotated[
         str | None,
         typer.Option(help="stochastic (sample pi) or deterministic (epsilon-greedy, eq. 12)."),
     ] = None,
     seeds: Annotated[str | None, typer.Option(help="Seeds, e.g. 0-9 or 0,3,7.")] = None,
-    episodes: Annotated[int | None, typer.Option(help="Episodes per run (paper: 101).")] = None,
-    model: Annotated[str | None, typer.Option(help="Rig model: ideal or realistic.")] = None,
+    episodes: EpisodesOption = None,
+    model: ModelOption = None,
     alpha: Annotated[float | None, typer.Option(help="Common learning rate α.")] = None,
     config_file: Annotated[
         Path | None,
@@ -296,10 +300,7 @@ def train(
             "--config", help="TOML file: the flags' keys plus \\[agent], \\[scheme], \\[rig]."
         ),
     ] = None,
-    rig_profile: Annotated[
-        Path | None,
-        typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
-    ] = None,
+    rig_profile: RigProfileOption = None,
     rig: Annotated[
         str | None,
         typer.Option(help="sim (default) or serial:PORT for a physical rig / virtual rig."),

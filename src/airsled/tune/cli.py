@@ -16,6 +16,14 @@ from typing import Annotated, Any
 
 import typer
 
+from airsled.cli_options import (
+    AlgoOption,
+    EpisodesOption,
+    ModelOption,
+    RigProfileOption,
+    VariantOption,
+)
+
 MARKER = "tune.toml"  # marks a directory written by airsled tune
 
 
@@ -145,12 +153,8 @@ def tune_command(
     sampler_seed: Annotated[
         int | None, typer.Option(help="Seed of the TPE sampler (a new study).")
     ] = 0,
-    algo: Annotated[
-        list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
-    ] = None,
-    variant: Annotated[
-        list[str] | None, typer.Option("--variant", help="base, offpac, er or all (repeatable).")
-    ] = None,
+    algo: AlgoOption = None,
+    variant: VariantOption = None,
     selection: Annotated[
         str | None,
         typer.Option(help="The paper's selection for the baseline: stochastic or deterministic."),
@@ -158,17 +162,14 @@ def tune_command(
     seeds: Annotated[str | None, typer.Option(help="Search seeds of every trial, e.g. 0-9.")] = (
         None
     ),
-    episodes: Annotated[int | None, typer.Option(help="Episodes per run (paper: 101).")] = None,
-    model: Annotated[str | None, typer.Option(help="Rig model: ideal or realistic.")] = None,
+    episodes: EpisodesOption = None,
+    model: ModelOption = None,
     alpha: Annotated[float | None, typer.Option(help="α of the baseline configuration.")] = None,
     config_file: Annotated[
         Path | None,
         typer.Option("--config", help="Baseline config TOML (as airsled train --config)."),
     ] = None,
-    rig_profile: Annotated[
-        Path | None,
-        typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
-    ] = None,
+    rig_profile: RigProfileOption = None,
     heartbeat: Annotated[
         int, typer.Option(help="Seconds between a running trial's heartbeats (--storage).")
     ] = 10,
