@@ -18,14 +18,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from airsled.cli import main
 from airsled.experiments import claims as C
 from airsled.experiments import judge as J
 from airsled.experiments import readings as RD
 from airsled.experiments import studies as S
 from airsled.experiments.readings_report import READINGS_SECTIONS
 from airsled.params import ALGORITHMS, VARIANTS
-from clitools import run_cli
+from clitools import exit_code, run_cli
 
 GOLDEN = Path(__file__).parent / "data" / "golden_quick_stop.json"
 ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
@@ -37,12 +36,7 @@ ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
 @pytest.fixture(scope="module")
 def quick_study(tmp_path_factory) -> tuple[Path, str]:
     out = tmp_path_factory.mktemp("readings") / "readings"
-    try:
-        main(["readings", "--quick", "--out", str(out)])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    assert code == 0
+    assert exit_code(*["readings", "--quick", "--out", str(out)]) == 0
     return out, (out / "READINGS.md").read_text()
 
 

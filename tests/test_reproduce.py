@@ -19,11 +19,10 @@ import numpy as np
 import pytest
 
 from airsled import metrics
-from airsled.cli import main
 from airsled.experiments import claims as C
 from airsled.experiments import reproduce as R
 from airsled.params import AgentParams
-from clitools import run_cli
+from clitools import exit_code, run_cli
 
 ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
 
@@ -34,12 +33,7 @@ ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory) -> tuple[Path, str]:
     out = tmp_path_factory.mktemp("repro") / "reproduction"
-    try:
-        main(["reproduce", "--quick", "--out", str(out)])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    assert code == 0
+    assert exit_code(*["reproduce", "--quick", "--out", str(out)]) == 0
     return out, (out / "REPORT.md").read_text()
 
 
