@@ -11,6 +11,7 @@ Without a server these tests skip and say why, except under CI (``CI=true`` or
 from __future__ import annotations
 
 import contextlib
+import datetime
 import os
 import signal
 import subprocess
@@ -105,21 +106,39 @@ def test_two_workers_share_one_study(pg_url):
     assert sum(1 for t in s.trials if t.user_attrs.get("baseline")) == 1  # queued once
 
 
-def test_sigkilled_worker_trial_fails_and_is_retried(pg_url):
-    study = f"kill-{uuid.uuid4().hex[:8]}"
-    # trials of a few seconds, so that one is surely running when the worker is killed
-    slow = ["--algo", "ppo", "--variant", "er", "--seeds", "0-5", "--episodes", "61"]
-    beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
-    victim = worker(pg_url, study, 5, *slow, *beat)
+def _kill_mid_trial(url: str, study: str, *extra: str, age: float = 1.5) -> set[int]:
+    """Start a worker, SIGKILL it once a trial has run ``age`` s (so its heartbeat is recorded),
+    and return the numbers of the trials it left RUNNING (empty if the kill lost the race with
+    the trial's end)."""
+    victim = worker(url, study, 5, *extra)
     try:
-        wait_running(pg_url, study, victim)
-        time.sleep(1.5)  # at least one heartbeat recorded
-        os.kill(victim.pid, signal.SIGKILL)
+        wait_running(url, study, victim)
+        while True:
+            if victim.poll() is not None:
+                pytest.fail(f"worker exited early: {victim.stderr.read()}")
+            now = datetime.datetime.now()
+            running = [t for t in load(url, study).trials if t.state.name == "RUNNING"]
+            if any((now - t.datetime_start).total_seconds() >= age for t in running):
+                os.kill(victim.pid, signal.SIGKILL)
+                break
+            time.sleep(0.05)
     finally:
         victim.kill()
         victim.wait()
-    killed = {t.number for t in load(pg_url, study).trials if t.state.name == "RUNNING"}
-    assert killed, "the killed worker had no running trial"
+    return {t.number for t in load(url, study).trials if t.state.name == "RUNNING"}
+
+
+def test_sigkilled_worker_trial_fails_and_is_retried(pg_url):
+    # trials of a few seconds (the first is the paper's settings, about 3 s on an idle 2-core
+    # machine), so that one is surely running when the worker is killed
+    slow = ["--algo", "ppo", "--variant", "er", "--seeds", "0-9", "--episodes", "201"]
+    beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
+    for _ in range(3):  # a kill that lands just as a trial ends leaves nothing running: again
+        study = f"kill-{uuid.uuid4().hex[:8]}"
+        killed = _kill_mid_trial(pg_url, study, *slow, *beat)
+        if killed:
+            break
+    assert killed, "the killed worker had no running trial, three times"
     before = len(load(pg_url, study).trials)
     time.sleep(3.5)  # past the grace period: the next worker fails the stale trial
     survivor = worker(pg_url, study, 1 + len(killed), *slow, *beat)

@@ -447,8 +447,9 @@ def _run(
 
         def on_trial(p: Any) -> None:
             of = f"/{p.target}" if p.target else ""
+            state = f"pruned ({p.diverged})" if p.diverged else p.state.lower()
             err.print(
-                f"trial {p.number} {p.state.lower()} {_fmt(p.value)}; best {_fmt(p.best)} "
+                f"trial {p.number} {state} {_fmt(p.value)}; best {_fmt(p.best)} "
                 f"(trial {p.best_number}); {p.finished}{of} done, ETA {_eta(p, timeout)}",
                 markup=False,
                 highlight=False,

@@ -345,6 +345,7 @@ class Progress:
     best: float | None
     best_number: int | None
     elapsed: float
+    diverged: str | None = None  # why a pruned trial was stopped, when its weights blew up
 
 
 def optimize(
@@ -437,6 +438,7 @@ def optimize(
                     best=best_value,
                     best_number=best_number,
                     elapsed=time.perf_counter() - t0,
+                    diverged=frozen.user_attrs.get("diverged"),
                 )
             )
 
