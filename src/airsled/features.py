@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from airsled.jit import kernel
 from airsled.params import RigKernelParams, RigProfile
 
 MAX_ORDER = 12
@@ -29,7 +29,7 @@ def n_features(order: int = 3) -> int:
     return (order + 1) ** 2
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def scale_state(p, x, v, clip):
     """(x, v) -> the unit box [0, 1]^2, clipped when ``clip`` is 1 (0: not clipped)."""
     sx = x / p.track_length
@@ -40,13 +40,13 @@ def scale_state(p, x, v, clip):
     return sx, sv
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def fourier(p, order, x, v, out):
     """Write the (order+1)^2 Fourier features of state (x, v) into ``out`` (no allocation)."""
     fourier_features(p, order, 1, x, v, out)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def fourier_features(p, order, clip, x, v, out):
     """:func:`fourier` with the scaled state clipped into the box (``clip`` = 1, the default
     reading; AgentParams.feature_clip) or not (0)."""
@@ -67,13 +67,13 @@ def fourier_features(p, order, clip, x, v, out):
         sxp, sx_ = sx_, 2.0 * c1x * sx_ - sxp
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _basis_many(p, order, clip, states, out):
     for k in range(states.shape[0]):
         fourier_features(p, order, clip, states[k, 0], states[k, 1], out[k])
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def fourier_step_scale(order, grad, out):
     """out = grad / ‖c_i‖ per feature, grad for c = 0: Konidaris et al. (2011)'s per-feature
     step sizes α_i = α/‖c_i‖ applied to a gradient (AgentParams.step_scaling = fourier).

@@ -20,7 +20,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-import numba as nb
 import numpy as np
 
 from airsled.agents.a2c import a2c_update
@@ -31,6 +30,7 @@ from airsled.agents.ppo import ppo_update
 from airsled.agents.replay import replay_push, replay_update
 from airsled.agents.state import AgentState
 from airsled.features import fourier_features, fourier_step_scale
+from airsled.jit import kernel
 from airsled.params import (
     AgentKernelParams,
     AgentParams,
@@ -79,7 +79,7 @@ class SchemeKernelParams(NamedTuple):
 
 
 # ------------------------------------------------------------------------ step kernels
-@nb.njit(cache=True, nogil=True)
+@kernel
 def train_act(ap, rp, x, v, theta, phi, probs, rng):
     """Follow pi: features of S, pi(.|S), the choice; returns (action, actor weight)."""
     fourier_features(rp, ap.fourier_order, ap.clip_features, x, v, phi)
@@ -87,7 +87,7 @@ def train_act(ap, rp, x, v, theta, phi, probs, rng):
     return select_action(probs, ap.deterministic, ap.epsilon, ap.mixture_ratio, rng)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def train_learn(
     ap,
     rp,
@@ -183,7 +183,7 @@ def train_learn(
     return r, clipped
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def explore_act(sk, rp, x, v, half, rng):
     """Random action from the active half, or the safety action; returns (A, b(A|S), override).
 
@@ -201,7 +201,7 @@ def explore_act(sk, rp, x, v, half, rng):
     return a, 1.0 / size, 0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def explore_learn(
     ap,
     sk,
@@ -273,7 +273,7 @@ def explore_learn(
     return r
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def episode_kernel(
     kind,
     half,
@@ -378,7 +378,7 @@ def episode_kernel(
     return total, overrides, clips
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def greedy_rollout(theta, order, clip, rp, rig_state, rig_rng, n_steps, traj):
     """Greedy policy, no learning (the control test, Fig. 6). Returns the summed reward.
     ``clip``: the feature clip of AgentParams.feature_clip (1 = clip)."""

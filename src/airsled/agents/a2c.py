@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import numba as nb
-
 from airsled.agents.policy import add_grad_log_pi, add_scaled, value
+from airsled.jit import kernel
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def td_error(w, phi, phi_next, reward, gamma):
     """delta = R + gamma v(S') - v(S)   (eq. 4)."""
     return reward + gamma * value(w, phi_next) - value(w, phi)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def a2c_update(
     theta, w, phi, phi_next, reward, action, probs, actor_weight, alpha, gamma, alpha_critic, grad
 ):

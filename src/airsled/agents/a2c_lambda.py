@@ -7,13 +7,12 @@ episode (the scheme zeroes them).
 
 from __future__ import annotations
 
-import numba as nb
-
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled
+from airsled.jit import kernel
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def a2c_lambda_update(
     theta,
     w,

@@ -12,13 +12,12 @@ term is left out (the paper asks for no extra parameters; docs/algorithms.md).
 
 from __future__ import annotations
 
-import numba as nb
-
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled
+from airsled.jit import kernel
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def offpac_update(
     theta,
     w,

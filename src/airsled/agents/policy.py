@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
+from airsled.jit import kernel
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def value(w, phi):
     """v(s, w) = w . phi(s)."""
     acc = 0.0
@@ -23,7 +23,7 @@ def value(w, phi):
     return acc
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def softmax_policy(theta, phi, probs):
     """pi(.|s) into ``probs``: softmax of the linear preferences (max-shifted for stability)."""
     n_actions, n_feat = theta.shape
@@ -44,7 +44,7 @@ def softmax_policy(theta, phi, probs):
         probs[b] /= total
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def add_grad_log_pi(theta, phi, probs, action, scale):
     """theta += scale * grad ln pi(action|s)   (eq. 3 with one-hot state-action features)."""
     n_actions, n_feat = theta.shape
@@ -55,13 +55,13 @@ def add_grad_log_pi(theta, phi, probs, action, scale):
                 theta[b, i] += coef * phi[i]
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def add_scaled(target, vec, scale):
     for i in range(vec.shape[0]):
         target[i] += scale * vec[i]
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def greedy(probs):
     """The most probable action; ties go to the lowest index (numpy.argmax's rule)."""
     best = 0
@@ -71,7 +71,7 @@ def greedy(probs):
     return best
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def sample(probs, rng):
     """Draw from pi by inverting its CDF with one uniform."""
     u = rng.random()
@@ -84,7 +84,7 @@ def sample(probs, rng):
     return last
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def select_action(probs, deterministic, epsilon, mixture_ratio, rng):
     """Choose an action and return (action, actor weight) per paper §4.2.
 

@@ -13,13 +13,12 @@ A2C's. The critic takes one TD(0) step (eq. 1) at ``alpha_critic``.
 
 from __future__ import annotations
 
-import numba as nb
-
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
+from airsled.jit import kernel
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def ppo_update(
     theta,
     w,

@@ -9,12 +9,12 @@ updates w.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
 from airsled.features import fourier_features, fourier_step_scale
+from airsled.jit import kernel
 
 # meta slots
 COUNT = 0
@@ -30,7 +30,7 @@ def new_buffer(capacity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     )
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def replay_push(transitions, actions, meta, x, v, action, x_next, v_next, reward):
     pos = meta[POSITION]
     transitions[pos, 0] = x
@@ -45,7 +45,7 @@ def replay_push(transitions, actions, meta, x, v, action, x_next, v_next, reward
         meta[COUNT] += 1
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def replay_update(
     theta,
     w,

@@ -43,6 +43,7 @@ from functools import cached_property
 import numba as nb
 import numpy as np
 
+from airsled.jit import kernel
 from airsled.params import RigKernelParams, RigProfile
 from airsled.rig import kernels
 
@@ -70,7 +71,7 @@ DEFAULT_NV = 241  # v nodes: about 10 mm/s spacing on ±1.18 m/s
 # --------------------------------------------------------------------------------------
 # Compiled core: successors from the rig kernels, bilinear interpolation, Bellman backups
 # --------------------------------------------------------------------------------------
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _successor(p, x, v, action):
     """Noise-free ideal step: eq. 10-11 with the mean thrust, then the track's ends."""
     a = kernels.mean_thrust(p, kernels.motor_value(p, action)) - p.gravity
@@ -78,7 +79,7 @@ def _successor(p, x, v, action):
     return kernels.track_ends(p, x2, v2)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _cell(z, lo, step, n):
     """Lower node index and weight of the upper node for z on a uniform grid (clamped)."""
     f = (z - lo) / step
@@ -90,7 +91,7 @@ def _cell(z, lo, step, n):
     return i, f - i
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _bilinear(table, nv, base, wx, wv):
     """Bilinear interpolation of a flat (ix * nv + iv) table in the cell whose corner is base."""
     return (1.0 - wx) * ((1.0 - wv) * table[base] + wv * table[base + 1]) + wx * (
@@ -98,7 +99,7 @@ def _bilinear(table, nv, base, wx, wv):
     )
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _q_values(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v, out):
     """Q(s, a) = r(x'_a) + V(x'_a, v'_a) for every action, V bilinear in ``table``."""
     for a in range(p.n_actions):
@@ -108,7 +109,7 @@ def _q_values(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v, out):
         out[a] = kernels.reward(p, x2) + _bilinear(table, nv, ix * nv + iv, wx, wv)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _argmax(q):
     """First maximiser: ties go to the lower motor value."""
     best = 0
@@ -118,7 +119,7 @@ def _argmax(q):
     return best
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _successor_tables(p, x_grid, v_grid):
     """For every node and action: the exact reward and the interpolation cell of the successor.
 
@@ -146,7 +147,7 @@ def _successor_tables(p, x_grid, v_grid):
     return rewards, base, wx, wv
 
 
-@nb.njit(cache=True, parallel=True)
+@kernel(parallel=True, nogil=False)
 def _backward_induction(rewards, base, wx, wv, nv, values):
     """Fill values[t] = max_a [r + V_{t+1}] for t = H-1 ... 0; values[H] must hold V_H."""
     horizon = values.shape[0] - 1
@@ -163,7 +164,7 @@ def _backward_induction(rewards, base, wx, wv, nv, values):
             cur[i] = best
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _rollout(p, values, x_lo, dx, nx, v_lo, dv, nv, x0, v0, t0, xs, vs, actions, rewards):
     """Greedy one-step-lookahead rollout on the noise-free ideal dynamics."""
     q = np.empty(p.n_actions)

@@ -43,7 +43,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numba as nb
 import numpy as np
 import typer
 
@@ -70,6 +69,7 @@ from airsled.hardware.virtual_rig_cli import (  # noqa: F401
     check_speed,
     virtual_rig_command,
 )
+from airsled.jit import kernel
 from airsled.params import RigProfile
 from airsled.rig import kernels
 
@@ -118,7 +118,7 @@ class Faults:
         return self.byte_drop > 0 or self.byte_corrupt > 0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def rig_tick(state, p, motor, h, rng):
     """Advance the sled ``h`` seconds under ``motor``; return the ADC code sampled at the end.
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
+
+from airsled.jit import kernel
 
 # Slots of the rig state vector ---------------------------------------------------------
 X = 0  # true position (m)
@@ -37,13 +38,13 @@ def new_state() -> np.ndarray:
     return np.zeros(STATE_SIZE, dtype=np.float64)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def motor_value(p, action):
     """Motor command (0 ... motor_max) of a discrete action index."""
     return action * p.motor_max / (p.n_actions - 1)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def mean_thrust(p, motor):
     """a(m) = a_max (1 - exp(-m / tau)), m/s^2 (SPEC §1 default for Fig. 2)."""
     return p.thrust_a_max * (1.0 - math.exp(-motor / p.thrust_tau))
@@ -57,7 +58,7 @@ _TWO_M32 = 1.0 / 4294967296.0
 _LOW32 = np.uint64(0xFFFFFFFF)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def splitmix64(state):
     """SplitMix64 (Steele et al. 2014): returns (new state, 64 random bits)."""
     state = state + _GOLDEN
@@ -67,7 +68,7 @@ def splitmix64(state):
     return state, z ^ (z >> np.uint64(31))
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def triangular_from_uniform(u, std, c):
     """scipy.stats.triang(c) scaled to standard deviation ``std`` and shifted to mean 0, by
     inverting its CDF at ``u`` in [0, 1)."""
@@ -78,7 +79,7 @@ def triangular_from_uniform(u, std, c):
     return loc + scale * (1.0 - math.sqrt((1.0 - c) * (1.0 - u)))
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def mean_triangular(rng, n, std, c):
     """Mean of ``n`` i.i.d. zero-mean triangular samples (scipy.stats.triang(c), std ``std``).
 
@@ -102,7 +103,7 @@ def mean_triangular(rng, n, std, c):
     return acc / n
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def thrust(p, motor, duration, rng):
     """Propeller acceleration over one interval (m/s^2): mean curve plus the force noise.
 
@@ -121,7 +122,7 @@ def thrust(p, motor, duration, rng):
     return a + force_noise / p.mass
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def wire_weight(p, x):
     """How deep x is into an end zone: +1 at the bottom end, -1 at the top end, 0 in between."""
     if x < p.wire_zone:
@@ -132,7 +133,7 @@ def wire_weight(p, x):
     return 0.0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def wire_accel(p, x, rng):
     """Hanging wires push toward the centre near either end, with extra variance (paper §4.1)."""
     wgt = wire_weight(p, x)
@@ -141,13 +142,13 @@ def wire_accel(p, x, rng):
     return wgt * p.wire_accel + abs(wgt) * p.wire_accel_std * rng.standard_normal()
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def kinematics(x, v, a, h):
     """Eq. 10-11 over an interval h with constant acceleration a."""
     return x + 0.5 * a * h * h + v * h, v + a * h
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def hold_in_track(p, x, v):
     """track_ends = stop: x is held in [0, L] and the velocity into an end becomes 0 (SPEC §1).
     No speed limit."""
@@ -162,7 +163,7 @@ def hold_in_track(p, x, v):
     return x, v
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def limit_speed(p, v):
     """|v| clamped to ``speed_limit`` (paper §3.3: v in [-1, 1] m/s)."""
     if v > p.speed_limit:
@@ -172,7 +173,7 @@ def limit_speed(p, v):
     return v
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def bounce(p, x, v):
     """A partly elastic end (restitution e): the velocity into the end is reversed and scaled
     by e, and the overshoot past the end is reflected back into the track, scaled by e (the
@@ -189,7 +190,7 @@ def bounce(p, x, v):
     return x, limit_speed(p, v)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def clip_to_track(p, x, v):
     """x held in [0, L], the velocity kept; then |v| <= speed_limit."""
     if x < 0.0:
@@ -199,7 +200,7 @@ def clip_to_track(p, x, v):
     return x, limit_speed(p, v)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def track_ends(p, x, v):
     """The end rule of ``p.track_ends`` (RigProfile.track_ends: stop, bounce or clip)."""
     if p.track_ends == 0:
@@ -209,13 +210,13 @@ def track_ends(p, x, v):
     return clip_to_track(p, x, v)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def sensor_voltage(p, x):
     """Noise-free IR sensor output V(d) = k / d + V0 at d = x + offset (SPEC §6)."""
     return p.sensor_k / (x + p.sensor_offset) + p.sensor_v0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def adc_code(p, volts):
     """10-bit conversion against the reference, clipped to the converter's range."""
     code = int(math.floor(volts / p.adc_vref * p.adc_levels))
@@ -226,7 +227,7 @@ def adc_code(p, volts):
     return code
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def code_to_position(p, code):
     """The firmware's calibration: ADC code -> position on the track (m).
 
@@ -241,7 +242,7 @@ def code_to_position(p, code):
     return p.sensor_k / (volts - p.sensor_v0) - p.sensor_offset
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def place(state, p, x, v):
     """Put the sled at (x, v) with every sensor buffer settled there (simulation only)."""
     state[:] = 0.0
@@ -255,7 +256,7 @@ def place(state, p, x, v):
     state[PAIRS_SEEN] = MAX_HOST_AVERAGE
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _push_sample(state, p, position):
     state[PAIR_SUM] += position
     state[PAIR_COUNT] += 1.0
@@ -267,7 +268,7 @@ def _push_sample(state, p, position):
         state[PAIR_COUNT] = 0.0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def _host_average(state, p):
     """The host reads the newest ``host_average`` pair averages and averages them (paper §4.1)."""
     seen = int(state[PAIRS_SEEN])
@@ -277,7 +278,7 @@ def _host_average(state, p):
     return acc / p.host_average
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def sensor_events(state, p, x0, v0, a, rng):
     """Run the sensor chain over one step, given the step's constant acceleration.
 
@@ -308,7 +309,7 @@ def sensor_events(state, p, x0, v0, a, rng):
             _push_sample(state, p, code_to_position(p, adc_code(p, state[SENSOR_V])))
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def step(state, p, action, rng):
     """Advance the rig one control period with ``action``; return the measured (x', v').
 
@@ -345,7 +346,7 @@ def step(state, p, action, rng):
     return state[X_MEAS], state[V_MEAS]
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel
 def reward(p, x_next):
     """r = -(x' - x*)^2 (paper §3.1)."""
     d = x_next - p.target
