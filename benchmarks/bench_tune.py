@@ -18,12 +18,17 @@ of the nine):
 4. threads or processes (N/5 trials): one process with 2 threads, or 2 worker processes with
    1 thread each on the same study file;
 5. pruning (N/2 trials): the same study (same sampler seed) with the median pruner and
-   without, wall time and best in-search value.
+   without, wall time and best in-search value;
+6. the fixed cost of a trial (``--only fixed``; 60 trials a storage and pruner, 1 thread): trials
+   that train nothing but draw their parameters and report 5 random values as a real trial does,
+   with no pruner, airsled's median pruner (one read of the study a trial) and Optuna's own
+   ``MedianPruner`` (a read at each report); on PostgreSQL also the SQL statements a trial.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -139,6 +144,54 @@ def pruning(n: int) -> dict:
     return out
 
 
+def fixed_cost(open_storage, label: str, n: int = 60) -> dict:
+    """ms and SQL statements a trial of a trial that trains nothing (see the module's 6.)."""
+    import numpy as np
+    import optuna
+    from sqlalchemy import event
+
+    out = {}
+    real_evaluate = st.evaluate
+
+    def no_training(config, settings, report=None, stop=None, on_episode=None):
+        value = float(rng.normal(-10.0, 3.0))
+        for k in (4, 9, 14, 19, 24):  # where a 101-episode trial reports
+            if report is not None and report(k, value + k):
+                raise obj.Pruned(k)
+        return obj.TrialResult(value, {"x": value}, {"x": [value] * 10}, 0)
+
+    for pruner in ("none", "median", "optuna-median"):
+        rng = np.random.default_rng(0)
+        storage = open_storage()
+        ts = st.open_study(
+            f"fixed-{uuid.uuid4().hex[:8]}",
+            storage,
+            CONFIG,
+            default_space(CONFIG),
+            obj.Settings(),
+            pruner="none" if pruner == "none" else "median",
+            sampler_seed=0,
+            storage_label=label,
+        )
+        if pruner == "optuna-median":
+            ts.study.pruner = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5)
+        statements = itertools.count()
+        engine = getattr(getattr(storage, "_backend", storage), "engine", None)
+        if engine is not None:
+            event.listen(engine, "before_cursor_execute", lambda *_, c=statements: next(c))
+        st.evaluate = no_training
+        try:
+            t = time.perf_counter()
+            st.optimize(ts, n_trials=n, timeout=None, jobs=1)
+            wall = time.perf_counter() - t
+        finally:
+            st.evaluate = real_evaluate
+        out[pruner] = {"ms_per_trial": 1000 * wall / n}
+        if engine is not None:
+            out[pruner]["statements_per_trial"] = next(statements) / n
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -147,8 +200,14 @@ def main() -> None:
     ap.add_argument("--algo", default="a2c", help="the trial's algorithm (default: a2c)")
     ap.add_argument("--variant", default="base", help="the trial's variant (default: base)")
     ap.add_argument("--json", help="also write the figures to this JSON file")
-    parts = ("trial", "embedded", "postgresql", "processes", "pruning")
-    ap.add_argument("--only", nargs="+", choices=parts, default=list(parts), help="parts to run")
+    parts = ("trial", "embedded", "postgresql", "processes", "pruning", "fixed")
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        choices=parts,
+        default=[p for p in parts if p != "fixed"],
+        help="parts to run",
+    )
     a = ap.parse_args()
     n = a.trials or (40 if a.quick else 200)
     global CONFIG
@@ -174,6 +233,19 @@ def main() -> None:
     if "pruning" in a.only:
         res["pruning"] = pruning(n // 2)
         print("pruning:", res["pruning"], flush=True)
+    if "fixed" in a.only:
+        with tempfile.TemporaryDirectory() as tmp:
+            folders = iter(range(10))
+
+            def journal() -> object:
+                d = Path(tmp) / str(next(folders))
+                d.mkdir()
+                return st.open_storage(None, d)
+
+            res["fixed"] = {"journal": fixed_cost(journal, "journal")}
+            if a.pg:
+                res["fixed"]["postgresql"] = fixed_cost(lambda: st.open_storage(a.pg, None), "pg")
+        print("fixed cost of a trial:", res["fixed"], flush=True)
     res["load_after"] = os.getloadavg()[0]
     print(f"load average {load0:.1f} before, {res['load_after']:.1f} after")
     if a.json:

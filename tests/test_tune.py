@@ -463,3 +463,30 @@ def test_summary_ships_the_study_chosen_by_its_validation_value(tmp_path):
     text = out.read_text()
     assert "ppo/er's chose" in text and "best validation value (-4.00)" in text
     assert text.endswith("# ppo-er\n")
+
+
+def test_the_median_pruner_reads_the_study_once_a_trial_and_decides_as_optunas():
+    import optuna
+
+    from airsled.tune.pruners import SnapshotMedianPruner
+
+    rng = np.random.default_rng(0)
+    study = optuna.create_study(direction="maximize")
+    for _ in range(12):  # finished trials with noisy learning curves
+        t = study.ask()
+        for step in range(10):
+            t.report(float(rng.normal(step, 3.0)), step)
+        study.tell(t, float(rng.normal(10, 3.0)))
+    ours = SnapshotMedianPruner(n_startup_trials=5, n_warmup_steps=5)
+    theirs = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5)
+    decisions = []
+    for _ in range(6):  # running trials, reporting at every step
+        t = study.ask()
+        for step in range(10):
+            t.report(float(rng.normal(step, 3.0)), step)
+            frozen = study._storage.get_trial(t._trial_id)
+            decisions.append((ours.prune(study, frozen), theirs.prune(study, frozen)))
+        study.tell(t, 0.0)
+    assert all(a == b for a, b in decisions)
+    assert any(a for a, _ in decisions) and not all(a for a, _ in decisions)  # both kinds
+    assert ours.reads == 6  # once per trial, not once per report (60)

@@ -201,17 +201,6 @@ def _password(url: str) -> str | None:
         return None
 
 
-def _pruner(name: str) -> Any:
-    import optuna
-
-    if name == "median":
-        # the first 5 finished trials set the bar; never prune before the 2nd report
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5)
-    if name == "halving":
-        return optuna.pruners.SuccessiveHalvingPruner(min_resource=5, reduction_factor=3)
-    return optuna.pruners.NopPruner()
-
-
 @dataclass
 class TuneStudy:
     """An open study and what its trials train."""
@@ -252,11 +241,18 @@ def open_study(
     it, checking that it was created with the same settings."""
     import optuna
 
+    from airsled.tune.pruners import make_pruner
+
     quiet_optuna()
     sampler = optuna.samplers.TPESampler(
         seed=sampler_seed, multivariate=True, constant_liar=True, n_startup_trials=10
     )
-    kwargs = {"study_name": name, "storage": storage, "sampler": sampler, "pruner": _pruner(pruner)}
+    kwargs = {
+        "study_name": name,
+        "storage": storage,
+        "sampler": sampler,
+        "pruner": make_pruner(pruner),
+    }
     created = False
     try:  # exactly one of several workers starting together creates it (and queues the baseline)
         if not create:
@@ -414,8 +410,8 @@ def optimize(
         finally:
             if board is not None:
                 board.close()
-        trial.set_user_attr("variants", result.variants)
-        trial.set_user_attr("seed_values", result.seeds)
+        # one attribute, one storage call (each is a round trip on PostgreSQL)
+        trial.set_user_attr("result", {"variants": result.variants, "seeds": result.seeds})
         return result.value
 
     def callback(study: Any, frozen: Any) -> None:
