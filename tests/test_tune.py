@@ -384,16 +384,20 @@ def _wait_running(load_study, proc: subprocess.Popen, timeout: float = 240.0):
 
 
 def test_killed_local_worker_trial_is_failed_and_retried(tmp_path):
-    out = tmp_path / "tune"
-    proc = _worker(out, trials=5)
-    try:
-        running = _wait_running(lambda: load(out), proc)
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait()
-    killed = {t.number for t in load(out).trials if t.state.name == "RUNNING"}
-    assert killed and {t.number for t in running} <= killed | {
+    for attempt in range(3):  # a kill that lands just as a trial ends leaves nothing running
+        out = tmp_path / f"tune-{attempt}"
+        proc = _worker(out, trials=5)
+        try:
+            running = _wait_running(lambda: load(out), proc)
+            os.kill(proc.pid, signal.SIGKILL)
+        finally:
+            proc.kill()
+            proc.wait()
+        killed = {t.number for t in load(out).trials if t.state.name == "RUNNING"}
+        if killed:
+            break
+    assert killed, "the killed worker had no running trial, three times"
+    assert {t.number for t in running} <= killed | {
         t.number for t in load(out).trials if t.state.name == "COMPLETE"
     }
     before = len(load(out).trials)

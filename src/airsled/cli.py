@@ -12,11 +12,11 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
+from airsled.cli_common import UserError, err, fail, out
 from airsled.cli_options import (
     AlgoOption,
     EpisodesOption,
@@ -24,9 +24,15 @@ from airsled.cli_options import (
     RigProfileOption,
     VariantOption,
 )
-
-if TYPE_CHECKING:
-    from rich.progress import Progress
+from airsled.train_run import (
+    check_new_dir,
+    diverged_message,
+    make_run_dir,
+    print_interrupted,
+    print_table,
+    run_grid_with_progress,
+    write_rig_timing,
+)
 
 app = typer.Typer(
     add_completion=False,
@@ -82,131 +88,10 @@ def _mount_subcommands(argv: list[str] | None = None) -> None:
             app.command(command)(target)
 
 
-err = Console(stderr=True, highlight=False)
-out = Console(highlight=False)
-
-
 _ARGV: list[str] = sys.argv[1:]  # the arguments of this invocation (main(argv) sets them)
 
 
-class UserError(Exception):
-    """Raised for anything the user can fix; main() prints it as one line and exits 2."""
-
-
-def fail(message: str) -> None:
-    raise UserError(message)
-
-
 # ----------------------------------------------------------------------------- helpers
-def _check_new_dir(path: Path, overwrite: bool) -> None:
-    if path.exists():
-        if not overwrite:
-            fail(
-                f"{path} already exists; choose another --out, continue it with "
-                f"'airsled train --resume {path}', or pass --overwrite to replace it"
-            )
-        if not (path / "config.toml").exists():
-            fail(f"{path} exists and is not an airsled run directory; refusing to replace it")
-    probe = path.absolute().parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK):
-        fail(f"cannot write into {probe}; choose a writable --out")
-
-
-def _progress(disable: bool = False) -> Progress:
-    """The shared progress bar on stderr (airsled.progress.progress_bar; off when piped)."""
-    from airsled.progress import progress_bar
-
-    return progress_bar(err, disable=disable)
-
-
-def run_grid_with_progress(
-    config: Any,
-    out_dir: Path | None,
-    *,
-    jobs: int,
-    resume: bool,
-    checkpoint_every: int,
-    rig: Any = None,
-    trajectories: bool = False,
-    description: str = "",
-    tensorboard: Path | None = None,
-    live: bool = False,
-) -> dict:
-    """Execute a grid with two progress bars (runs, episodes); returns the finished runs.
-
-    ``tensorboard``: a folder checked by :func:`airsled.tensorboard.check_logdir`; each run's
-    episodes (and, on a rig, its step timing) go there as TensorBoard event files.
-    ``live``: on a rig, the full-terminal live view (:mod:`airsled.hardware.live`) instead of
-    the bars.
-    """
-    import contextlib
-
-    from airsled.experiments.runner import execute, grid
-    from airsled.progress import warm_kernels
-
-    specs = grid(config)
-    n_ep = config.scheme.n_episodes
-    warm_kernels(config, err, loop="python" if rig is not None else None)
-    view: Any = contextlib.nullcontext()
-    tracker = None
-    if live and rig is not None:
-        from airsled.hardware.live import GridTracker, LiveRig, LiveView
-
-        info = rig.info() if hasattr(rig, "info") else {}
-        view = LiveView(
-            profile=rig.profile,
-            scheme=config.scheme,
-            title=f"airsled train · {out_dir}",
-            device=f"{info.get('port', '')} {info.get('device', '')} "
-            f"firmware {info.get('firmware_version', '?')}".strip(),
-        )
-        rig = LiveRig(rig, view)
-        tracker = GridTracker(view, specs, config.scheme, rig, resume=resume)
-    board = None
-    if tensorboard is not None:
-        from airsled.tensorboard import GridLogger
-
-        board = GridLogger(tensorboard, config)
-    timing = getattr(rig, "timing", None)
-    seen = [len(timing) if timing is not None else 0]  # the rig's steps logged so far
-    with view, _progress(disable=tracker is not None) as progress:
-        runs_task = progress.add_task(f"{description}runs", total=len(specs))
-        ep_task = progress.add_task(f"{description}episodes", total=len(specs) * n_ep)
-
-        def on_episode(spec: Any, rec: Any) -> None:
-            progress.advance(ep_task)
-            if rec.episode == n_ep - 1:
-                progress.advance(runs_task)
-            if tracker is not None:
-                tracker.on_episode(spec, rec)
-            if board is not None:
-                steps = None
-                if timing is not None:
-                    steps = timing.records[seen[0] :]
-                    seen[0] = len(timing.records)
-                board.episode(spec, rec, steps)
-
-        try:
-            runs = execute(
-                config,
-                out_dir,
-                jobs=jobs,
-                checkpoint_every=checkpoint_every,
-                resume=resume,
-                rig=rig,
-                record_trajectories=trajectories,
-                on_episode=on_episode,
-            )
-        finally:
-            if board is not None:
-                board.close()
-        progress.update(runs_task, completed=len(specs))
-        progress.update(ep_task, completed=len(specs) * n_ep)
-    return runs
-
-
 def _build_config(
     config_file: Path | None,
     algo: list[str] | None,
@@ -384,7 +269,7 @@ def train(
         config = _build_config(
             config_file, algo, variant, selection, seeds, episodes, model, alpha, loop, rig_profile
         )
-        _check_new_dir(out_dir, overwrite)
+        check_new_dir(out_dir, overwrite)
         target = out_dir
     if jobs < 0:
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
@@ -428,8 +313,9 @@ def train(
     ok = False
     try:
         if resume is None:
-            created, replaced = _make_run_dir(out_dir, config)
-        try:  # a failure removes what _make_run_dir made
+            command = shlex.join(["airsled", *_ARGV])
+            created, replaced = make_run_dir(out_dir, config, command)
+        try:  # a failure removes what make_run_dir made
             physical = _open_rig(rig, config.rig)
         except OSError as exc:  # a device error, not a file one
             from airsled.rig import RigError
@@ -460,7 +346,7 @@ def train(
             )
         except Interrupted as exc:
             ok = True  # what was checkpointed stays: it is what --resume continues
-            _print_interrupted(exc, target, physical is not None, rig)
+            print_interrupted(exc, target, physical is not None, rig)
             raise typer.Exit(3) from None
         except Diverged as exc:
             if exc.runs:
@@ -468,11 +354,11 @@ def train(
                     target, config, exc.runs, trajectories=trajectories, diverged=exc.failures
                 )
                 ok = True
-            fail(_diverged_message(exc, config, target))
+            fail(diverged_message(exc, config, target))
         finally:
             if physical is not None:
                 physical.safe()
-                _write_rig_timing(physical, target)
+                write_rig_timing(physical, target)
         doc = rundir.write_results(target, config, runs, trajectories=trajectories)
         ok = True
     except OSError as exc:
@@ -493,7 +379,7 @@ def train(
                     replaced.rename(out_dir)
                 except OSError:
                     err.print(f"airsled: the previous run is in {replaced}", markup=False)
-    _print_table(doc)
+    print_table(doc)
     out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
     if rig not in (None, "sim"):
         from airsled.hardware.serial_rig import flag_run_quality
@@ -502,128 +388,6 @@ def train(
         if degraded:
             err.print(f"airsled: rig error: {degraded}", soft_wrap=True, markup=False)
             raise typer.Exit(3)
-
-
-def _make_run_dir(out_dir: Path, config: Any) -> tuple[Path | None, Path | None]:
-    """Create ``out_dir`` (and any missing parents, said so) with its config.toml.
-
-    Returns the top folder it created (a failure removes it again; None when ``out_dir`` is
-    replaced) and, for ``--overwrite``, the previous run directory renamed aside: the caller
-    deletes it once the new run succeeds and renames it back when it fails.
-    """
-    from airsled import __version__
-    from airsled.config import save_config
-    from airsled.experiments import rundir
-
-    absolute = out_dir.absolute()
-    top = absolute
-    while not top.parent.exists():
-        top = top.parent
-    replaced = None
-    existed = out_dir.exists()
-    try:
-        if existed:  # --overwrite of an airsled run directory
-            aside = absolute.parent / f".{absolute.name}.replaced-{os.getpid()}"
-            out_dir.rename(aside)
-            replaced = aside  # only once the rename succeeded: the except below restores it
-        out_dir.mkdir(parents=True)
-        save_config(
-            config,
-            out_dir / "config.toml",
-            airsled_version=__version__,
-            command=shlex.join(["airsled", *_ARGV]),
-        )
-    except OSError as exc:
-        if replaced is not None:
-            rundir.remove_tree(out_dir)
-            if replaced.exists():
-                replaced.rename(out_dir)
-        elif not existed and top.exists():
-            rundir.remove_tree(top)
-        fail(f"cannot create {out_dir} ({exc.strerror or exc}); choose a writable --out")
-    return (None if replaced is not None else top), replaced
-
-
-def _print_interrupted(exc: Any, target: Path, on_rig: bool, rig: str | None) -> None:
-    """Say truthfully what an interrupted run kept."""
-    kept = exc.kept
-    finished = sum(1 for n in kept.values() if n >= exc.n_episodes)
-    if kept:
-        n = sum(kept.values())
-        what = (
-            f"{n} completed episode{'s' * (n != 1)} ({len(kept)} of {exc.n_runs} runs, "
-            f"{finished} of them finished) are checkpointed in {target / 'checkpoints'}"
-        )
-    else:
-        what = f"no episode was completed, so nothing was checkpointed in {target}"
-    motor = "Motor set safe; " if on_rig else ""
-    resume_rig = f" --rig {rig}" if on_rig else ""
-    err.print(
-        f"airsled: stopped: {exc}. {motor}{what}. Resume with: "
-        f"airsled train --resume {target}{resume_rig}",
-        soft_wrap=True,
-        markup=False,
-    )
-
-
-def _diverged_message(exc: Any, config: Any, target: Path) -> str:
-    runs = ", ".join(f"{f.label} at episode {f.episode} ({f.what})" for f in exc.failures)
-    kept = (
-        f"the other {len(exc.runs)} runs' results are in {target} (metrics.json lists the "
-        "diverged runs)"
-        if exc.runs
-        else "no run finished, so nothing was kept"
-    )
-    return (
-        f"{len(exc.failures)} run(s) diverged: {runs}; lower the learning rate (alpha = "
-        f"{config.agent.alpha:g}) or check the [agent] and [rig] numbers; {kept}"
-    )
-
-
-def _write_rig_timing(rig: Any, target: Path) -> None:
-    """A physical rig's step timing (period, jitter, over-runs, compute) and its identity."""
-    if rig.timing.recorder is None:
-        rig.record_to(target)
-    rig.timing.recorder.finish(rig.timing)  # the session's parts become timing-STAMP.parquet
-    s = rig.timing.summary()
-    if s["steps"]:
-        err.print(
-            f"rig timing: {s['steps']} steps, compute p99 {1e3 * s['compute_p99_s']:.2f} ms, "
-            + (
-                "stepped device (no deadline), "
-                if getattr(rig, "stepped", False)
-                else f"|jitter| p99 {1e3 * s['abs_jitter_p99_s']:.2f} ms, "
-            )
-            + f"over-runs {s['overruns']}, "
-            f"missing {s['missing_steps']}",
-            soft_wrap=True,
-            markup=False,
-        )
-
-
-def _print_table(doc: dict, paper: bool = False) -> None:
-    from airsled import metrics
-
-    rows = metrics.table2(doc["variants"])
-    out.print(metrics.format_table2(rows, paper=metrics.PAPER_TABLE2 if paper else None))
-    out.print(_learning_lines(doc["variants"]))
-
-
-def _learning_lines(variants: dict) -> str:
-    """Whether each variant learned: its mean test return (over seeds) untrained, at test
-    episode 0, and at the end, the mean of the last tests (metrics' ``final_k``)."""
-    from airsled.metrics import variant_label
-
-    lines = ["Test return (mean over seeds): untrained (episode 0) -> final (last tests)"]
-    width = max(len(variant_label(a, v)) for a, vs in variants.items() for v in vs)
-    for algo, vs in variants.items():
-        for variant, m in vs.items():
-            first, final = m["mean"][0], m["final_mean"]
-            lines.append(
-                f"  {variant_label(algo, variant).ljust(width)}  {first:8.2f} -> {final:8.2f}"
-                f"  ({final - first:+.2f})"
-            )
-    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------- report
@@ -666,7 +430,7 @@ def report(
         paths = rundir.draw_figures(run_dir, doc)
     except OSError as exc:
         fail(f"{exc.filename or run_dir / 'figures'}: cannot write ({exc.strerror})")
-    _print_table(doc, paper=paper)
+    print_table(doc, paper=paper)
     for p in paths:
         out.print(f"figure: {p}")
 
@@ -689,10 +453,11 @@ def control_test(
     from airsled.experiments import rundir
     from airsled.experiments.control import control_test_dir
     from airsled.experiments.runner import grid
+    from airsled.progress import progress_bar
 
     n_policies = len(grid(rundir.read_config(run_dir)))
     try:
-        with _progress() as progress:  # a bar over the policies (a large grid takes a while)
+        with progress_bar(err) as progress:  # a bar over the policies (a large grid takes a while)
             task = progress.add_task("control tests", total=n_policies)
             result = control_test_dir(
                 run_dir, steps=steps, on_policy=lambda spec: progress.advance(task)
