@@ -59,7 +59,7 @@ def readings_command(
     """Run the paper's studies under each reading of its ambiguities; write DIR/READINGS.md."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
-    from airsled.cli import err, fail, out
+    from airsled.cli_common import err, fail, out
     from airsled.config import ConfigError, load_profile
     from airsled.experiments import readings as rd
     from airsled.experiments.runner import Interrupted

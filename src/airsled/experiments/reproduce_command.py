@@ -77,7 +77,7 @@ def reproduce(
     ] = None,
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
-    from airsled.cli import err, fail, out
+    from airsled.cli_common import err, fail, out
     from airsled.experiments import reproduce as rp
     from airsled.experiments.readings import parse_value
 

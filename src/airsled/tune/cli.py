@@ -28,7 +28,7 @@ MARKER = "tune.toml"  # marks a directory written by airsled tune
 
 
 def _need_optuna() -> None:
-    from airsled.cli import fail
+    from airsled.cli_common import fail
 
     try:
         import optuna  # noqa: F401
@@ -38,7 +38,7 @@ def _need_optuna() -> None:
 
 def _check_out(out_dir: Path, overwrite: bool) -> bool:
     """True when ``out_dir`` is an existing tune directory to continue."""
-    from airsled.cli import fail
+    from airsled.cli_common import fail
 
     if not out_dir.exists():
         probe = out_dir.absolute().parent
@@ -192,7 +192,8 @@ def tune_command(
     first trial of a new study and the comparison of the held-out evaluation; --space sets what
     varies.
     """
-    from airsled.cli import _build_config, err, fail, out
+    from airsled.cli import _build_config
+    from airsled.cli_common import err, fail, out
     from airsled.config import ConfigError, atomic_write_text, parse_seeds
 
     t0 = time.perf_counter()
