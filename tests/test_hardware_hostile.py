@@ -35,41 +35,13 @@ from airsled.hardware.port_lock import PortInUse, lock_path
 from airsled.hardware.protocol import Hello
 from airsled.hardware.timing import consolidate_parts
 from airsled.hardware.virtual_rig import Faults, VirtualRig
+from clitools import VirtualRigProcess, cli_argv
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the virtual rig needs a Linux pty")
 
 SMALL = "[scheme]\nn_episodes = 7\ntrain_steps = 100\nexplore_steps = 50\n"
 STEPS = 4 * 100 + 3 * 50
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from airsled.cli import main; main()", *args]
-
-
-class RigProcess:
-    """``airsled virtual-rig --speed 0`` in its own process."""
-
-    def __init__(self, *args: str, preexec_fn=None) -> None:
-        self.proc = subprocess.Popen(
-            _cli("virtual-rig", "--speed", "0", "--seed", "1", "--duration", "120", *args),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            preexec_fn=preexec_fn,
-        )
-        line = self.proc.stdout.readline().strip()
-        assert line.startswith("/dev/"), self.proc.stderr.read()
-        self.path = line
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
 
 
 def strict_json(path: Path) -> dict:
@@ -104,10 +76,10 @@ def stepped_rig():
 # -- item 2: timing survives a SIGKILL --------------------------------------------------------
 def test_a_sigkilled_rig_run_keeps_the_timing_of_its_checkpointed_episodes(tmp_path, config):
     out = tmp_path / "run"
-    rig = RigProcess()
+    rig = VirtualRigProcess()
     try:
         proc = subprocess.Popen(
-            _cli(
+            cli_argv(
                 "train", "--config", str(config), "--seeds", "0", "--algo", "a2c",
                 "--rig", f"serial:{rig.path}", "--out", str(out),
             ),
@@ -130,10 +102,10 @@ def test_a_sigkilled_rig_run_keeps_the_timing_of_its_checkpointed_episodes(tmp_p
     doc = strict_json(out / f"rig-{stamp}.json")
     assert doc["complete"] is False and doc["timing"]["steps"] >= kept - 100
 
-    rig = RigProcess()
+    rig = VirtualRigProcess()
     try:
         second = subprocess.run(
-            _cli("train", "--resume", str(out), "--rig", f"serial:{rig.path}"),
+            cli_argv("train", "--resume", str(out), "--rig", f"serial:{rig.path}"),
             capture_output=True,
             text=True,
             timeout=120,
@@ -195,7 +167,7 @@ def test_a_port_held_exclusively_by_another_program_is_named(stepped_rig):
 
 
 def test_a_second_airsled_train_on_a_busy_port_exits_3_in_one_line(tmp_path, config):
-    rig = RigProcess()
+    rig = VirtualRigProcess()
     holder = subprocess.Popen(
         [
             sys.executable,
@@ -210,7 +182,7 @@ def test_a_second_airsled_train_on_a_busy_port_exits_3_in_one_line(tmp_path, con
         assert holder.stdout.readline().strip() == "open"
         out = tmp_path / "run"
         proc = subprocess.run(
-            _cli(
+            cli_argv(
                 "train", "--config", str(config), "--rig", f"serial:{rig.path}", "--out", str(out)
             ),
             capture_output=True,
@@ -231,10 +203,10 @@ def test_a_run_with_too_many_missing_steps_says_so_and_exits_3(tmp_path, config)
     out = tmp_path / "run"
     # sensor dropouts of one step (50 ms), often: the run goes on (5 in a row would stop it),
     # but far more than 1 step in 100 is held
-    rig = RigProcess("--dropout-prob", "0.02", "--dropout-for", "0.05")
+    rig = VirtualRigProcess("--dropout-prob", "0.02", "--dropout-for", "0.05")
     try:
         proc = subprocess.run(
-            _cli(
+            cli_argv(
                 "train", "--config", str(config), "--seeds", "0", "--algo", "a2c",
                 "--rig", f"serial:{rig.path}?max_missing_steps=50", "--out", str(out),
             ),
@@ -320,7 +292,7 @@ def test_check_avr_elf():
 
 def test_sigint_stops_a_background_virtual_rig(tmp_path):
     # a non-interactive shell starts `cmd &` with SIGINT ignored: the rig must still stop
-    rig = RigProcess(preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    rig = VirtualRigProcess(preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     rig.proc.send_signal(signal.SIGINT)
     try:
         rig.proc.wait(15)
@@ -348,7 +320,7 @@ def test_a_crashing_firmware_exits_3(tmp_path):
     elf = tmp_path / "crash.elf"
     subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-Os", "-o", str(elf), str(src)], check=True)
     proc = subprocess.run(
-        _cli("virtual-rig", "--firmware", str(elf), "--duration", "20"),
+        cli_argv("virtual-rig", "--firmware", str(elf), "--duration", "20"),
         capture_output=True,
         text=True,
         timeout=60,

@@ -13,34 +13,11 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from clitools import VirtualRigProcess, cli_argv
+
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the virtual rig needs a Linux pty")
 
 SMALL = "[scheme]\nn_episodes = 7\ntrain_steps = 100\nexplore_steps = 50\n"
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from airsled.cli import main; main()", *args]
-
-
-class VirtualRigProcess:
-    def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen(
-            # stepped: the device waits for each command, so a busy machine loses no step
-            _cli("virtual-rig", "--speed", "0", "--seed", "1", "--duration", "90", *args),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = self.proc.stdout.readline().strip()
-        assert line.startswith("/dev/"), self.proc.stderr.read()
-        self.path = line
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
 
 
 @pytest.fixture
@@ -55,7 +32,7 @@ def test_train_on_the_virtual_rig_writes_the_same_run_directory(tmp_path, config
     try:
         out = tmp_path / "run"
         proc = subprocess.run(
-            _cli(
+            cli_argv(
                 "train",
                 "--config",
                 str(config),
@@ -100,7 +77,7 @@ def test_disconnect_stops_safely_checkpoints_and_resumes_with_nothing_lost(tmp_p
     rig = VirtualRigProcess("--disconnect-after", "25")  # rig seconds: mid-run (the run is ~36 s)
     try:
         first = subprocess.run(
-            _cli(*args, "--rig", f"serial:{rig.path}", "--out", str(out)),
+            cli_argv(*args, "--rig", f"serial:{rig.path}", "--out", str(out)),
             capture_output=True,
             text=True,
             timeout=120,
@@ -116,7 +93,7 @@ def test_disconnect_stops_safely_checkpoints_and_resumes_with_nothing_lost(tmp_p
     rig = VirtualRigProcess()
     try:
         second = subprocess.run(
-            _cli("train", "--resume", str(out), "--rig", f"serial:{rig.path}"),
+            cli_argv("train", "--resume", str(out), "--rig", f"serial:{rig.path}"),
             capture_output=True,
             text=True,
             timeout=120,
@@ -134,7 +111,7 @@ def test_ctrl_c_sets_the_motor_safe_and_checkpoints(tmp_path, config):
     rig = VirtualRigProcess()
     try:
         proc = subprocess.Popen(
-            _cli(
+            cli_argv(
                 "train",
                 "--config",
                 str(config),

@@ -27,6 +27,7 @@ from airsled.hardware.live import (
 )
 from airsled.hardware.timing import StepTiming, TimingLog
 from airsled.params import RigProfile, SchemeParams
+from clitools import cli_argv
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -213,16 +214,12 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
 
 
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from airsled.cli import main; main()", *args]
-
-
 @pytest.fixture
 def virtual_rig():
     if sys.platform != "linux":
         pytest.skip("the virtual rig needs a Linux pty")
     proc = subprocess.Popen(
-        _cli("virtual-rig", "--speed", "2", "--seed", "1", "--duration", "240"),
+        cli_argv("virtual-rig", "--speed", "2", "--seed", "1", "--duration", "240"),
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -254,7 +251,7 @@ def test_live_without_a_terminal_says_so_and_runs_without_it(tmp_path, virtual_r
         "[scheme]\nn_episodes = 3\ntrain_steps = 40\nexplore_steps = 20\n"
     )
     proc = subprocess.run(
-        _cli(
+        cli_argv(
             "train",
             "--config",
             str(tmp_path / "small.toml"),
@@ -314,7 +311,7 @@ def test_live_view_under_tmux_against_the_virtual_rig_and_ctrl_c(tmp_path, virtu
     (tmp_path / "small.toml").write_text(SMALL)
     out = tmp_path / "run"
     command = " ".join(
-        _cli(
+        cli_argv(
             "train",
             "--config",
             str(tmp_path / "small.toml"),

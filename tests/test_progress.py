@@ -19,6 +19,7 @@ import pytest
 from rich.console import Console
 
 from airsled.progress import COMPILING, LOADING, phase
+from clitools import cli_argv
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 CONTROL = ("\x1b", "\r", "\x08")
@@ -32,10 +33,6 @@ def _env(**extra: str) -> dict[str, str]:
     for name in ("NO_COLOR", "FORCE_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE"):
         env.pop(name, None)
     return env
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from airsled.cli import main; main()", *args]
 
 
 def in_pty(cmd: list[str], cwd: Path, timeout: float = 300) -> tuple[int, str]:
@@ -72,24 +69,24 @@ TRAIN = ("train", "--algo", "a2c", "--variant", "base", "--seeds", "0-1", "--epi
 
 
 def test_train_and_control_test_show_bars_and_the_kernel_phase_on_a_terminal(tmp_path) -> None:
-    code, out = in_pty(_cli(*TRAIN, "--out", "run"), tmp_path)
+    code, out = in_pty(cli_argv(*TRAIN, "--out", "run"), tmp_path)
     assert code == 0, out
     assert "\x1b[" in out  # rich drew (and redrew) on the terminal
     assert "episodes" in out and "runs" in out
     assert LOADING in out or COMPILING in out  # the kernels' phase, labelled
-    code, out = in_pty(_cli("control-test", "run"), tmp_path)
+    code, out = in_pty(cli_argv("control-test", "run"), tmp_path)
     assert code == 0, out
     assert "control tests" in out and "\x1b[" in out
 
 
 def test_piped_output_has_no_control_characters(tmp_path) -> None:
-    code, out, err = piped(_cli(*TRAIN, "--out", "run"), tmp_path)
+    code, out, err = piped(cli_argv(*TRAIN, "--out", "run"), tmp_path)
     assert code == 0, err
     for ch in CONTROL:
         assert ch not in out + err, repr(ch)
     assert "wrote run" in out
     assert "episodes" not in err  # no bar when piped
-    code, out, err = piped(_cli("control-test", "run"), tmp_path)
+    code, out, err = piped(cli_argv("control-test", "run"), tmp_path)
     assert code == 0, err
     for ch in CONTROL:
         assert ch not in out + err, repr(ch)
@@ -136,11 +133,11 @@ def test_calibrate_on_a_large_file_is_a_labelled_phase(tmp_path) -> None:
     write_forces_csv(samples, tmp_path / "forces.csv")
     assert (tmp_path / "forces.csv").stat().st_size >= LARGE_INPUT_BYTES
     args = ("calibrate", "thrust", "forces.csv", "--out", "rig.toml")
-    code, out, err = piped(_cli(*args), tmp_path)
+    code, out, err = piped(cli_argv(*args), tmp_path)
     assert code == 0, err
     assert "reading and fitting forces.csv ..." in err
     for ch in CONTROL:
         assert ch not in out + err, repr(ch)
-    code, out = in_pty(_cli(*args, "--overwrite"), tmp_path)  # rig.toml exists now
+    code, out = in_pty(cli_argv(*args, "--overwrite"), tmp_path)  # rig.toml exists now
     assert code == 0, out
     assert "reading and fitting forces.csv" in out and "done in" in out

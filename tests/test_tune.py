@@ -388,7 +388,7 @@ def test_killed_local_worker_trial_is_failed_and_retried(tmp_path):
         out = tmp_path / f"tune-{attempt}"
         proc = _worker(out, trials=5)
         try:
-            running = _wait_running(lambda: load(out), proc)
+            running = _wait_running(lambda out=out: load(out), proc)
             os.kill(proc.pid, signal.SIGKILL)
         finally:
             proc.kill()
