@@ -513,7 +513,7 @@ _USER_ERRORS = (
     ("airsled.experiments.checkpoint", "CheckpointError"),
     ("airsled.experiments.rundir", "RunDirError"),
     ("airsled.params", "ParameterError"),
-    ("airsled.hardware.firmware_rig", "FirmwareRigError"),
+    ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.tensorboard", "TensorBoardError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)
