@@ -21,6 +21,7 @@ import pytest
 from airsled.experiments import claims as C
 from airsled.experiments import judge as J
 from airsled.experiments import readings as RD
+from airsled.experiments import readings_registry as REG
 from airsled.experiments import studies as S
 from airsled.experiments.readings_report import READINGS_SECTIONS
 from airsled.params import ALGORITHMS, VARIANTS
@@ -151,7 +152,7 @@ def test_bad_input_gives_one_line_and_exit_2_and_writes_nothing(
 
 def test_a_bad_setting_names_the_key_and_the_allowed_values() -> None:
     with pytest.raises(S.ReproduceError, match=r"agent\.episode_end.*terminal, bootstrap"):
-        S.apply_settings(RD._base_config("ideal"), (("agent.episode_end", "sideways"),))
+        S.apply_settings(REG._base_config("ideal"), (("agent.episode_end", "sideways"),))
 
 
 # --------------------------------------------------------------------------------------
@@ -163,7 +164,7 @@ def test_todays_readings_give_the_golden_verdicts_and_margins(tmp_path) -> None:
     from airsled.experiments.reproduce import reproduce
 
     golden = json.loads(GOLDEN.read_text())["claims"]
-    options = S.Options(quick=True, powered_seeds=0, settings=RD.today_settings())
+    options = S.Options(quick=True, powered_seeds=0, settings=REG.today_settings())
     rep = reproduce(tmp_path / "r", options)
     got = {c.spec.id: c for c in rep.claims}
     assert [c["id"] for c in golden] == list(got)
@@ -326,7 +327,7 @@ def test_episode_records_carry_the_true_end_state_of_a_simulated_rig() -> None:
 # The registry, the variants and the best-combination rule
 # --------------------------------------------------------------------------------------
 def test_registry_names_keys_alternatives_and_models() -> None:
-    reg = RD.registry()
+    reg = REG.registry()
     assert list(reg)[:2] == ["rig.track_ends", "agent.episode_end"]
     assert reg["rig.track_ends"].values == ("stop", "bounce", "bounce-e0.5", "clip")
     assert reg["rig.rig_restitution"].models == ("realistic",)
@@ -336,18 +337,18 @@ def test_registry_names_keys_alternatives_and_models() -> None:
     assert (
         dict(reg["agent.critic_step"].alternative("fixed").settings)["agent.critic_alpha"] == 0.01
     )
-    for r in RD.REGISTRY:
+    for r in REG.REGISTRY:
         for key in r.keys:
             assert key.split(".")[0] in S.SECTIONS
-    assert {k for k, _ in RD.TODAY} == {
-        k for r in RD.REGISTRY for k, _ in r.alternatives[0].settings
+    assert {k for k, _ in REG.TODAY} == {
+        k for r in REG.REGISTRY for k, _ in r.alternatives[0].settings
     }
 
 
 def test_a_ppo_only_reading_reuses_the_defaults_other_runs() -> None:
     runner = RD._Runner(RD.ReadingsOptions(quick=True), lambda d, u: None)
-    alt = next(a for a in RD.registry()["agent.ppo_epochs"].alternatives if a.value == "10")
-    variant = RD._variant(RD.registry()["agent.ppo_epochs"], alt)
+    alt = next(a for a in REG.registry()["agent.ppo_epochs"].alternatives if a.value == "10")
+    variant = RD._variant(REG.registry()["agent.ppo_epochs"], alt)
     base = {(name, cfg.algos[0]): key for key, name, cfg in runner.jobs(RD.Variant("default", ""))}
     for key, name, cfg in runner.jobs(variant):
         same = key == base[(name, cfg.algos[0])]
@@ -363,7 +364,7 @@ def test_every_study_runs_the_asked_number_of_seeds(n) -> None:
 
 def test_settings_with_the_same_kernel_parameters_share_their_runs() -> None:
     runner = RD._Runner(RD.ReadingsOptions(quick=True), lambda d, u: None)
-    reading = RD.registry()["agent.critic_step"]
+    reading = REG.registry()["agent.critic_step"]
     variant = RD._variant(reading, reading.alternative("fixed"))
     base = {(name, cfg.algos[0]): key for key, name, cfg in runner.jobs(RD.Variant("default", ""))}
     for key, name, cfg in runner.jobs(variant):
@@ -378,7 +379,7 @@ def _result(label: str, reading: str, value: str, rmse: float) -> RD.VariantResu
 
 
 def test_best_rule_takes_the_lowest_table2_rmse_per_reading_and_keeps_ties_default() -> None:
-    reg = RD.registry()
+    reg = REG.registry()
     readings = (reg["agent.episode_end"], reg["agent.ppo_epochs"], reg["agent.replay_critic"])
     variants = (
         RD.Variant("default", ""),

@@ -537,7 +537,7 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
 def _named_readings(study: Study) -> str:
     """Each reading of the registry with its value in ``study``'s config (the rig study's:
     every reading applies to the realistic model)."""
-    from airsled.experiments.readings import REGISTRY
+    from airsled.experiments.readings_registry import REGISTRY
 
     c = study.config
     sections = {"rig": c.rig, "agent": c.agent, "scheme": c.scheme}
