@@ -30,19 +30,7 @@ import pytest
 import serial
 
 from airsled.hardware.device import NANO
-from airsled.hardware.firmware_rig import (
-    F_CPU,
-    HARNESS_ENV,
-    FirmwareRig,
-    Harness,
-    HarnessEvent,
-    _BannerRescaler,
-    adc_millivolts,
-    build_harness,
-    firmware_motor_pin,
-    motor_from_duty,
-    simavr_missing,
-)
+from airsled.hardware.firmware_rig import FirmwareRig, _BannerRescaler
 from airsled.hardware.protocol import (
     FrameDecoder,
     Hello,
@@ -56,6 +44,17 @@ from airsled.hardware.protocol import (
     encode_frame,
     parse_message,
     position_to_um,
+)
+from airsled.hardware.simavr import (
+    F_CPU,
+    HARNESS_ENV,
+    Harness,
+    HarnessEvent,
+    adc_millivolts,
+    build_harness,
+    firmware_motor_pin,
+    motor_from_duty,
+    simavr_missing,
 )
 from airsled.params import RigProfile
 from airsled.rig import kernels

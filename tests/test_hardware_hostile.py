@@ -30,9 +30,9 @@ import serial
 from airsled.cli import main as airsled_main
 from airsled.config import load_config
 from airsled.hardware import SerialRig
-from airsled.hardware.firmware_rig import FirmwareRigError, check_avr_elf
 from airsled.hardware.port_lock import PortInUse, lock_path
 from airsled.hardware.protocol import Hello
+from airsled.hardware.simavr import FirmwareRigError, check_avr_elf
 from airsled.hardware.timing import consolidate_parts
 from airsled.hardware.virtual_rig import Faults, VirtualRig
 from clitools import VirtualRigProcess, cli_argv
@@ -311,7 +311,7 @@ CRASH_C = "int main(void) { ((void (*)(void))0x7ff0)(); for (;;) {} }\n"
     reason="needs avr-gcc (gcc-avr) and a C compiler for the simavr harness",
 )
 def test_a_crashing_firmware_exits_3(tmp_path):
-    from airsled.hardware.firmware_rig import simavr_missing
+    from airsled.hardware.simavr import simavr_missing
 
     if simavr_missing():
         pytest.skip(f"simavr: {simavr_missing()}")

@@ -25,15 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from airsled.hardware import SerialRig
-from airsled.hardware.firmware_rig import (
-    F_CPU,
-    HARNESS_ENV,
-    Harness,
-    _Plant,
-    adc_millivolts,
-    build_harness,
-)
+from airsled.hardware.firmware_rig import _Plant
 from airsled.hardware.protocol import Motor
+from airsled.hardware.simavr import F_CPU, HARNESS_ENV, Harness, adc_millivolts, build_harness
 from airsled.params import RigProfile
 
 ROOT = Path(__file__).resolve().parents[2]

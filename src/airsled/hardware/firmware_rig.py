@@ -34,7 +34,7 @@ bridge ever changes, and only when K != 1): that is what the Python virtual rig 
 device times in READING, STATUS and PONG stay the firmware's own simulated microseconds.
 
 The harness itself (finding or building it, its process and line protocol, the models at the
-pins) is :mod:`airsled.hardware.simavr`; its names are re-exported here.
+pins) is :mod:`airsled.hardware.simavr`.
 
 Not modelled: see docs/firmware.md (the pty ignores the baud rate, simavr's peripherals are
 approximations, no bootloader runs, the motor board reads the PWM duty linearly).
@@ -74,47 +74,22 @@ from airsled.hardware.protocol import (
     ProtocolError,
     crc16_ccitt,
 )
-from airsled.hardware.simavr import (  # noqa: F401 (the harness's names, re-exported)
+from airsled.hardware.simavr import (
     BYTE_S,
-    EM_AVR,
     F_CPU,
-    HARNESS_DIR,
-    HARNESS_ENV,
     MCU,
-    SIMAVR_ADC_FULL_SCALE,
-    SKETCH,
     FirmwareRigError,
     Harness,
     HarnessEvent,
     adc_millivolts,
-    build_harness,
     check_avr_elf,
-    find_harness,
-    firmware_motor_pin,
     motor_from_duty,
-    simavr_missing,
 )
 from airsled.hardware.virtual_rig import _opt, rig_tick, serve
 from airsled.params import RigProfile
 from airsled.rig import kernels
 
-__all__ = [
-    "FirmwareRig",
-    "EM_AVR",
-    "FirmwareRigError",
-    "Harness",
-    "HarnessEvent",
-    "adc_millivolts",
-    "build_harness",
-    "check_avr_elf",
-    "find_harness",
-    "firmware_motor_pin",
-    "firmware_rig_command",
-    "main",
-    "motor_from_duty",
-    "run_firmware_rig",
-    "simavr_missing",
-]
+__all__ = ["FirmwareRig", "firmware_rig_command", "main", "run_firmware_rig"]
 
 
 def _valid_motor(frame: bytes, motor_max: int) -> bool:
