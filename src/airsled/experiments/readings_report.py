@@ -28,7 +28,8 @@ from airsled.experiments.readings import (
     VariantResult,
     machine_line,
 )
-from airsled.experiments.report import md_table, shrink_png, write_csv
+from airsled.experiments.report import md_table
+from airsled.experiments.report_files import shrink_png, write_csv
 from airsled.experiments.studies import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
 from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
 from airsled.params import ALGORITHMS, VARIANTS

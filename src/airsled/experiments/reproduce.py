@@ -58,10 +58,8 @@ from airsled.experiments.report import (
     Reproduction,
     render_report,
     settings_line,
-    write_figures,
-    write_marker,
-    write_tables,
 )
+from airsled.experiments.report_files import write_figures, write_marker, write_tables
 from airsled.experiments.studies import (
     MARKER,
     POWERED_SEEDS,
