@@ -67,12 +67,11 @@ def rig_fit_command(
         LABEL,
         PROFILE_NAME,
         Options,
-        _fmt_values,
         check_out_dir,
         prepare,
         rig_fit,
-        rmse,
     )
+    from airsled.experiments.rigfit_fit import fmt_values, rmse
     from airsled.experiments.runner import Interrupted
 
     options = Options(
@@ -100,7 +99,7 @@ def rig_fit_command(
         raise typer.Exit(3) from None
     best = study.result.best
     print(
-        f"fit ({LABEL}): {_fmt_values(best.values)}; RMSE {best.objective:.2f} "
+        f"fit ({LABEL}): {fmt_values(best.values)}; RMSE {best.objective:.2f} "
         f"(default profile {rmse(study.default.expected, study.paper):.2f})"
     )
     print(f"wrote {out_dir / 'RIGFIT.md'} and {out_dir / PROFILE_NAME} in {study.wall_s:.1f} s")

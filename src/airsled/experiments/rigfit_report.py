@@ -16,15 +16,8 @@ import tomli_w
 
 from airsled import __version__
 from airsled.config import atomic_write_text, save_profile
-from airsled.experiments.rigfit import (
-    LABEL,
-    MARKER,
-    PAPER_SEEDS,
-    PROFILE_NAME,
-    Point,
-    Study,
-    rmse,
-)
+from airsled.experiments.rigfit import LABEL, MARKER, PROFILE_NAME, Study
+from airsled.experiments.rigfit_fit import PAPER_SEEDS, Point, rmse
 from airsled.metrics import variant_label
 from airsled.params import ALGORITHMS, VARIANTS
 
