@@ -62,8 +62,8 @@ class Pruned(Exception):
 
 
 class Diverged(Pruned):
-    """The learner's weights blew up (a probability underflowed to 0, a return is not finite):
-    the configuration is unusable, and the trial ends as pruned at ``step``."""
+    """The learner's weights blew up (a kernel divided by zero or overflowed, or a return is not
+    finite): the configuration is unusable, and the trial ends as pruned at ``step``."""
 
     def __init__(self, step: int, why: str) -> None:
         Exception.__init__(self, f"diverged at episode {step}: {why}")
