@@ -83,3 +83,20 @@ def test_old_fingerprint_folders_are_pruned_but_recent_ones_kept(tmp_path):
     assert "airsled-kernels-current" in left and "airsled-kernels-recent" in left
     assert len(left) == jit.KEEP
     assert old[0].name not in left and old[-1].name in left
+
+
+def test_an_unwritable_cache_folder_falls_back_to_the_temporary_directory(tmp_path, monkeypatch):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("a file where the cache folder would go")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(jit.tempfile, "tempdir", None)  # re-read TMPDIR
+    jit.cache_dir.cache_clear()
+    try:
+        path = jit.cache_dir()
+        assert path.is_dir() and path.parent.parent == tmp_path / "tmp"
+        assert path.name == f"kernels-{jit.fingerprint()}"
+    finally:
+        jit.cache_dir.cache_clear()

@@ -22,6 +22,7 @@ import functools
 import hashlib
 import os
 import shutil
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -65,22 +66,38 @@ def cache_root() -> tuple[Path, str]:
     user = os.environ.get("NUMBA_CACHE_DIR")
     if user:
         return Path(user), "airsled-kernels-"
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache")
+        except (RuntimeError, KeyError):  # no home directory to be found
+            return _fallback_root(), "kernels-"
     return Path(base) / "airsled", "kernels-"
+
+
+def _fallback_root() -> Path:
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    return Path(tempfile.gettempdir()) / f"airsled-{uid}"
 
 
 @functools.cache
 def cache_dir() -> Path:
-    """This source's kernel cache folder (created, marked as used now, older ones pruned)."""
+    """This source's kernel cache folder (created, marked as used now, older ones pruned).
+
+    Where the usual folder cannot be written (a read-only home), a folder in the temporary
+    directory is used instead, so that the cache still follows every kernel module."""
     root, prefix = cache_root()
-    path = root / f"{prefix}{fingerprint()}"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        os.utime(path)  # "used now": what pruning goes by
-        _prune(root, prefix, path)
-    except OSError:
-        pass  # unwritable: numba then falls back to its own locations (and says nothing)
-    return path
+    for where in (root, _fallback_root()):
+        path = where / f"{prefix}{fingerprint()}"
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            tempfile.TemporaryFile(dir=path).close()  # writable, as numba will need it
+            os.utime(path)  # "used now": what pruning goes by
+        except OSError:
+            continue
+        _prune(where, prefix, path)
+        return path
+    return path  # neither writable: numba then falls back to its own locations
 
 
 def _prune(root: Path, prefix: str, current: Path) -> None:
