@@ -28,6 +28,8 @@ __all__ = [
 
 
 def check_new_dir(path: Path, overwrite: bool) -> None:
+    """Refuse (one line, exit 2) an ``--out`` that exists without ``--overwrite``, one that is
+    not an airsled run directory, or one whose nearest existing parent cannot be written."""
     if path.exists():
         if not overwrite:
             fail(
