@@ -13,10 +13,10 @@ of the nine):
 2. the study's own overhead: N trials through Optuna (TPE sampler, storage, reports to the
    pruner), 2 threads, against the very same N configurations run in a 2-thread pool without
    Optuna: overhead = 1 - direct / study wall time. Embedded journal file (N trials), then
-   PostgreSQL (N/2 trials);
+   PostgreSQL (N/2 trials), in 2 threads and in 2 worker processes (``--parallel processes``,
+   the default with ``--storage``; their start-ups included);
 3. N trials' wall time on 2 threads (target: 200 trials <= 5 minutes on 2 cores);
-4. threads or processes (N/5 trials): one process with 2 threads, or 2 worker processes with
-   1 thread each on the same study file;
+4. threads or processes (N/5 trials) on a journal file: 2 threads, or 2 worker processes;
 5. pruning (N/2 trials): the same study (same sampler seed) with the median pruner and
    without, wall time and best in-search value;
 6. the fixed cost of a trial (``--only fixed``; 60 trials a storage and pruner, 1 thread): trials
@@ -32,8 +32,6 @@ import itertools
 import json
 import os
 import platform
-import subprocess
-import sys
 import tempfile
 import time
 import uuid
@@ -44,6 +42,7 @@ from airsled.config import RunConfig
 from airsled.experiments.runner import execute
 from airsled.tune import objective as obj
 from airsled.tune import study as st
+from airsled.tune import workers
 from airsled.tune.space import apply, default_space
 
 CONFIG = RunConfig(algos=("a2c",), variants=("base",), seeds=tuple(range(10)))
@@ -63,20 +62,32 @@ def trial_vs_train(repeats: int = 3) -> dict[str, float]:
     return {"train_s": best_train, "trial_s": best_trial, "ratio": best_trial / best_train}
 
 
-def study_run(storage: object, label: str, n: int, pruner: str, jobs: int = 2) -> dict:
+def study_run(
+    storage: object,
+    label: str,
+    n: int,
+    pruner: str,
+    jobs: int = 2,
+    processes: tuple[str | None, Path | None] | None = None,
+) -> dict:
+    """N trials of a new study, in ``jobs`` threads, or in ``jobs`` worker processes when
+    ``processes`` = (the storage URL, or None and the journal's folder) is given."""
     space = default_space(CONFIG)
+    name = f"bench-{uuid.uuid4().hex[:8]}"
     ts = st.open_study(
-        f"bench-{uuid.uuid4().hex[:8]}",
-        storage,
-        CONFIG,
-        space,
-        obj.Settings(),
-        pruner=pruner,
-        sampler_seed=0,
+        name, storage, CONFIG, space, obj.Settings(), pruner=pruner, sampler_seed=0,
         storage_label=label,
-    )
+    )  # fmt: skip
     t = time.perf_counter()
-    st.optimize(ts, n_trials=n, timeout=None, jobs=jobs)
+    if processes is None:
+        st.optimize(ts, n_trials=n, timeout=None, jobs=jobs)
+    else:
+        url, folder = processes
+        source = workers.StudySource(
+            name, url, folder, st.HEARTBEAT_S, st.GRACE_S, CONFIG, space, obj.Settings(),
+            pruner, 0, label,
+        )  # fmt: skip
+        workers.optimize_processes(source, n_trials=n, timeout=None, jobs=jobs)
     wall = time.perf_counter() - t
     trials = ts.study.get_trials(deepcopy=False)
     complete = [x for x in trials if x.state.name == "COMPLETE"]
@@ -101,11 +112,12 @@ def direct(params: list[dict], jobs: int = 2) -> float:
     return time.perf_counter() - t
 
 
-def overhead(storage: object, label: str, n: int) -> dict:
-    run = study_run(storage, label, n, pruner="none")
+def overhead(storage: object, label: str, n: int, processes: tuple | None = None) -> dict:
+    run = study_run(storage, label, n, pruner="none", processes=processes)
     d = direct(run["params"])
     return {
         "storage": label,
+        "parallel": "threads" if processes is None else "processes",
         "trials": n,
         "study_s": run["wall_s"],
         "direct_s": d,
@@ -114,22 +126,17 @@ def overhead(storage: object, label: str, n: int) -> dict:
 
 
 def threads_vs_processes(n: int) -> dict:
+    """The same study on one journal file: 2 threads, or 2 worker processes (their start-ups
+    included)."""
+    out = {"trials": n}
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
-        storage = st.open_storage(None, out)
-        threads = study_run(storage, "journal", n, pruner="none")["wall_s"]
-        base = [sys.executable, "-c", "from airsled.cli import main; main()", "tune"]
-        args = ["--seeds", "0-9", "--pruner", "none", "--no-report", "--jobs", "1"]
-        args += ["--trials", str(n // 2), "--study", "procs", "--out", str(out / "procs")]
-        (out / "procs").mkdir()
-        (out / "procs" / "tune.toml").write_text("")  # marks it as a tune directory
-        t = time.perf_counter()
-        procs = [subprocess.Popen(base + args, stdout=subprocess.DEVNULL) for _ in range(2)]
-        codes = [p.wait() for p in procs]
-        processes = time.perf_counter() - t
-        if any(codes):
-            raise RuntimeError(f"worker processes failed: {codes}")
-    return {"trials": n, "threads_s": threads, "processes_s": processes}
+        for how in ("threads", "processes"):
+            folder = Path(tmp) / how
+            folder.mkdir()
+            storage = st.open_storage(None, folder)
+            where = None if how == "threads" else (None, folder)
+            out[f"{how}_s"] = study_run(storage, "journal", n, "none", processes=where)["wall_s"]
+    return out
 
 
 def pruning(n: int) -> dict:
@@ -225,8 +232,12 @@ def main() -> None:
             res["embedded"] = overhead(st.open_storage(None, Path(tmp)), "journal", n)
         print("embedded:", res["embedded"], flush=True)
     if a.pg and "postgresql" in a.only:
-        res["postgresql"] = overhead(st.open_storage(a.pg, None), "postgresql", max(20, n // 2))
-        print("postgresql:", res["postgresql"], flush=True)
+        m = max(20, n // 2)
+        res["postgresql"] = overhead(st.open_storage(a.pg, None), "postgresql", m)
+        print("postgresql, threads:", res["postgresql"], flush=True)
+        storage = st.open_storage(a.pg, None)
+        res["postgresql_processes"] = overhead(storage, "postgresql", m, processes=(a.pg, None))
+        print("postgresql, processes:", res["postgresql_processes"], flush=True)
     if "processes" in a.only:
         res["threads_vs_processes"] = threads_vs_processes(max(20, n // 5))
         print("threads vs processes:", res["threads_vs_processes"], flush=True)

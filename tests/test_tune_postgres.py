@@ -1,6 +1,6 @@
-"""airsled tune on a real PostgreSQL server: two worker processes share one study, and a worker
-SIGKILLed mid-trial leaves its trial FAILED and retried (Optuna's heartbeat), and so does a
-worker whose database connections are cut.
+"""airsled tune on a real PostgreSQL server: two workers share one study, as do the worker
+processes of one command, and a worker SIGKILLed mid-trial leaves its trial FAILED and retried
+(Optuna's heartbeat), and so does a worker whose database connections are cut.
 
 The server comes from ``.ci/postgres.sh`` (``.ci/run`` starts it and exports
 ``AIRSLED_TEST_PG_URL``; run ``eval "$(bash .ci/postgres.sh start)"`` to do the same by hand).
@@ -51,7 +51,9 @@ def pg_url() -> str:
     return url
 
 
-def worker(url: str, study: str, trials: int, *extra: str) -> subprocess.Popen:
+def worker(url: str, study: str, trials: int, *extra: str, jobs: int = 1) -> subprocess.Popen:
+    """``airsled tune`` on ``study``: ``jobs`` > 1 runs them in worker processes (the default
+    with --storage)."""
     args = [
         sys.executable,
         "-c",
@@ -61,7 +63,7 @@ def worker(url: str, study: str, trials: int, *extra: str) -> subprocess.Popen:
         "--trials",
         str(trials),
         "--jobs",
-        "1",
+        str(jobs),
         "--storage",
         url,
         "--study",
@@ -104,6 +106,19 @@ def test_two_workers_share_one_study(pg_url):
     workers = {t.user_attrs["worker"] for t in s.trials}
     assert len(workers) == 2  # both did work
     assert sum(1 for t in s.trials if t.user_attrs.get("baseline")) == 1  # queued once
+
+
+def test_one_command_runs_its_jobs_in_worker_processes(pg_url):
+    study = f"procs-{uuid.uuid4().hex[:8]}"
+    proc = worker(pg_url, study, 5, *COMMON, jobs=2)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    s = load(pg_url, study)
+    assert sorted(t.number for t in s.trials) == list(range(5))  # unique, none lost
+    assert all(t.state.name in ("COMPLETE", "PRUNED") for t in s.trials)
+    workers = {t.user_attrs["worker"] for t in s.trials}
+    assert len(workers) == 2 and f":{proc.pid}" not in " ".join(workers)
+    assert "5/5 done" in err
 
 
 def _kill_mid_trial(url: str, study: str, *extra: str, age: float = 1.5) -> set[int]:
@@ -170,11 +185,12 @@ def _terminate_other_backends(url: str) -> int:
             return int(cur.fetchone()[0])
 
 
-def test_a_lost_connection_stops_the_worker_in_one_line_and_the_study_goes_on(pg_url):
+@pytest.mark.parametrize("jobs", [1, 2], ids=["in-process", "worker-processes"])
+def test_a_lost_connection_stops_the_worker_in_one_line_and_the_study_goes_on(pg_url, jobs):
     study = f"lost-{uuid.uuid4().hex[:8]}"
     slow = ["--algo", "ppo", "--variant", "er", "--seeds", "0-5", "--episodes", "61"]
     beat = ["--heartbeat", "1", "--grace", "3", "--pruner", "none"]
-    victim = worker(pg_url, study, 50, *slow, *beat)
+    victim = worker(pg_url, study, 50, *slow, *beat, jobs=jobs)
     try:
         wait_running(pg_url, study, victim)
         assert _terminate_other_backends(pg_url) >= 1

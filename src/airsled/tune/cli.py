@@ -131,7 +131,14 @@ def tune_command(
             help="postgresql://USER:PASSWORD@HOST/DB for many workers (default: a file in --out)."
         ),
     ] = None,
-    jobs: Annotated[int, typer.Option(help="Trials at once in this process (0 = all cores).")] = 0,
+    jobs: Annotated[int, typer.Option(help="Trials at once on this machine (0 = all cores).")] = 0,
+    parallel: Annotated[
+        str,
+        typer.Option(
+            help="How --jobs trials run at once: threads, or worker processes (auto: processes "
+            "with --storage, threads with the study file in --out)."
+        ),
+    ] = "auto",
     pruner: Annotated[str, typer.Option(help="median, halving or none.")] = "median",
     heldout_seeds: Annotated[
         str, typer.Option(help="Seeds of the held-out evaluation (never searched).")
@@ -201,6 +208,7 @@ def tune_command(
     from airsled.tune import objective as obj
     from airsled.tune import report as rep
     from airsled.tune import study as st
+    from airsled.tune import workers
     from airsled.tune.space import SpaceError, default_space, load_space
 
     if trials is not None and trials < 0:
@@ -215,6 +223,8 @@ def tune_command(
         fail(f"need 0 < --heartbeat < --grace, got {heartbeat} and {grace}")
     if pruner not in st.PRUNERS:
         fail(f"unknown --pruner {pruner!r}; choose from {', '.join(st.PRUNERS)}")
+    if parallel not in workers.PARALLEL:
+        fail(f"unknown --parallel {parallel!r}; choose from {', '.join(workers.PARALLEL)}")
     if tensorboard is not None:
         from airsled.tensorboard import check_logdir
 
@@ -325,31 +335,44 @@ def tune_command(
         previous = signal.signal(signal.SIGINT, on_sigint)
     counts: dict[str, int] = {}
     wall = 0.0
-    # A storage error can come first in Optuna's heartbeat thread, which would print a traceback
-    # and die while the trial goes on: it stops this worker instead, like one in the main thread.
-    lost: list[BaseException] = []
-    previous_hook = threading.excepthook
-
-    def on_thread_error(args: Any) -> None:
-        if args.exc_value is not None and st.is_storage_error(args.exc_value):
-            lost.append(args.exc_value)
-            stop.set()
-            return
-        previous_hook(args)
-
-    threading.excepthook = on_thread_error
-    try:
-        counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard)
-    except obj.Stopped:
-        pass
-    except Exception as exc:
-        if not st.is_storage_error(exc):
-            raise
-        lost.insert(0, exc)
-    finally:
-        threading.excepthook = previous_hook
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+    source = None
+    if workers.resolve(parallel, storage, n_jobs) == "processes":
+        source = workers.StudySource(
+            study_name,
+            storage,
+            out_dir if embedded else None,
+            heartbeat,
+            grace,
+            base,
+            space,
+            settings,
+            pruner,
+            sampler_seed,
+            label,
+        )
+    died = None
+    with st.storage_errors_in_threads(stop) as lost:
+        try:
+            counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard, source)
+        except obj.Stopped:
+            pass
+        except workers.WorkerFailed as exc:
+            died = str(exc)
+        except Exception as exc:
+            if not st.is_storage_error(exc):
+                raise
+            lost.insert(0, exc)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
+    if died is not None:
+        err.print(
+            f"airsled: error: {died}; the study keeps its finished trials. Continue with: "
+            f"{command}",
+            soft_wrap=True,
+            markup=False,
+        )
+        raise typer.Exit(1)
     if lost:
         err.print(
             f"airsled: storage error: lost {label} ({st.storage_error_reason(lost[0])}); the "
@@ -412,7 +435,11 @@ def _run(
     stop: threading.Event,
     err: Any,
     tensorboard: Path | None = None,
+    source: Any = None,
 ) -> tuple[dict[str, int], float]:
+    """Run the trials with progress on ``err``: in ``jobs`` threads of this process, or in
+    ``jobs`` worker processes that reopen the study from ``source`` (a
+    :class:`airsled.tune.workers.StudySource`)."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -458,13 +485,26 @@ def _run(
             )
 
     with bar:
-        counts = st.optimize(
-            ts,
-            n_trials=trials,
-            timeout=timeout,
-            jobs=jobs,
-            on_trial=on_trial,
-            stop=stop,
-            tensorboard=tensorboard,
-        )
+        if source is not None:
+            from airsled.tune.workers import optimize_processes
+
+            counts = optimize_processes(
+                source,
+                n_trials=trials,
+                timeout=timeout,
+                jobs=jobs,
+                on_trial=on_trial,
+                stop=stop,
+                tensorboard=tensorboard,
+            )
+        else:
+            counts = st.optimize(
+                ts,
+                n_trials=trials,
+                timeout=timeout,
+                jobs=jobs,
+                on_trial=on_trial,
+                stop=stop,
+                tensorboard=tensorboard,
+            )
     return counts, time.perf_counter() - t0

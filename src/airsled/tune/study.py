@@ -23,7 +23,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ __all__ = [
     "open_study",
     "optimize",
     "PRUNERS",
+    "storage_errors_in_threads",
 ]
 
 HEARTBEAT_S = 10  # s between heartbeats of a running trial (RDB storages)
@@ -159,6 +160,31 @@ def storage_error_reason(exc: BaseException) -> str:
     deepest = getattr(deepest, "orig", None) or deepest  # SQLAlchemy wraps the driver's error
     lines = str(deepest).strip().splitlines()
     return lines[0] if lines else type(deepest).__name__
+
+
+@contextlib.contextmanager
+def storage_errors_in_threads(stop: Any) -> Iterator[list[BaseException]]:
+    """Collect the storage errors raised in other threads, and set ``stop`` at the first.
+
+    A storage error can come first in Optuna's heartbeat thread, which would print a traceback
+    and die while the trial goes on: with this, it stops the worker instead, as one raised in the
+    trial's own thread does. Other threads' errors go to the previous ``threading.excepthook``.
+    """
+    lost: list[BaseException] = []
+    previous = threading.excepthook
+
+    def hook(args: Any) -> None:
+        if args.exc_value is not None and is_storage_error(args.exc_value):
+            lost.append(args.exc_value)
+            stop.set()
+            return
+        previous(args)
+
+    threading.excepthook = hook
+    try:
+        yield lost
+    finally:
+        threading.excepthook = previous
 
 
 def quiet_optuna() -> None:
@@ -353,8 +379,12 @@ def optimize(
     on_trial: Callable[[Progress], None] | None = None,
     stop: threading.Event | None = None,
     tensorboard: Path | None = None,
+    next_trial: Callable[[], bool] | None = None,
 ) -> dict[str, int]:
     """Run trials in this process (``jobs`` threads) until ``n_trials`` or ``timeout``.
+
+    ``next_trial``: asked after each finished trial whether to start another; False stops the
+    study (the worker processes of :mod:`airsled.tune.workers` share their trials so).
 
     ``tensorboard``: a folder (checked by :func:`airsled.tensorboard.check_logdir`) that gets
     one TensorBoard run per trial × algorithm × variant × seed, named
@@ -415,6 +445,8 @@ def optimize(
         return result.value
 
     def callback(study: Any, frozen: Any) -> None:
+        if next_trial is not None and not next_trial():
+            study.stop()
         with lock:
             counts[frozen.state.name] = counts.get(frozen.state.name, 0) + 1
             if on_trial is None:
