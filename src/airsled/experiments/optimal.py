@@ -26,11 +26,12 @@ acceleration std of 0.005 / sqrt(50) / 0.17 ≈ 0.0042 m/s^2: per step 2e-4 m/s 
 from the noise-free one by less than the grid error (``benchmarks/bench_optimal.py`` measures
 the noisy rollouts).
 
-Velocity range. Starting from rest, energy bounds every reachable speed by sqrt(2 a L), a the
-larger of G (falling) and a(m_max) - G (climbing), because the padded ends zero the velocity
-into them: 1.12 m/s for the default rig (:func:`reachable_speed`). The grid spans that bound
-times :data:`SPEED_MARGIN`; it is wider than the state range [-1, 1] of SPEC §1, which a free
-fall from the top of the track would leave.
+Velocity range (:func:`reachable_speed`). Under the default ends (``track_ends`` bounce, or
+clip) every step clamps |v| to ``speed_limit`` (1 m/s, SPEC §1), which bounds the grid. Under
+``stop`` the ends zero the velocity into them, so energy bounds every speed reachable from rest
+by sqrt(2 a L), a the larger of G (falling) and a(m_max) - G (climbing): 1.12 m/s for the
+default rig, wider than the state range [-1, 1] of SPEC §1, which a free fall from the top of
+the track would leave. The grid spans the bound times :data:`SPEED_MARGIN`.
 """
 
 from __future__ import annotations
