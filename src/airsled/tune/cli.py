@@ -12,7 +12,7 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import typer
 
@@ -365,31 +365,22 @@ def tune_command(
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
+
+    def end(message: str, code: int) -> NoReturn:
+        err.print(f"airsled: {message}. Continue with: {command}", soft_wrap=True, markup=False)
+        raise typer.Exit(code)
+
     if died is not None:
-        err.print(
-            f"airsled: error: {died}; the study keeps its finished trials. Continue with: "
-            f"{command}",
-            soft_wrap=True,
-            markup=False,
-        )
-        raise typer.Exit(1)
+        end(f"error: {died}; the study keeps its finished trials", 1)
     if lost:
-        err.print(
-            f"airsled: storage error: lost {label} ({st.storage_error_reason(lost[0])}); the "
-            "study keeps its finished trials, and the next worker fails and retries any trial "
-            f"this one left running. Continue with: {command}",
-            soft_wrap=True,
-            markup=False,
+        end(
+            f"storage error: lost {label} ({st.storage_error_reason(lost[0])}); the study keeps "
+            "its finished trials, and the next worker fails and retries any trial this one left "
+            "running",
+            3,
         )
-        raise typer.Exit(3)
     if stop.is_set():
-        err.print(
-            f"airsled: stopped by Ctrl-C; the study keeps its finished trials. Continue with: "
-            f"{command}",
-            soft_wrap=True,
-            markup=False,
-        )
-        raise typer.Exit(130)
+        end("stopped by Ctrl-C; the study keeps its finished trials", 130)
     done = ", ".join(f"{n} {k.lower()}" for k, n in counts.items() if n)
     if trials != 0:
         out.print(f"{sum(counts.values())} trials ({done or 'none'}) in {wall:.1f} s", markup=False)
