@@ -105,7 +105,7 @@ def tune_command(
         ),
     ] = None,
     trials: Annotated[
-        int | None, typer.Option(help="Trials this process runs (0: only write the report).")
+        int | None, typer.Option(help="Trials this command runs (0: only write the report).")
     ] = None,
     timeout: Annotated[
         float | None, typer.Option(help="Stop starting trials after this many seconds.")

@@ -341,7 +341,7 @@ def write_report(
         "- `heldout/tuned`, `heldout/paper`: the held-out runs",
         "",
         f"Held-out evaluation and report: {report_s:.1f} s"
-        + (f"; this process's trials: {wall_s:.1f} s" if wall_s is not None else "")
+        + (f"; this command's trials: {wall_s:.1f} s" if wall_s is not None else "")
         + ".",
         "",
     ]
