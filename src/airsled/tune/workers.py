@@ -271,14 +271,15 @@ def optimize_processes(
             shared_stop.set()
 
     try:
+        next_check = 0.0
         while running:
             if stop.is_set():
                 shared_stop.set()
-            try:
+            with contextlib.suppress(queue.Empty):
                 handle(*messages.get(timeout=_POLL_S))
+            if time.monotonic() < next_check:
                 continue
-            except queue.Empty:
-                pass
+            next_check = time.monotonic() + _POLL_S  # dead workers, even while others report
             for i in sorted(running):
                 code = procs[i].exitcode
                 if code is None:
