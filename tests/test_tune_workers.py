@@ -127,24 +127,27 @@ def test_ctrl_c_stops_every_worker_process(tmp_path):
 
 
 def test_a_dead_worker_process_stops_the_run_in_one_line(tmp_path):
-    out = tmp_path / "tune"
-    proc = _start(out, trials=40)
-    try:
-        pids = _running_workers(out, proc, 2)
-        victim, other = sorted(pids)
-        os.kill(victim, signal.SIGKILL)
-        _, stderr = proc.communicate(timeout=120)
-    finally:
-        proc.kill()
-        proc.wait()
-    assert proc.returncode == 1, stderr
-    assert "Traceback" not in stderr
-    last = stderr.strip().splitlines()[-1]
-    assert "died (killed by signal 9)" in last and "Continue with: airsled tune" in last
-    assert _gone(other)  # the other worker was stopped too
-    # its trial was left running; the next worker on this host fails and retries it
-    left = {t.number for t in load(out).trials if t.state.name == "RUNNING"}
-    assert left
+    for attempt in range(3):  # a kill that lands between two trials leaves nothing running
+        out = tmp_path / f"tune-{attempt}"
+        proc = _start(out, trials=40)
+        try:
+            pids = _running_workers(out, proc, 2)
+            victim, other = sorted(pids)
+            os.kill(victim, signal.SIGKILL)
+            _, stderr = proc.communicate(timeout=120)
+        finally:
+            proc.kill()
+            proc.wait()
+        assert proc.returncode == 1, stderr
+        assert "Traceback" not in stderr
+        last = stderr.strip().splitlines()[-1]
+        assert "died (killed by signal 9)" in last and "Continue with: airsled tune" in last
+        assert _gone(other)  # the other worker was stopped too
+        # the victim's trial was left running; the next worker on this host fails and retries it
+        left = {t.number for t in load(out).trials if t.state.name == "RUNNING"}
+        if left:
+            break
+    assert left, "the killed worker had no running trial, three times"
     code = subprocess.run(
         cli_argv("tune", *SLOW, "--pruner", "none", "--no-report", "--jobs", "1",
                  "--trials", str(len(left)), "--out", str(out)),
