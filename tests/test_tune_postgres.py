@@ -110,12 +110,14 @@ def test_two_workers_share_one_study(pg_url):
 
 def test_one_command_runs_its_jobs_in_worker_processes(pg_url):
     study = f"procs-{uuid.uuid4().hex[:8]}"
-    proc = worker(pg_url, study, 5, *COMMON, jobs=2)
+    # trials of about a second, so that the worker that starts second still finds some left
+    slow = ["--algo", "ppo", "--variant", "er", "--seeds", "0-5", "--episodes", "61"]
+    proc = worker(pg_url, study, 5, *slow, "--pruner", "none", jobs=2)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     s = load(pg_url, study)
     assert sorted(t.number for t in s.trials) == list(range(5))  # unique, none lost
-    assert all(t.state.name in ("COMPLETE", "PRUNED") for t in s.trials)
+    assert all(t.state.name == "COMPLETE" for t in s.trials)
     workers = {t.user_attrs["worker"] for t in s.trials}
     assert len(workers) == 2 and f":{proc.pid}" not in " ".join(workers)
     assert "5/5 done" in err

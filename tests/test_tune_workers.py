@@ -37,12 +37,14 @@ def test_how_many_workers_and_where():
 
 def test_worker_processes_share_one_study(tmp_path, capsys):
     out = tmp_path / "tune"
-    args = ["tune", *SMALL, "--no-report", "--jobs", "2", "--parallel", "processes"]
+    # trials of about a second, so that the worker that starts second still finds some left
+    args = ["tune", *SLOW, "--pruner", "none", "--no-report", "--jobs", "2"]
+    args += ["--parallel", "processes"]
     code, stdout, stderr = run_cli(capsys, *args, "--trials", "4", "--out", str(out))
     assert code == 0, stderr
     trials = load(out).trials
     assert sorted(t.number for t in trials) == [0, 1, 2, 3]  # unique, none lost
-    assert all(t.state.name in ("COMPLETE", "PRUNED") for t in trials)
+    assert all(t.state.name == "COMPLETE" for t in trials)
     workers = {t.user_attrs["worker"] for t in trials}
     assert len(workers) == 2 and f":{os.getpid()}" not in " ".join(workers)
     assert sum(1 for t in trials if t.user_attrs.get("baseline")) == 1  # queued once
