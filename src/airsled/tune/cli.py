@@ -475,27 +475,15 @@ def _run(
                 soft_wrap=True,
             )
 
+    run = dict(
+        n_trials=trials, timeout=timeout, jobs=jobs, on_trial=on_trial, stop=stop,
+        tensorboard=tensorboard,
+    )  # fmt: skip
     with bar:
         if source is not None:
             from airsled.tune.workers import optimize_processes
 
-            counts = optimize_processes(
-                source,
-                n_trials=trials,
-                timeout=timeout,
-                jobs=jobs,
-                on_trial=on_trial,
-                stop=stop,
-                tensorboard=tensorboard,
-            )
+            counts = optimize_processes(source, **run)
         else:
-            counts = st.optimize(
-                ts,
-                n_trials=trials,
-                timeout=timeout,
-                jobs=jobs,
-                on_trial=on_trial,
-                stop=stop,
-                tensorboard=tensorboard,
-            )
+            counts = st.optimize(ts, **run)
     return counts, time.perf_counter() - t0
