@@ -4,9 +4,12 @@
 #   eval "$(bash .ci/postgres.sh start)"   # installs Debian's postgresql if needed, starts the
 #                                          # server, creates the database, prints
 #                                          # `export AIRSLED_TEST_PG_URL=postgresql://...`
+#                                          # (and AIRSLED_TEST_PG_STARTED=1 when this call
+#                                          # started the server, so that its caller stops it)
 #   bash .ci/postgres.sh stop
 #
-# .ci/run and developers use this same script. The server listens on 127.0.0.1 only, port
+# .ci/run and developers use this same script. A start that fails after starting the server
+# stops it again: it never leaves a server running behind an error. The server listens on 127.0.0.1 only, port
 # $AIRSLED_PG_PORT (55432 by default), with its data in $AIRSLED_PG_DIR (a temporary folder by
 # default) and trust authentication: it is for tests, never for data you want to keep.
 set -euo pipefail
@@ -52,19 +55,25 @@ case "$action" in
         exit 1
       }
     fi
+    started=
     if ! as_owner "$bin/pg_ctl" -D "$dir" status >/dev/null 2>&1; then
+      # from here on, an error stops the server this call started
+      trap 'as_owner "$bin/pg_ctl" -D "$dir" -w stop -m fast >/dev/null 2>&1 || true' EXIT
       as_owner "$bin/pg_ctl" -D "$dir" -w -t 60 -l "$dir/server.log" \
         -o "-c listen_addresses=127.0.0.1 -p $port -k $dir -c max_connections=200 -c fsync=off" \
         start >/dev/null || {
         cat "$dir/server.log" >&2
         exit 1
       }
+      started=1
     fi
     if ! "$bin/psql" -h 127.0.0.1 -p "$port" -U "$role" -d postgres -tAc \
       "SELECT 1 FROM pg_database WHERE datname = '$db'" | grep -q 1; then
       "$bin/createdb" -h 127.0.0.1 -p "$port" -U "$role" "$db"
     fi
+    trap - EXIT
     echo "export AIRSLED_TEST_PG_URL=postgresql://$role@127.0.0.1:$port/$db"
+    if [[ -n "$started" ]]; then echo "export AIRSLED_TEST_PG_STARTED=1"; fi
     ;;
   stop)
     if [[ -f "$dir/PG_VERSION" ]]; then as_owner "$bin/pg_ctl" -D "$dir" -w stop -m fast >/dev/null; fi

@@ -377,6 +377,8 @@ def _wait_running(load_study, proc: subprocess.Popen, timeout: float = 240.0):
             running = [t for t in load_study().trials if t.state.name == "RUNNING"]
         except Exception:  # the study does not exist yet
             running = []
+        # a trial's worker is recorded just after it starts: only then can a kill be traced
+        running = [t for t in running if t.user_attrs.get("worker")]
         if running:
             return running
         time.sleep(0.05)

@@ -7,6 +7,7 @@ Mounted on the ``airsled`` app by one line in :func:`airsled.cli._mount_subcomma
 from __future__ import annotations
 
 import contextlib
+import datetime
 import os
 import signal
 import threading
@@ -23,8 +24,8 @@ from airsled.cli_options import (
     RigProfileOption,
     VariantOption,
 )
-
-MARKER = "tune.toml"  # marks a directory written by airsled tune
+from airsled.tune import outdir
+from airsled.tune.outdir import MARKER
 
 
 def _need_optuna() -> None:
@@ -36,23 +37,12 @@ def _need_optuna() -> None:
         fail("airsled tune needs Optuna; install the tune extra: pip install 'airsled[tune]'")
 
 
-def _check_out(out_dir: Path, overwrite: bool) -> bool:
-    """True when ``out_dir`` is an existing tune directory to continue."""
-    from airsled.cli_common import fail
-
-    if not out_dir.exists():
-        probe = out_dir.absolute().parent
-        while not probe.exists():
-            probe = probe.parent
-        if not probe.is_dir() or not os.access(probe, os.W_OK):
-            fail(f"cannot write into {probe}; choose a writable --out")
-        return False
-    if not (out_dir / MARKER).exists():
-        fail(
-            f"{out_dir} exists and is not an airsled tune directory; choose another --out "
-            "(a tune directory is continued, anything else is never replaced)"
-        )
-    return not overwrite
+def _shown(path: Any, work: Path, out_dir: Path) -> Any:
+    """``path`` as the user knows it: inside ``--out``, not inside its staging folder."""
+    try:
+        return out_dir / Path(path).relative_to(work)
+    except (TypeError, ValueError):
+        return path
 
 
 def _fmt(v: float | None) -> str:
@@ -70,7 +60,8 @@ def _eta(p: Any, timeout: float | None) -> str:
 
 
 def command_line(ctx: typer.Context) -> str:
-    """The command as given (the options from the command line, in their long form)."""
+    """The command as given (the options from the command line, in their long form), with the
+    password of ``--storage`` replaced by ``***``."""
     import shlex
 
     parts = ["airsled", ctx.info_name or "tune"]
@@ -79,6 +70,10 @@ def command_line(ctx: typer.Context) -> str:
         if source is None or source.name != "COMMANDLINE":
             continue
         value = ctx.params[p.name]
+        if p.name == "storage" and value is not None:
+            from airsled.tune.storage import masked_url
+
+            value = masked_url(value)  # the command is shown and written: never a password
         opt = max(p.opts, key=len)
         if getattr(p, "is_flag", False) or isinstance(value, bool):
             secondary = getattr(p, "secondary_opts", [])
@@ -128,7 +123,9 @@ def tune_command(
     storage: Annotated[
         str | None,
         typer.Option(
-            help="postgresql://USER:PASSWORD@HOST/DB for many workers (default: a file in --out)."
+            help="postgresql://USER@HOST/DB for many workers (default: a file in --out); the "
+            "password from PGPASSWORD or ~/.pgpass, as libpq reads it (one in the URL is never "
+            "shown or written)."
         ),
     ] = None,
     jobs: Annotated[int, typer.Option(help="Trials at once on this machine (0 = all cores).")] = 0,
@@ -158,8 +155,12 @@ def tune_command(
         bool, typer.Option(help="Write best.toml and TUNING.md (held-out evaluation) at the end.")
     ] = True,
     sampler_seed: Annotated[
-        int | None, typer.Option(help="Seed of the TPE sampler (a new study).")
-    ] = 0,
+        int | None,
+        typer.Option(
+            help="Seed of this command's TPE sampler (default: a new one for each command, "
+            "recorded in tune.toml, the study and TUNING.md; give it to repeat a run)."
+        ),
+    ] = None,
     algo: AlgoOption = None,
     variant: VariantOption = None,
     selection: Annotated[
@@ -264,9 +265,14 @@ def tune_command(
                 f"validation seeds {common} are also {flag}; choose disjoint --validation-seeds "
                 f"and {flag}"
             )
-    continuing = _check_out(out_dir, overwrite) if out_dir is not None else False
+    if out_dir is not None:
+        outdir.recover(out_dir)  # what a killed --overwrite left beside it
+    continuing = outdir.check_out(out_dir, overwrite) if out_dir is not None else False
     if trials == 0 and storage is None and not continuing:
         fail(f"--trials 0 only reports an existing study, and {out_dir} holds none")
+    # --overwrite of a tune directory: the new study is built beside it, and replaces it only
+    # once this command has finished (a failed or killed run leaves the old one as it was)
+    staged = out_dir is not None and overwrite and out_dir.exists()
 
     n_jobs = jobs or os.cpu_count() or 1
     label = "embedded study file " + str(out_dir / st.JOURNAL) if storage is None else ""
@@ -276,146 +282,238 @@ def tune_command(
         fail(str(exc))
     if storage is not None:
         label = st.masked_url(storage)
-
-    def make_out() -> None:  # from here on files are written
-        if out_dir is not None:
-            from airsled.experiments import rundir
-
-            if out_dir.exists() and not continuing:
-                rundir.remove_tree(out_dir)  # --overwrite of a tune directory
-            out_dir.mkdir(parents=True, exist_ok=True)
-
-    embedded = store is None
-    if embedded:  # the study file lives in --out
-        make_out()
-        store = st.open_storage(None, out_dir)
-    try:
-        ts = st.open_study(
-            study_name,
-            store,
-            base,
-            space,
-            settings,
-            pruner=pruner,
-            sampler_seed=sampler_seed,
-            storage_label=label,
-            create=trials != 0,
-        )
-    except st.StudyMismatch as exc:
-        fail(str(exc))
-    if not embedded:  # a shared study is checked before anything is written here
-        make_out()
     command = command_line(ctx)
-    found_by = command  # what ran the trials: a report-only rerun (--trials 0) keeps the earlier
-    if out_dir is not None:
-        import tomllib
+    embedded = store is None
+    work: Path | None = None  # where this command writes: --out, or its staging folder
 
-        import tomli_w
+    def hide(text: str) -> str:
+        return st.redact(text, storage)
 
-        if trials == 0 and continuing:
-            with contextlib.suppress(OSError, ValueError):
-                found_by = tomllib.loads((out_dir / MARKER).read_text()).get("command") or command
-        marker = {
-            "study": study_name,
-            "storage": label,
-            "command": found_by,
-            "settings": settings.to_dict(),
-        }
-        atomic_write_text(out_dir / MARKER, tomli_w.dumps(marker))
+    def disk_full(exc: OSError) -> str:
+        where = out_dir / st.JOURNAL if embedded and out_dir is not None else exc.filename
+        return f"cannot write {where}: {st.disk_reason(exc)}"
 
-    stop = threading.Event()
-    previous = None
-    if threading.current_thread() is threading.main_thread():
+    def make_out() -> Path | None:  # from here on files are written
+        if out_dir is None:
+            return None
+        if staged:
+            return outdir.stage(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        return out_dir
 
-        def on_sigint(signum: int, frame: Any) -> None:
-            if stop.is_set():
-                raise KeyboardInterrupt
-            stop.set()
-
-        previous = signal.signal(signal.SIGINT, on_sigint)
-    counts: dict[str, int] = {}
-    wall = 0.0
-    source = None
-    if workers.resolve(parallel, storage, n_jobs) == "processes":
-        source = workers.StudySource(
-            study_name,
-            storage,
-            out_dir if embedded else None,
-            heartbeat,
-            grace,
-            base,
-            space,
-            settings,
-            pruner,
-            sampler_seed,
-            label,
-        )
-    died = None
-    with st.storage_errors_in_threads(stop) as lost:
+    finished = False
+    try:
+        if embedded:  # the study file lives in --out
+            work = make_out()
+            try:
+                store = st.open_storage(None, work, notice=lambda m: err.print(
+                    f"airsled: {m}", markup=False, highlight=False, soft_wrap=True))  # fmt: skip
+            except st.JournalCorrupt as exc:
+                fail(str(exc))
+            except OSError as exc:
+                fail(f"{disk_full(exc)}; free some space and run the command again")
+        seed = sampler_seed if sampler_seed is not None else st.draw_sampler_seed()
+        started = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
         try:
-            counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard, source)
-        except obj.Stopped:
-            pass
-        except workers.WorkerFailed as exc:
-            died = str(exc)
+            ts = st.open_study(
+                study_name,
+                store,
+                base,
+                space,
+                settings,
+                pruner=pruner,
+                sampler_seed=seed,
+                storage_label=label,
+                create=trials != 0,
+            )
+            same = st.record_command(ts, seed, command, started) if trials != 0 else []
+        except st.StudyMismatch as exc:
+            fail(hide(str(exc)))
         except Exception as exc:
-            if not st.is_storage_error(exc):
+            disk = st.disk_error(exc)
+            if disk is None:
                 raise
-            lost.insert(0, exc)
-        finally:
-            if previous is not None:
-                signal.signal(signal.SIGINT, previous)
+            fail(f"{disk_full(disk)}; the study keeps its finished trials (free some space)")
+        if trials != 0:
+            how = "given" if sampler_seed is not None else "drawn for this command"
+            note = (
+                f"; the same as {len(same)} earlier command(s) on this study, so their random "
+                "start-up trials repeat"
+                if same
+                else ""
+            )
+            err.print(
+                f"tune: sampler seed {seed} ({how}; --sampler-seed {seed} repeats it){note}",
+                markup=False,
+                highlight=False,
+                soft_wrap=True,
+            )
+        if not embedded:  # a shared study is checked before anything is written here
+            work = make_out()
+        found_by = command  # what ran the trials: a report-only rerun (--trials 0) keeps the
+        found_seed: int | None = seed if trials != 0 else None  # earlier command and its seed
+        if work is not None:
+            import tomllib
 
-    def end(message: str, code: int) -> NoReturn:
-        err.print(f"airsled: {message}. Continue with: {command}", soft_wrap=True, markup=False)
-        raise typer.Exit(code)
+            import tomli_w
 
-    if died is not None:
-        end(f"error: {died}; the study keeps its finished trials", 1)
-    if lost:
-        end(
-            f"storage error: lost {label} ({st.storage_error_reason(lost[0])}); the study keeps "
-            "its finished trials, and the next worker fails and retries any trial this one left "
-            "running",
-            3,
+            if trials == 0 and continuing:
+                with contextlib.suppress(OSError, ValueError):
+                    previous_marker = tomllib.loads((out_dir / MARKER).read_text())
+                    found_by = previous_marker.get("command") or command
+                    found_seed = previous_marker.get("sampler_seed")
+            marker = {
+                "study": study_name,
+                "storage": label,
+                "command": found_by,
+                "settings": settings.to_dict(),
+            }
+            if found_seed is not None:
+                marker["sampler_seed"] = found_seed
+            atomic_write_text(work / MARKER, hide(tomli_w.dumps(marker)))
+
+        stop = threading.Event()
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+
+            def on_sigint(signum: int, frame: Any) -> None:
+                if stop.is_set():
+                    raise KeyboardInterrupt
+                stop.set()
+
+            previous = signal.signal(signal.SIGINT, on_sigint)
+        counts: dict[str, int] = {}
+        wall = 0.0
+        source = None
+        if workers.resolve(parallel, storage, n_jobs) == "processes":
+            source = workers.StudySource(
+                study_name,
+                storage,
+                work if embedded else None,
+                heartbeat,
+                grace,
+                base,
+                space,
+                settings,
+                pruner,
+                seed,
+                label,
+            )
+        died = None
+        disk: OSError | None = None
+        with st.storage_errors_in_threads(stop) as lost:
+            try:
+                counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard, source)
+            except obj.Stopped:
+                pass
+            except workers.WorkerFailed as exc:
+                died = str(exc)
+            except Exception as exc:
+                disk = st.disk_error(exc)
+                if disk is None:
+                    if not st.is_storage_error(exc):
+                        raise
+                    lost.insert(0, exc)
+            finally:
+                if previous is not None:
+                    signal.signal(signal.SIGINT, previous)
+        if disk is None and embedded:  # a full disk seen by a trial that another one outran
+            disk = getattr(store._backend, "error", None)
+
+        # the study file of a staged --overwrite goes with its folder: nothing of it is kept
+        keeps = (
+            "the new study is discarded"
+            if staged and embedded
+            else "the study keeps its finished trials"
         )
-    if stop.is_set():
-        end("stopped by Ctrl-C; the study keeps its finished trials", 130)
-    done = ", ".join(f"{n} {k.lower()}" for k, n in counts.items() if n)
-    if trials != 0:
-        out.print(f"{sum(counts.values())} trials ({done or 'none'}) in {wall:.1f} s", markup=False)
-    if report and out_dir is not None:
-        if not st.finished_trials(ts.study):
-            fail(f"study {study_name!r} has no complete trial to report yet; run trials first")
-        steps = f"the held-out evaluation on seeds {heldout_seeds}"
-        if validate:
-            steps = (
-                f"re-scoring the {validate} best trials and the paper's settings on seeds "
-                f"{validation_seeds}, then {steps}"
+
+        def end(message: str, code: int) -> NoReturn:
+            then = f"Continue with: {command}"
+            if staged:
+                then = (
+                    f"{out_dir} keeps the old study as it was (--overwrite replaces it only "
+                    f"once the new one is complete). Start again with: {command}"
+                )
+            err.print(hide(f"airsled: {message}. {then}"), soft_wrap=True, markup=False)
+            raise typer.Exit(code)
+
+        if disk is not None:
+            end(f"{disk_full(disk)}; {keeps}; free some space", 2)
+        if died is not None:
+            end(f"error: {died}; {keeps}", 1)
+        if lost:
+            end(
+                f"storage error: lost {label} ({st.storage_error_reason(lost[0])}); {keeps}, "
+                "and the next worker fails and retries any trial this one left running",
+                3,
             )
-        err.print(f"report: {steps}", markup=False, highlight=False, soft_wrap=True)
-        try:
-            path = rep.write_report(
-                ts,
-                out_dir,
-                heldout=held,
-                jobs=n_jobs,
-                command=found_by,
-                wall_s=wall,
-                reported_by=command if command != found_by else None,
-                validate=validate,
-                validation_seeds=valid,
+        if stop.is_set():
+            end(f"stopped by Ctrl-C; {keeps}", 130)
+        done = ", ".join(f"{n} {k.lower()}" for k, n in counts.items() if n)
+        if trials != 0:
+            out.print(
+                f"{sum(counts.values())} trials ({done or 'none'}) in {wall:.1f} s", markup=False
             )
-        except ConfigError as exc:
-            fail(str(exc))
-        except (ZeroDivisionError, FloatingPointError, OverflowError):
-            fail(
-                "the best configuration diverged on a held-out seed (its weights blew up); "
-                f"{out_dir / 'best.toml'} is written, but prefer a more robust trial: rerun with "
-                "more search seeds or --aggregate min"
-            )
-        out.print(f"best: {out_dir / 'best.toml'}", markup=False)
-        out.print(f"wrote {path} in {time.perf_counter() - t0:.1f} s", markup=False)
+        if report and work is not None and out_dir is not None:
+            if not st.finished_trials(ts.study):
+                every = ts.study.get_trials(deepcopy=False)
+                diverged = sum(1 for t in every if t.user_attrs.get("diverged"))
+                why = f" ({diverged} of its {len(every)} trials diverged)" if diverged else ""
+                fail(
+                    f"study {study_name!r} has no complete trial to report yet{why}; run trials "
+                    "first" + (", with a narrower --space" if diverged else "")
+                )
+            steps = f"the held-out evaluation on seeds {heldout_seeds}"
+            if validate:
+                steps = (
+                    f"re-scoring the {validate} best trials and the paper's settings on seeds "
+                    f"{validation_seeds}, then {steps}"
+                )
+            err.print(f"report: {steps}", markup=False, highlight=False, soft_wrap=True)
+            kept = f"; {out_dir} keeps the old study as it was" if staged else ""
+            try:
+                path = rep.write_report(
+                    ts,
+                    work,
+                    heldout=held,
+                    jobs=n_jobs,
+                    command=found_by,
+                    wall_s=wall,
+                    reported_by=command if command != found_by else None,
+                    validate=validate,
+                    validation_seeds=valid,
+                    storage_url=storage,
+                )
+            except ConfigError as exc:
+                fail(hide(str(exc)))
+            except rep.HeldoutDiverged as exc:
+                fail(f"{exc}{kept}")
+            except (ZeroDivisionError, FloatingPointError, OverflowError):
+                fail(
+                    "the best configuration diverged on a held-out seed (its weights blew up); "
+                    "TUNING.md is not written: prefer a more robust trial, rerun with more "
+                    f"search seeds or --aggregate min{kept}"
+                )
+            except OSError as exc:
+                fail(
+                    f"cannot write the report: {_shown(exc.filename, work, out_dir)}: "
+                    f"{st.disk_reason(exc)}; the study keeps its trials: free some space, then "
+                    f"report with --trials 0{kept}"
+                )
+            if staged:
+                outdir.replace(out_dir, work)
+            finished = True
+            out.print(f"best: {out_dir / 'best.toml'}", markup=False, soft_wrap=True)
+            wrote = out_dir / path.name
+            took = time.perf_counter() - t0
+            out.print(f"wrote {wrote} in {took:.1f} s", markup=False, soft_wrap=True)
+            return
+        if staged and work is not None and out_dir is not None:
+            outdir.replace(out_dir, work)
+        finished = True
+    finally:
+        if staged and work is not None and not finished:
+            outdir.discard(work)
 
 
 def _run(
@@ -467,9 +565,12 @@ def _run(
         def on_trial(p: Any) -> None:
             of = f"/{p.target}" if p.target else ""
             state = f"pruned ({p.diverged})" if p.diverged else p.state.lower()
+            best = (
+                "none yet" if p.best_number is None else f"{_fmt(p.best)} (trial {p.best_number})"
+            )
             err.print(
-                f"trial {p.number} {state} {_fmt(p.value)}; best {_fmt(p.best)} "
-                f"(trial {p.best_number}); {p.finished}{of} done, ETA {_eta(p, timeout)}",
+                f"trial {p.number} {state} {_fmt(p.value)}; best {best}; "
+                f"{p.finished}{of} done, ETA {_eta(p, timeout)}",
                 markup=False,
                 highlight=False,
                 soft_wrap=True,

@@ -30,7 +30,7 @@ import numpy as np
 
 from airsled.config import RunConfig
 from airsled.experiments.control import control_test_policy
-from airsled.experiments.runner import RunSpec, grid, make_run
+from airsled.experiments.runner import RunSpec, check_finite, grid, make_run
 from airsled.metrics import FINAL_K
 
 __all__ = [
@@ -62,8 +62,9 @@ class Pruned(Exception):
 
 
 class Diverged(Pruned):
-    """The learner's weights blew up (a kernel divided by zero or overflowed, or a return is not
-    finite): the configuration is unusable, and the trial ends as pruned at ``step``."""
+    """The learner's weights blew up (a kernel divided by zero or overflowed, or a return or a
+    weight is not finite): the configuration is unusable, and the trial ends as pruned at
+    ``step`` with the reason, never as complete."""
 
     def __init__(self, step: int, why: str) -> None:
         Exception.__init__(self, f"diverged at episode {step}: {why}")
@@ -201,8 +202,11 @@ def evaluate(
                 raise Diverged(e, f"{spec.label}: {type(exc).__name__}") from None
             if on_episode is not None:
                 on_episode(spec, rec)
-            if not np.isfinite(rec.ret):
-                raise Diverged(e, f"{spec.label}: return {rec.ret}")
+            # the weights too: with a huge α they overflow while the returns stay finite for a
+            # while, and such a trial must never complete (nor be chosen as the best)
+            why = check_finite(runs[spec], rec)
+            if why:
+                raise Diverged(e, f"{spec.label}: {why}")
             steps += rec.steps
         if scheme.episode_kind(e) != "test" or e == last_test:
             continue

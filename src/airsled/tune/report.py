@@ -28,9 +28,15 @@ import numpy as np
 from airsled import __version__
 from airsled.config import RunConfig, atomic_write_text, save_config
 from airsled.tune.select import Selection, select
-from airsled.tune.study import TuneStudy, config_of, finished_trials
+from airsled.tune.storage import redact
+from airsled.tune.study import TuneStudy, commands_of, config_of, finished_trials
 
-__all__ = ["write_report", "write_best_config", "heldout_evaluation"]
+__all__ = ["HeldoutDiverged", "write_report", "write_best_config", "heldout_evaluation"]
+
+
+class HeldoutDiverged(RuntimeError):
+    """The chosen configuration (or the baseline) diverged on a held-out seed: the held-out
+    evaluation has no number for it, and ``TUNING.md`` is not written."""
 
 
 def write_best_config(
@@ -39,9 +45,10 @@ def write_best_config(
     heldout: tuple[int, ...],
     command: str,
     selection: Selection | None = None,
+    storage_url: str | None = None,
 ) -> tuple[Any, RunConfig]:
     """``DIR/best.toml``: the chosen trial's configuration on the held-out seeds (the best
-    in-search trial without a ``selection``)."""
+    in-search trial without a ``selection``); no password of ``storage_url`` is written."""
     best = ts.study.best_trial if selection is None else selection.trial
     config = dataclasses.replace(config_of(ts, best.params), seeds=heldout)
     path = out_dir / "best.toml"
@@ -57,7 +64,7 @@ def write_best_config(
         f"{len(ts.study.trials)}), found by:\n#   {command}{how}\n# Its seeds are the held-out "
         "seeds; train it with: airsled train --config FILE --out DIR\n"
     )
-    atomic_write_text(path, header + path.read_text())
+    atomic_write_text(path, redact(header + path.read_text(), storage_url))
     return best, config
 
 
@@ -83,16 +90,36 @@ def _median_ci(values: np.ndarray) -> tuple[float, float, float]:
     )
 
 
+def heldout_runs(config: RunConfig, jobs: int, what: str) -> dict[Any, Any]:
+    """Train ``config`` (its seeds are the held-out ones); :class:`HeldoutDiverged` names
+    ``what`` diverged."""
+    from airsled.experiments.runner import Diverged, execute
+
+    try:
+        return execute(config, None, jobs=jobs)
+    except Diverged as exc:
+        raise HeldoutDiverged(
+            f"{what} diverged in the held-out evaluation ({exc}); TUNING.md is not written: "
+            "prefer a more robust configuration (more search seeds, --aggregate min, or a "
+            "narrower --space)"
+        ) from None
+
+
 def heldout_evaluation(
-    config: RunConfig, out: Path | None, jobs: int, title: str
+    config: RunConfig,
+    out: Path | None,
+    jobs: int,
+    title: str,
+    runs: dict[Any, Any] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Train ``config`` (its seeds are the held-out ones), write it as a run directory in
-    ``out``, and measure each variant: max avg. and final return with CIs, control tests."""
+    """Train ``config`` (its seeds are the held-out ones; or take its ``runs``), write it as a
+    run directory in ``out``, and measure each variant: max avg. and final return with CIs,
+    control tests."""
     from airsled.experiments import rundir
-    from airsled.experiments.runner import execute
     from airsled.metrics import summarise
 
-    runs = execute(config, None, jobs=jobs)
+    if runs is None:
+        runs = heldout_runs(config, jobs, title)
     if out is not None:
         rundir.remove_tree(out)
         out.mkdir(parents=True)
@@ -191,12 +218,15 @@ def write_report(
     validate: int = 0,
     validation_seeds: tuple[int, ...] = (),
     reported_by: str | None = None,
+    storage_url: str | None = None,
 ) -> Path:
     """best.toml, figures, trials.csv, the held-out runs and TUNING.md in ``out_dir``.
 
     With ``validate`` = k > 0 the configuration is chosen by :func:`airsled.tune.select.select`
     (the k best in-search trials and the paper's settings re-scored on ``validation_seeds``);
-    otherwise it is the best in-search trial."""
+    otherwise it is the best in-search trial. The held-out runs are trained before anything is
+    written: when one diverges, :class:`HeldoutDiverged` is raised and no file is written. No
+    password of ``storage_url`` is written."""
     from optuna.trial import TrialState
 
     from airsled.metrics import variant_label
@@ -207,12 +237,21 @@ def write_report(
         raise ValueError(f"study {study.study_name!r} has no complete trial yet")
     t0 = time.perf_counter()
     selection = select(ts, validate, validation_seeds, jobs)
-    best, tuned = write_best_config(ts, out_dir, heldout, command, selection)
+    chosen = dataclasses.replace(config_of(ts, selection.trial.params), seeds=heldout)
     paper = dataclasses.replace(ts.base, seeds=heldout)
+    tuned_runs = heldout_runs(
+        chosen, jobs, f"the chosen configuration (trial {selection.trial.number})"
+    )
+    paper_runs = heldout_runs(paper, jobs, "the baseline configuration")
+    best, tuned = write_best_config(ts, out_dir, heldout, command, selection, storage_url)
     figs = _figures(ts, out_dir / "figures")
     _trials_csv(ts, out_dir / "trials.csv")
-    ev_tuned = heldout_evaluation(tuned, out_dir / "heldout" / "tuned", jobs, "tuned, held-out")
-    ev_paper = heldout_evaluation(paper, out_dir / "heldout" / "paper", jobs, "paper, held-out")
+    ev_tuned = heldout_evaluation(
+        tuned, out_dir / "heldout" / "tuned", jobs, "tuned, held-out", tuned_runs
+    )
+    ev_paper = heldout_evaluation(
+        paper, out_dir / "heldout" / "paper", jobs, "paper, held-out", paper_runs
+    )
     ceiling = None
     if tuned.rig.model == "ideal":
         from airsled.experiments.optimal import control_test_ceiling
@@ -248,6 +287,7 @@ def write_report(
             else "- Chosen: the best in-search trial (no validation)"
         ),
         f"- Search space: {ts.space.source}",
+        _sampler_seeds(study),
         "",
         "## The best configuration",
         "",
@@ -345,8 +385,9 @@ def write_report(
         + ".",
         "",
     ]
+    lines += _commands(study)
     path = out_dir / "TUNING.md"
-    atomic_write_text(path, "\n".join(lines))
+    atomic_write_text(path, redact("\n".join(lines), storage_url))
     import json
 
     atomic_write_text(
@@ -362,6 +403,34 @@ def write_report(
         ),
     )
     return path
+
+
+def _sampler_seeds(study: Any) -> str:
+    """The bullet that names the sampler seed of every command that ran trials."""
+    seeds = [str(c.get("sampler_seed")) for c in commands_of(study)]
+    if not seeds:
+        return "- Sampler seeds: not recorded (the study's trials ran before airsled recorded them)"
+    return (
+        f"- Sampler seeds: {', '.join(seeds)}, one per command that ran trials (below); "
+        "`--sampler-seed N` repeats a command's proposals"
+    )
+
+
+def _commands(study: Any) -> list[str]:
+    """The commands that ran trials, each with its start and sampler seed."""
+    commands = commands_of(study)
+    if not commands:
+        return []
+    lines = [
+        "## Commands that ran trials",
+        "",
+        "| started | sampler seed | command |",
+        "|---|---|---|",
+    ]
+    for c in commands:
+        command = str(c.get("command", "")).replace("|", "\\|")
+        lines.append(f"| {c.get('started', '')} | {c.get('sampler_seed')} | `{command}` |")
+    return [*lines, ""]
 
 
 def _selection_lines(selection: Selection, settings: Any) -> list[str]:

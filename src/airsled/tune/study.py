@@ -1,18 +1,20 @@
-"""Optuna studies for ``airsled tune``: storages, the objective, workers and their progress.
+"""Optuna studies for ``airsled tune``: the study, its workers and their progress.
 
-Storage:
+Storage (:mod:`airsled.tune.storage`):
 
-* **embedded** (no ``--storage``): Optuna's journal file ``DIR/study.journal`` (a
-  ``JournalFileBackend``, safe for several processes on one machine). Optuna's heartbeat is for
-  relational storages only, so a worker here records its host and process id on each trial, and
-  a starting worker marks the RUNNING trials of dead local processes FAILED and retries them.
+* **embedded** (no ``--storage``): Optuna's journal file ``DIR/study.journal``, safe for several
+  processes on one machine. Optuna's heartbeat is for relational storages only, so a worker
+  here records its host and process id on each trial, and a starting worker marks the RUNNING
+  trials of dead local processes FAILED and retries them.
 * **relational** (``--storage postgresql://…``, also ``sqlite:///…``): Optuna's ``RDBStorage``
   with a heartbeat every :data:`HEARTBEAT_S` seconds; a trial whose worker stopped beating for
   :data:`GRACE_S` is FAILED by the next worker that starts a trial, and
   ``RetryFailedTrialCallback`` queues it again (up to :data:`MAX_RETRY` times).
 
 Each process runs ``--jobs`` trials at once in threads (``study.optimize(n_jobs=…)``): the
-compiled episode kernels release the GIL. Everything here imports Optuna inside functions.
+compiled episode kernels release the GIL. Every command that runs trials draws its own sampler
+seed, unless given one, and records it in the study (:func:`record_command`): two commands on
+one study then never propose the same trials. Everything here imports Optuna inside functions.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +34,26 @@ from typing import Any
 from airsled.config import RunConfig
 from airsled.tune.objective import Diverged, Pruned, Settings, Stopped, evaluate
 from airsled.tune.space import Space, apply
+from airsled.tune.storage import (  # noqa: F401 (the storage API, also reached through here)
+    GRACE_S,
+    HEARTBEAT_S,
+    JOURNAL,
+    MAX_RETRY,
+    JournalCorrupt,
+    JournalWriteError,
+    StorageError,
+    _rdb_url,
+    disk_error,
+    disk_reason,
+    is_storage_error,
+    masked_url,
+    open_storage,
+    quiet_optuna,
+    redact,
+    retry_callback,
+    storage_error_reason,
+    storage_errors_in_threads,
+)
 
 __all__ = [
     "StorageError",
@@ -44,187 +67,15 @@ __all__ = [
     "storage_errors_in_threads",
 ]
 
-HEARTBEAT_S = 10  # s between heartbeats of a running trial (RDB storages)
-GRACE_S = 30  # s without a heartbeat after which a trial is FAILED and retried
-MAX_RETRY = 3  # retries of one failed trial
-JOURNAL = "study.journal"
 PRUNERS = ("median", "halving", "none")
 ATTR = "airsled"  # the study's user attribute that holds its settings
-
-
-class StorageError(RuntimeError):
-    """The storage cannot be opened; the message names the URL without its password."""
+#: the prefix of the study's user attribute each command that runs trials records itself in:
+#: its sampler seed and its command line (without a password), so that a run can be repeated
+COMMAND_ATTR = "command "
 
 
 class StudyMismatch(RuntimeError):
     """A study of that name exists with other settings (objective, seeds, models, ...)."""
-
-
-def masked_url(url: str) -> str:
-    """``url`` with its password replaced by ``***`` (for messages)."""
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:
-        import re
-
-        return re.sub(r"(//[^:/@]*:)[^@]*@", r"\1***@", url)
-
-
-def _rdb_url(url: str) -> str:
-    """Plain ``postgresql://`` means psycopg2 (the ``tune`` extra), whatever SQLAlchemy's
-    default driver is."""
-    for prefix in ("postgresql://", "postgres://"):
-        if url.startswith(prefix):
-            return "postgresql+psycopg2://" + url[len(prefix) :]
-    return url
-
-
-def open_storage(
-    storage: str | None,
-    out_dir: Path | None,
-    heartbeat_s: int = HEARTBEAT_S,
-    grace_s: int = GRACE_S,
-) -> Any:
-    """The Optuna storage of ``--storage`` (RDB, with heartbeat and retries) or the journal
-    file in ``out_dir``. Raises :class:`StorageError` with the masked URL."""
-    from optuna.storages import JournalStorage, RDBStorage
-    from optuna.storages.journal import JournalFileBackend
-
-    quiet_optuna()
-    if storage is None:
-        assert out_dir is not None
-        return JournalStorage(JournalFileBackend(str(out_dir / JOURNAL)))
-    shown = masked_url(storage)
-    if "://" not in storage:
-        raise StorageError(
-            f"--storage {shown!r} is not a URL; use e.g. postgresql://USER:PASSWORD@HOST/DB "
-            "(or leave it out for a study file in --out)"
-        )
-    try:
-        return RDBStorage(
-            _rdb_url(storage),
-            heartbeat_interval=heartbeat_s,
-            grace_period=grace_s,
-            failed_trial_callback=retry_callback(),
-            # no pool_pre_ping: its SELECT 1 before each of a trial's ~35 sessions cost 15-20 ms
-            # a trial (docs/performance.md, "Tuning"). A connection the server dropped fails one
-            # storage call instead; the worker then stops with one line (tune.cli), and its
-            # running trial is failed and retried by the heartbeat, so nothing is lost.
-        )
-    except ImportError:
-        raise StorageError(
-            f"no database driver for {shown}; install the tune extra: pip install 'airsled[tune]'"
-        ) from None
-    except Exception as exc:  # sqlalchemy's OperationalError and friends
-        reason = str(getattr(exc, "orig", exc) or exc).strip().splitlines()
-        text = reason[0] if reason else type(exc).__name__
-        if storage != shown:
-            text = text.replace(storage, shown)
-        password = _password(storage)
-        if password:
-            text = text.replace(password, "***")
-        raise StorageError(f"cannot open storage {shown}: {text}") from None
-
-
-def _chain(exc: BaseException | None) -> list[BaseException]:
-    seen: list[BaseException] = []
-    while exc is not None and exc not in seen:
-        seen.append(exc)
-        exc = exc.__cause__ or exc.__context__
-    return seen
-
-
-def _is_storage(exc: BaseException) -> bool:
-    import optuna
-
-    if isinstance(exc, optuna.exceptions.StorageInternalError):
-        return True
-    return type(exc).__module__.split(".")[0] in ("sqlalchemy", "psycopg2")
-
-
-def is_storage_error(exc: BaseException) -> bool:
-    """Whether ``exc`` is, or was raised while handling, the storage failing under a running
-    study (a database that went away or dropped the connection). Optuna can replace it: when
-    storing a trial's state fails, its own ``assert False, "Should not reach."`` is raised from
-    the storage error."""
-    return any(_is_storage(e) for e in _chain(exc))
-
-
-def storage_error_reason(exc: BaseException) -> str:
-    """The first line of the deepest storage error behind ``exc`` (the driver's own words, e.g.
-    "terminating connection due to administrator command"), not Optuna's generic wrapper."""
-    storage = [e for e in _chain(exc) if _is_storage(e)] or [exc]
-    deepest = storage[-1]
-    deepest = getattr(deepest, "orig", None) or deepest  # SQLAlchemy wraps the driver's error
-    lines = str(deepest).strip().splitlines()
-    return lines[0] if lines else type(deepest).__name__
-
-
-@contextlib.contextmanager
-def storage_errors_in_threads(stop: Any) -> Iterator[list[BaseException]]:
-    """Collect the storage errors raised in other threads, and set ``stop`` at the first.
-
-    A storage error can come first in Optuna's heartbeat thread, which would print a traceback
-    and die while the trial goes on: with this, it stops the worker instead, as one raised in the
-    trial's own thread does. Other threads' errors go to the previous ``threading.excepthook``.
-    """
-    lost: list[BaseException] = []
-    previous = threading.excepthook
-
-    def hook(args: Any) -> None:
-        if args.exc_value is not None and is_storage_error(args.exc_value):
-            lost.append(args.exc_value)
-            stop.set()
-            return
-        previous(args)
-
-    threading.excepthook = hook
-    try:
-        yield lost
-    finally:
-        threading.excepthook = previous
-
-
-def quiet_optuna() -> None:
-    """Optuna's own log lines and its experimental/deprecation warnings off (ours report)."""
-    import warnings
-
-    import optuna
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    # Optuna logs a failed trial's traceback; airsled reports every trial (and a storage
-    # failure) in one line of its own, so Optuna's handler stays silent.
-    optuna.logging.disable_default_handler()
-    import logging
-
-    logger = logging.getLogger("optuna")
-    if not any(isinstance(h, logging.NullHandler) for h in logger.handlers):
-        logger.addHandler(logging.NullHandler())  # else logging's last resort prints them
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    warnings.filterwarnings("ignore", category=FutureWarning, module=r"optuna\..*|airsled\.tune.*")
-
-
-def retry_callback() -> Any:
-    """Optuna's callback that queues a copy of a trial whose worker stopped beating (its name
-    changed in Optuna 4.9: RetryHeartbeatStaleTrialCallback, formerly RetryFailedTrialCallback)."""
-    import optuna
-
-    quiet_optuna()
-    cls = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
-    if cls is None:
-        cls = optuna.storages.RetryFailedTrialCallback
-    return cls(max_retry=MAX_RETRY)
-
-
-def _password(url: str) -> str | None:
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).password
-    except Exception:
-        return None
 
 
 @dataclass
@@ -318,6 +169,32 @@ def _jsonable(d: Any) -> Any:
     return d
 
 
+def draw_sampler_seed() -> int:
+    """A new sampler seed for a command that was given none (32 bits, as NumPy seeds are)."""
+    import secrets
+
+    return secrets.randbits(32)
+
+
+def record_command(ts: TuneStudy, sampler_seed: int, command: str, started: str) -> list[str]:
+    """Record in the study that this command runs trials with ``sampler_seed`` (``command``
+    without its password), one user attribute per command so that workers on many machines
+    never overwrite each other's. Returns the earlier commands that used the same seed (their
+    random start-up trials are the same as this one's)."""
+    same = [c["command"] for c in commands_of(ts.study) if c.get("sampler_seed") == sampler_seed]
+    key = f"{COMMAND_ATTR}{started} {worker_id()} {uuid.uuid4().hex[:8]}"
+    ts.study.set_user_attr(
+        key, {"sampler_seed": sampler_seed, "command": command, "started": started}
+    )
+    return same
+
+
+def commands_of(study: Any) -> list[dict[str, Any]]:
+    """What :func:`record_command` recorded, oldest first."""
+    found = [v for k, v in study.user_attrs.items() if k.startswith(COMMAND_ATTR)]
+    return sorted((v for v in found if isinstance(v, dict)), key=lambda v: str(v.get("started")))
+
+
 def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
@@ -400,6 +277,9 @@ def optimize(
     stop = stop or threading.Event()
     wid = worker_id()
     if isinstance(study._storage, JournalStorage):
+        backend = study._storage._backend
+        if hasattr(backend, "on_error"):  # a full disk: the other trials stop at their episode
+            backend.on_error = lambda exc: stop.set()
         fail_dead_local_trials(ts)
     counts = {"COMPLETE": 0, "PRUNED": 0, "FAIL": 0}
     # without a pruner, intermediate reports would only cost storage round trips

@@ -13,8 +13,9 @@ thread or lock is inherited). Each reopens the study from a :class:`StudySource`
 count of the trials still to start, so that together they run ``n_trials``, and the parent
 relays each finished trial to ``on_trial``. Ctrl-C reaches the parent only; it sets a shared
 event that every worker's trial checks between episodes. A worker that loses the database
-stops, and the parent raises the storage error for the caller to report, as a thread's would. A
-worker that dies (killed, out of memory) stops the others and raises :class:`WorkerFailed`; its
+stops, and the parent raises the storage error for the caller to report, as a thread's would
+(and the journal's :class:`~airsled.tune.storage.JournalWriteError` for a full disk). A worker
+that dies (killed, out of memory) stops the others and raises :class:`WorkerFailed`; its
 running trial is failed and retried by the next worker, as for any killed worker (Optuna's
 heartbeat, or the journal's dead-process check).
 """
@@ -100,8 +101,8 @@ class _Slots:
 
 
 def _worker_seed(sampler_seed: int | None, index: int) -> int | None:
-    """A distinct sampler seed for each worker: with one seed they would draw the same random
-    start-up trials."""
+    """A distinct sampler seed for each worker, derived from the command's: with one seed they
+    would draw the same random start-up trials, and the command's seed repeats them all."""
     if sampler_seed is None:
         return None
     import numpy as np
@@ -188,12 +189,19 @@ def _worker(
             )
         if lost:
             raise lost[0]
+        backend = getattr(storage, "_backend", None)
+        if getattr(backend, "error", None) is not None:  # a full disk another trial saw first
+            raise backend.error
         messages.put(("done", index, None))
     except Exception as exc:
-        if st.is_storage_error(exc):
-            messages.put(("lost", index, st.storage_error_reason(exc)))
+        disk = st.disk_error(exc)
+        if disk is not None:
+            messages.put(("disk", index, (disk.errno, disk.strerror, disk.filename)))
+        elif st.is_storage_error(exc):
+            messages.put(("lost", index, st.redact(st.storage_error_reason(exc), source.storage)))
         else:
-            messages.put(("error", index, f"{type(exc).__name__}: {exc}"))
+            text = st.redact(f"{type(exc).__name__}: {exc}", source.storage)
+            messages.put(("error", index, text))
     finally:
         if stop.orphaned():  # nobody reads: exit without waiting to flush the messages
             messages.cancel_join_thread()
@@ -243,9 +251,10 @@ def optimize_processes(
     running = set(range(len(procs)))
     lost: str | None = None
     failed: str | None = None
+    disk: tuple[Any, ...] | None = None
 
     def handle(kind: str, index: int, payload: Any) -> None:
-        nonlocal best, lost, failed
+        nonlocal best, lost, failed, disk
         if kind == "trial":
             counts[payload.state] = counts.get(payload.state, 0) + 1
             if payload.best is not None and (best is None or payload.best > best[0]):
@@ -265,9 +274,11 @@ def optimize_processes(
         running.discard(index)
         if kind == "lost" and lost is None:
             lost = payload
+        elif kind == "disk" and disk is None:
+            disk = payload
         elif kind == "error" and failed is None:
             failed = f"worker process {index + 1} of {len(procs)} failed: {payload}"
-        if kind in ("lost", "error"):
+        if kind in ("lost", "error", "disk"):
             shared_stop.set()
 
     try:
@@ -304,6 +315,10 @@ def optimize_processes(
                 p.terminate()
                 p.join()
         messages.close()
+    if disk is not None:
+        from airsled.tune.storage import JournalWriteError
+
+        raise JournalWriteError(*disk)
     if lost is not None:
         raise StorageInternalError(lost)
     if failed is not None:
