@@ -82,6 +82,7 @@ def fresh_db(pg_url):
 
 
 SECRET = "s3cret-Pa55"
+MASKED_OPTION = "--storage 'postgresql://airsled:***@"  # as the command shows it (shell-quoted)
 
 
 def with_password(url: str, password: str = SECRET) -> str:
@@ -315,7 +316,7 @@ def test_a_lost_connection_stops_the_worker_in_one_line_and_the_study_goes_on(fr
     assert "Traceback" not in err and "failed with" not in err
     last = err.strip().splitlines()[-1]
     assert last.startswith("airsled: storage error: lost postgresql://airsled:***@")
-    assert "Continue with:" in last and "--storage postgresql://airsled:***@" in last
+    assert "Continue with:" in last and MASKED_OPTION in last
     assert_no_secret(out, err)
     # the study goes on: a new worker fails the lost trials once they are stale and retries them
     lost = {t.number for t in load(pg_url, study).trials if t.state.name == "RUNNING"}
@@ -344,9 +345,7 @@ def test_no_password_reaches_a_file_a_line_or_tensorboard(pg_url, tmp_path):
     assert done.returncode == 0, done.stderr
     assert (out / "TUNING.md").exists() and any(board.rglob("events.out.tfevents.*"))
     assert "postgresql://airsled:***@" in (out / "TUNING.md").read_text()
-    assert "--storage 'postgresql://airsled:***@" in (out / "tune.toml").read_text() or (
-        "--storage postgresql://airsled:***@" in (out / "tune.toml").read_text()
-    )
+    assert MASKED_OPTION in (out / "tune.toml").read_text()
     from airsled.tune.study import commands_of
 
     recorded = commands_of(load(pg_url, study))
@@ -383,7 +382,7 @@ def test_ctrl_c_names_the_command_to_continue_without_its_password(pg_url, tmp_p
     assert proc.returncode == 130, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("airsled: stopped by Ctrl-C") and "Continue with: airsled tune" in last
-    assert "--storage postgresql://airsled:***@" in last
+    assert MASKED_OPTION in last
     assert_no_secret(stdout, stderr, paths=(out,))
 
 

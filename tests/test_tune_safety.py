@@ -87,9 +87,10 @@ def test_a_given_sampler_seed_repeats_a_run_exactly(tmp_path, capsys):
         )  # fmt: skip
         assert code == 0, stderr
         assert "sampler seed 1234 (given" in stderr
-        runs.append(proposals(out))
+        trials = sorted(load(out).trials, key=lambda t: t.number)
+        runs.append((proposals(out), [(t.state.name, t.value) for t in trials]))
         assert [c["sampler_seed"] for c in commands(out)] == [1234]
-    assert runs[0] == runs[1]
+    assert runs[0] == runs[1]  # the same trials, scored the same
     # the seed given again on the same study repeats the start-up trials: said in one line
     code, _, stderr = run_cli(
         capsys, "tune", *SMALL, "--jobs", "1", "--no-report", "--trials", "1",
@@ -399,3 +400,47 @@ def test_overwrite_replaces_the_study_once_the_new_one_is_complete(tmp_path, cap
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
     with contextlib.suppress(KeyError):
         assert tree_digest(out)["TUNING.md"] != before["TUNING.md"]
+
+
+# ----------------------------------------------------------------------------- secrets
+@pytest.mark.parametrize(
+    ("url", "secret"),
+    [
+        ("postgresql://tuner:s3cret@db.example:5432/airsled", "s3cret"),
+        ("postgresql://tuner:p%40ss%3Aw0rd@db/airsled", "p@ss:w0rd"),  # written percent-encoded
+        ("postgresql://tuner@db/airsled?password=qu3ry-pw&sslmode=require", "qu3ry-pw"),
+        ("postgresql://tuner:it's-m3@db/airsled", "it's-m3"),  # a quote the shell must quote
+    ],
+)
+def test_a_storage_password_is_masked_in_any_text(url, secret):
+    from urllib.parse import quote
+
+    from airsled.tune.storage import masked_url, redact
+
+    shown = masked_url(url)
+    assert secret not in shown and "***" in shown and "tuner" in shown
+    text = f"lost {url} (as typed), {quote(secret)} and {secret}"
+    assert secret not in redact(text, url) and quote(secret) not in redact(text, url)
+    assert redact("nothing secret here", url) == "nothing secret here"
+    assert redact("postgresql://tuner@db/airsled", None) == "postgresql://tuner@db/airsled"
+
+
+def test_a_short_password_is_masked_where_a_url_holds_it_and_leaves_the_rest():
+    from airsled.tune.storage import redact
+
+    url = "postgresql://tuner:1@db/airsled?password=1"
+    text = f"trial 1 of 10: {url}, or postgresql://tuner@db/airsled?password=1&sslmode=require"
+    assert redact(text, url) == (
+        "trial 1 of 10: postgresql://tuner:***@db/airsled?password=***, or "
+        "postgresql://tuner@db/airsled?password=***&sslmode=require"
+    )
+
+
+def test_a_password_with_a_quote_never_reaches_the_line(tmp_path, capsys):
+    out = tmp_path / "tune"
+    url = "postgresql://tuner:it's-m3@127.0.0.1:1/airsled"
+    code, _, stderr = run_cli(
+        capsys, "tune", *SMALL, "--trials", "1", "--storage", url, "--out", str(out)
+    )
+    assert code == 2 and stderr.count("\n") == 1, stderr
+    assert "m3" not in stderr and "postgresql://tuner:***@127.0.0.1:1/airsled" in stderr

@@ -48,6 +48,9 @@ def test_worker_processes_share_one_study(tmp_path, capsys):
     workers = {t.user_attrs["worker"] for t in trials}
     assert len(workers) == 2 and f":{os.getpid()}" not in " ".join(workers)
     assert sum(1 for t in trials if t.user_attrs.get("baseline")) == 1  # queued once
+    # each worker process samples with its own seed (derived from the command's)
+    proposed = [tuple(sorted(t.params.items())) for t in trials if not t.user_attrs.get("baseline")]
+    assert len(set(proposed)) == len(proposed) == 3
     # progress counts the trials of both workers
     assert "4/4 done" in stderr and "4 trials (" in stdout
     # continuing the study adds to it

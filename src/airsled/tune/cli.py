@@ -301,13 +301,21 @@ def tune_command(
         out_dir.mkdir(parents=True, exist_ok=True)
         return out_dir
 
+    def notice(message: str) -> None:  # a study file that was repaired
+        err.print(f"airsled: {message}", markup=False, highlight=False, soft_wrap=True)
+
+    # the study file of a staged --overwrite goes with its folder: nothing of it is kept
+    keeps = (
+        "the new study is discarded"
+        if staged and embedded
+        else "the study keeps its finished trials"
+    )
     finished = False
     try:
         if embedded:  # the study file lives in --out
             work = make_out()
             try:
-                store = st.open_storage(None, work, notice=lambda m: err.print(
-                    f"airsled: {m}", markup=False, highlight=False, soft_wrap=True))  # fmt: skip
+                store = st.open_storage(None, work, notice=notice)
             except st.JournalCorrupt as exc:
                 fail(str(exc))
             except OSError as exc:
@@ -330,10 +338,10 @@ def tune_command(
         except st.StudyMismatch as exc:
             fail(hide(str(exc)))
         except Exception as exc:
-            disk = st.disk_error(exc)
-            if disk is None:
+            full = st.disk_error(exc)
+            if full is None:
                 raise
-            fail(f"{disk_full(disk)}; the study keeps its finished trials (free some space)")
+            fail(f"{disk_full(full)}; {keeps} (free some space)")
         if trials != 0:
             how = "given" if sampler_seed is not None else "drawn for this command"
             note = (
@@ -420,15 +428,10 @@ def tune_command(
         if disk is None and embedded:  # a full disk seen by a trial that another one outran
             disk = getattr(store._backend, "error", None)
 
-        # the study file of a staged --overwrite goes with its folder: nothing of it is kept
-        keeps = (
-            "the new study is discarded"
-            if staged and embedded
-            else "the study keeps its finished trials"
-        )
-
         def end(message: str, code: int) -> NoReturn:
             then = f"Continue with: {command}"
+            if storage is not None and st.masked_url(storage) != storage:
+                then += " (the password of --storage in place of ***, or in PGPASSWORD)"
             if staged:
                 then = (
                     f"{out_dir} keeps the old study as it was (--overwrite replaces it only "
@@ -495,10 +498,12 @@ def tune_command(
                     f"search seeds or --aggregate min{kept}"
                 )
             except OSError as exc:
+                then = "free some space, then report with --trials 0"
+                if staged:
+                    then = f"{keeps}, and {out_dir} keeps the old study as it was"
                 fail(
                     f"cannot write the report: {_shown(exc.filename, work, out_dir)}: "
-                    f"{st.disk_reason(exc)}; the study keeps its trials: free some space, then "
-                    f"report with --trials 0{kept}"
+                    f"{st.disk_reason(exc)}; {then}"
                 )
             if staged:
                 outdir.replace(out_dir, work)

@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qsl, unquote, urlsplit
+from urllib.parse import parse_qsl, quote, unquote, urlsplit
 
 __all__ = [
     "JOURNAL",
@@ -77,8 +77,8 @@ class JournalCorrupt(RuntimeError):
 
 # ----------------------------------------------------------------------------- secrets
 def _secrets(url: str | None) -> list[str]:
-    """The strings of ``url`` that must never be shown: its password as written and decoded,
-    and any ``password=`` of its query (libpq accepts both)."""
+    """The strings of ``url`` that must never be shown: its password as written, decoded and
+    percent-encoded, and any ``password=`` of its query (libpq accepts both)."""
     if not url:
         return []
     found: list[str] = []
@@ -98,8 +98,14 @@ def _secrets(url: str | None) -> list[str]:
         password = make_url(url).password
         if password:
             found.append(str(password))
+    found += [quote(s, safe="") for s in found]  # as a URL would carry it, percent-encoded
     # longest first, so that a password that contains another is replaced whole
     return sorted({s for s in found if s}, key=len, reverse=True)
+
+
+#: a password this long is replaced wherever it appears; a shorter one only where a URL holds
+#: it (``:PASSWORD@``, ``password=PASSWORD``), so that a password "1" leaves a report's numbers
+SECRET_ANYWHERE = 6
 
 
 def redact(text: str, url: str | None) -> str:
@@ -107,7 +113,12 @@ def redact(text: str, url: str | None) -> str:
     function every line, file and message of ``airsled tune`` that may hold the URL goes
     through."""
     for secret in _secrets(url):
-        text = text.replace(secret, "***")
+        text = text.replace(f":{secret}@", ":***@")
+        text = re.sub(
+            rf"(password=){re.escape(secret)}(?![\w%~.-])", r"\1***", text, flags=re.IGNORECASE
+        )
+        if len(secret) >= SECRET_ANYWHERE:
+            text = text.replace(secret, "***")
     return text
 
 
@@ -321,11 +332,13 @@ _STUDY_JOURNAL: type | None = None
 
 
 def _whole(line: bytes) -> bool:
-    """Whether ``line`` is one whole record as Optuna writes them (a cheap test; a line that
-    fails it is parsed)."""
-    if not line.endswith(b"\n") or not line.startswith(_RECORD_START):
+    """Whether ``line`` is one whole record (a cheap test for a line as Optuna writes them; any
+    other line is parsed)."""
+    if not line.endswith(b"\n"):
         return False
-    return line.count(_RECORD_START) == 1 or _parses(line)
+    if line.startswith(_RECORD_START) and line.count(_RECORD_START) == 1:
+        return True
+    return _parses(line)
 
 
 def _parses(line: bytes) -> bool:
