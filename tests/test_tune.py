@@ -144,6 +144,8 @@ def test_other_bad_flags(tmp_path, capsys):
         (["--trials", "1", "--validation-seeds", "105"], "are also --heldout-seeds"),
         (["--trials", "1", "--validation-seeds", "x"], "seed"),
         (["--trials", "1", "--validate", "-1"], "--validate must be >= 0"),
+        (["--trials", "1", "--sampler-seed", "-1"], "--sampler-seed must be in"),
+        (["--trials", "1", "--sampler-seed", str(2**32)], "--sampler-seed must be in"),
     ):
         code, _, stderr = run_cli(capsys, "tune", *SMALL, *args, "--out", str(out))
         assert code == 2 and words in stderr and stderr.count("\n") == 1, (args, stderr)

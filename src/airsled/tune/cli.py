@@ -220,6 +220,8 @@ def tune_command(
         fail("give --trials N and/or --timeout SECONDS")
     if jobs < 0:
         fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+    if sampler_seed is not None and not 0 <= sampler_seed < 2**32:
+        fail(f"--sampler-seed must be in 0 … 2^32 - 1 (NumPy's seeds), got {sampler_seed}")
     if not 0 < heartbeat < grace:
         fail(f"need 0 < --heartbeat < --grace, got {heartbeat} and {grace}")
     if pruner not in st.PRUNERS:
