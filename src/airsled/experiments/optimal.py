@@ -73,10 +73,24 @@ DEFAULT_NV = 241  # v nodes: about 10 mm/s spacing on ±1.18 m/s
 # Compiled core: successors from the rig kernels, bilinear interpolation, Bellman backups
 # --------------------------------------------------------------------------------------
 @kernel
-def _successor(p, x, v, action):
-    """Noise-free ideal step: eq. 10-11 with the mean thrust, then the track's ends."""
+def mean_accel(p, x, action):
+    """The mean net acceleration of ``action`` at x (m/s^2): a(m) - G, plus on the realistic
+    model the wires' mean push near the ends (paper §4.1; its variance is noise, not mean)."""
     a = kernels.mean_thrust(p, kernels.motor_value(p, action)) - p.gravity
-    x2, v2 = kernels.kinematics(x, v, a, p.dt)
+    if p.realistic == 1:
+        a += kernels.wire_weight(p, x) * p.wire_accel
+    return a
+
+
+@kernel
+def mean_step(p, x, v, action):
+    """Noise-free mean step: eq. 10-11 with :func:`mean_accel`, then the track's ends.
+
+    On the ideal model this is the paper's simulator without its thrust noise; on the realistic
+    model it is the plant's mean motion, without the latency and the sensor chain (which the
+    controllers of :mod:`airsled.control` handle).
+    """
+    x2, v2 = kernels.kinematics(x, v, mean_accel(p, x, action), p.dt)
     return kernels.track_ends(p, x2, v2)
 
 
@@ -104,7 +118,7 @@ def _bilinear(table, nv, base, wx, wv):
 def _q_values(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v, out):
     """Q(s, a) = r(x'_a) + V(x'_a, v'_a) for every action, V bilinear in ``table``."""
     for a in range(p.n_actions):
-        x2, v2 = _successor(p, x, v, a)
+        x2, v2 = mean_step(p, x, v, a)
         ix, wx = _cell(x2, x_lo, dx, nx)
         iv, wv = _cell(v2, v_lo, dv, nv)
         out[a] = kernels.reward(p, x2) + _bilinear(table, nv, ix * nv + iv, wx, wv)
@@ -138,7 +152,7 @@ def _successor_tables(p, x_grid, v_grid):
         for iv in range(nv):
             i = ix * nv + iv
             for a in range(p.n_actions):
-                x2, v2 = _successor(p, x_grid[ix], v_grid[iv], a)
+                x2, v2 = mean_step(p, x_grid[ix], v_grid[iv], a)
                 jx, fx = _cell(x2, x_grid[0], dx, nx)
                 jv, fv = _cell(v2, v_grid[0], dv, nv)
                 rewards[i, a] = kernels.reward(p, x2)
@@ -174,7 +188,7 @@ def _rollout(p, values, x_lo, dx, nx, v_lo, dv, nv, x0, v0, t0, xs, vs, actions,
     for k in range(actions.shape[0]):
         _q_values(p, values[t0 + k + 1], x_lo, dx, nx, v_lo, dv, nv, x, v, q)
         a = _argmax(q)
-        x, v = _successor(p, x, v, a)
+        x, v = mean_step(p, x, v, a)
         actions[k] = a
         rewards[k] = kernels.reward(p, x)
         xs[k + 1], vs[k + 1] = x, v
@@ -264,6 +278,8 @@ def reachable_speed(profile: RigProfile) -> float:
         return float(profile.speed_limit)
     climb = profile.thrust(profile.motor_max) - profile.gravity
     strongest = max(profile.gravity, climb)
+    if profile.model == "realistic":  # the wires push toward the centre (paper §4.1)
+        strongest += profile.wire_accel
     return math.sqrt(2.0 * strongest * profile.track_length)
 
 
@@ -274,18 +290,18 @@ def solve(
     horizon: int = CONTROL_TEST_STEPS,
     v_range: float | None = None,
 ) -> OptimalPolicy:
-    """Finite-horizon value iteration over an (x, v) grid for the noise-free ideal model.
+    """Finite-horizon value iteration over an (x, v) grid for the profile's noise-free mean step.
+
+    On the ideal model this is the optimal controller whose control test is the ceiling. On the
+    realistic model it solves the plant's mean motion (:func:`mean_step`: thrust, gravity, the
+    wires' mean push, the padded ends), not its latency or sensor chain: the latency-aware
+    controller of :mod:`airsled.control.planner` acts on it through a state estimator.
 
     ``v_range`` sets the velocity grid [-v_range, v_range] (m/s); by default it is
     :data:`SPEED_MARGIN` × :func:`reachable_speed`. Memory: (horizon + 1) · nx · nv float64,
     186 MB for the default 241 × 241 × 401.
     """
     profile = profile or RigProfile()
-    if profile.model != "ideal":
-        raise ValueError(
-            f"the optimal controller solves the ideal model; got model={profile.model!r} "
-            "(use profile.replace(model='ideal'))"
-        )
     if nx < 2 or nv < 2:
         raise ValueError(f"nx and nv must be >= 2, got nx={nx}, nv={nv}")
     if horizon < 1:
@@ -312,7 +328,7 @@ def simulate(
     v0: float = 0.0,
     t0: int = 0,
 ) -> Trajectory:
-    """Run the greedy policy from (x0, v0) at step t0 on the noise-free ideal dynamics.
+    """Run the greedy policy from (x0, v0) at step t0 on the profile's noise-free :func:`mean_step`.
 
     ``profile`` defaults to the one the policy was solved for; another one tests robustness.
     The run must end by the policy's horizon (t0 + steps <= horizon).
@@ -374,6 +390,11 @@ def control_test_ceiling(
     error), ``solve_seconds``, ``nx``, ``nv``, ``horizon``.
     """
     profile = profile or (policy.profile if policy is not None else RigProfile())
+    if profile.model != "ideal":
+        raise ValueError(
+            "control_test_ceiling is the ideal model's ceiling; the realistic model's runs "
+            "through its sensor chain: airsled.control.realistic_ceiling (docs/control.md)"
+        )
     if policy is None:
         policy = solve(profile, nx=nx, nv=nv, horizon=CONTROL_TEST_STEPS)
     if policy.horizon < CONTROL_TEST_STEPS:
