@@ -1,0 +1,121 @@
+"""The controllers a model gives, on the paper's control test: the table of docs/control.md.
+
+For each case a controller is planned (DP) or tuned (PID, LQR) on a *model* and run on a
+*plant*, the control test (paper §5, Fig. 6: 400 steps from rest at x = 0.2 m and 1.0 m, the
+summed reward of the measured position) over noise seeds 0..N-1; the table gives the median
+combined reward with its 95 % bootstrap CI (airsled.metrics) and the medians of each start.
+
+    a  ideal model      -> ideal plant
+    b  realistic model  -> realistic plant (the DP row is the realistic model's ceiling)
+    c  ideal model      -> realistic plant (structurally wrong: no latency, no sensor chain)
+    d1 realistic model without wires -> realistic plant with strong wires toward the centre
+    d2 realistic model without wires -> realistic plant with strong wires toward the ends
+       (d1*, d2*: the same plants with their true model, what the wires alone cost)
+    e1 realistic model, thrust +3 % and gravity -3 % -> realistic plant (a fit's error:
+       the target of ``airsled identify`` is 3 %)
+    e2 realistic model, thrust -3 % and gravity +3 % -> realistic plant
+
+It also times the planning a *plan* learner would do inside one exploration episode (10 s on
+the host): fitting the estimator and solving the DP, warm (after numba's first compile).
+
+    python benchmarks/bench_control.py                  # 30 seeds
+    python benchmarks/bench_control.py --seeds 8 --json /tmp/control.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+# The unmodelled wires of cases d1 and d2 (assumed, beyond the paper: a stronger, wider version
+# of paper §4.1's hanging wires, so that both starts, 0.2 m and 1.0 m, lie inside their zones)
+STRONG_WIRE_ZONE = 0.5  # m
+STRONG_WIRE_ACCEL = 0.3  # m/s^2 at the very end; negative pulls toward the end
+FIT_ERROR = 0.03  # relative error of thrust and gravity in cases e1, e2
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=30, help="noise seeds 0..N-1 per case")
+    ap.add_argument("--timing-repeats", type=int, default=3)
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    a = ap.parse_args()
+
+    from airsled.control.controller import control_test
+    from airsled.control.planner import plan_controller, plan_dp
+    from airsled.params import RigProfile
+
+    ideal = RigProfile()
+    real = RigProfile(model="realistic")
+    no_wires = real.replace(wire_accel=0.0, wire_accel_std=0.0)
+    strong = {"wire_zone": STRONG_WIRE_ZONE, "wire_accel": STRONG_WIRE_ACCEL}
+    toward_centre = real.replace(**strong)
+    toward_ends = real.replace(**{**strong, "wire_accel": -STRONG_WIRE_ACCEL})
+    e = FIT_ERROR
+    cases = {
+        "a": ("ideal", ideal, ideal),
+        "b": ("realistic", real, real),
+        "c": ("ideal", ideal, real),
+        "d1": ("realistic, no wires", no_wires, toward_centre),
+        "d1*": ("true (strong wires)", toward_centre, toward_centre),
+        "d2": ("realistic, no wires", no_wires, toward_ends),
+        "d2*": ("true (wires to ends)", toward_ends, toward_ends),
+        "e1": (
+            "thrust +3 %, G -3 %",
+            real.replace(thrust_a_max=real.thrust_a_max * (1 + e), gravity=real.gravity * (1 - e)),
+            real,
+        ),
+        "e2": (
+            "thrust -3 %, G +3 %",
+            real.replace(thrust_a_max=real.thrust_a_max * (1 - e), gravity=real.gravity * (1 + e)),
+            real,
+        ),
+    }
+    plans: dict[tuple[str, str], object] = {}
+    seeds = range(a.seeds)
+    out: dict[str, dict] = {"seeds": a.seeds, "cases": {}, "plans": {}}
+    print(f"control test, {a.seeds} noise seeds; median combined [95 % CI] (median 0.2 / 1.0)")
+    for case, (model_name, model, plant) in cases.items():
+        for kind in ("dp", "pid", "lqr"):
+            key = (repr(model), kind)
+            if key not in plans:
+                plans[key] = plan_controller(model, kind)
+                info = {k: v for k, v in plans[key].info.items() if k != "gain"}
+                out["plans"][f"{model_name}/{kind}"] = info
+            res = control_test(plans[key], plant, seeds)
+            s = res.summary()
+            out["cases"][f"{case}/{kind}"] = {**s, "model": model_name, "plant": repr(plant)}
+            print(
+                f"{case:>3} {kind:<3} {model_name:<20} {s['median']:8.3f} "
+                f"[{s['ci'][0]:.3f}, {s['ci'][1]:.3f}]  "
+                f"({s['median_x0=0.2']:.3f} / {s['median_x0=1.0']:.3f})",
+                flush=True,
+            )
+    for name, info in out["plans"].items():
+        print(f"plan {name}: {json.dumps(info)}")
+
+    # planning time of the latency-aware DP on the realistic model, warm
+    times = {"estimator_seconds": [], "solve_seconds": [], "plan_seconds": []}
+    for _ in range(a.timing_repeats):
+        c = plan_dp(real)
+        for k in times:
+            times[k].append(c.info[k])
+    start = time.perf_counter()
+    for _ in range(10):
+        c.fresh()
+    med = {k: statistics.median(v) for k, v in times.items()}
+    out["timing"] = {**med, "repeats": a.timing_repeats}
+    print(
+        f"plan_dp(realistic), warm, median of {a.timing_repeats}: estimator fit "
+        f"{med['estimator_seconds']:.2f} s + DP solve {med['solve_seconds']:.2f} s = "
+        f"{med['plan_seconds']:.2f} s (an exploration episode is 10 s)"
+    )
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
