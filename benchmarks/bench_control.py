@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import statistics
 import time
 
@@ -97,20 +98,27 @@ def main() -> None:
         print(f"plan {name}: {json.dumps(info)}")
 
     # planning time of the latency-aware DP on the realistic model, warm
-    times = {"estimator_seconds": [], "solve_seconds": [], "plan_seconds": []}
+    times: dict[str, list[float]] = {
+        "estimator_seconds": [],
+        "solve_seconds": [],
+        "plan_seconds": [],
+        "cpu_seconds": [],
+    }
     for _ in range(a.timing_repeats):
         c = plan_dp(real)
         for k in times:
             times[k].append(c.info[k])
-    start = time.perf_counter()
-    for _ in range(10):
-        c.fresh()
     med = {k: statistics.median(v) for k, v in times.items()}
-    out["timing"] = {**med, "repeats": a.timing_repeats}
+    start = time.perf_counter()
+    blob = pickle.dumps(c)
+    pickle.loads(blob)
+    med["pickle_seconds"] = time.perf_counter() - start
+    out["timing"] = {**med, "repeats": a.timing_repeats, "pickle_bytes": len(blob)}
     print(
         f"plan_dp(realistic), warm, median of {a.timing_repeats}: estimator fit "
         f"{med['estimator_seconds']:.2f} s + DP solve {med['solve_seconds']:.2f} s = "
-        f"{med['plan_seconds']:.2f} s (an exploration episode is 10 s)"
+        f"{med['plan_seconds']:.2f} s wall, {med['cpu_seconds']:.2f} s CPU (an exploration "
+        f"episode is 10 s); pickled {len(blob) / 1e6:.2f} MB"
     )
     if a.json:
         with open(a.json, "w") as fh:

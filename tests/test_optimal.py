@@ -210,6 +210,11 @@ def test_ratio_to_ceiling_is_one_for_the_optimum_and_grows_with_cost() -> None:
         optimal.ratio_to_ceiling(-1.0, 0.0)
 
 
-def test_solve_refuses_the_realistic_model() -> None:
-    with pytest.raises(ValueError, match="ideal"):
-        optimal.solve(RigProfile(model="realistic"), nx=5, nv=5, horizon=2)
+def test_solve_plans_the_realistic_models_mean_plant_and_the_ceiling_stays_ideal() -> None:
+    """On the realistic model the DP solves the plant's mean step (thrust, G, the wires' push,
+    the padded ends); the ceiling of :func:`control_test_ceiling` is the ideal model's only."""
+    realistic = RigProfile(model="realistic")
+    policy = optimal.solve(realistic, nx=5, nv=5, horizon=2)
+    assert policy.profile is realistic
+    with pytest.raises(ValueError, match="ideal model's ceiling"):
+        optimal.control_test_ceiling(realistic)

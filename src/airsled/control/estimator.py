@@ -13,7 +13,7 @@ Model (state s = (x, v), one step dt, the action ``applied`` during the step kno
                                                        thrust curve, wires' push, padded ends)
               P⁻ = F P Fᵀ + q Γ Γᵀ,  F = [[1, dt], [0, 1]],  Γ = (dt²/2, dt)
     measure   z = x - lag · v + accel_coef · a + bias + e,   e ~ N(0, R(x, v))
-              R = sensor_var · (x + offset)⁴ + speed_var · v² + floor
+              R = sensor_var · (x + offset)⁴ + speed_var · v² + position_var
     update    the Kalman gain K = P⁻ Hᵀ / (H P⁻ Hᵀ + R),  H = (1, -lag)
 
 ``q`` is the variance of the acceleration the model does not predict: the thrust noise of the
@@ -21,10 +21,10 @@ applied motor value (paper §3.3), the wires' variance in their zones (paper §4
 :data:`ACCEL_STD_FLOOR` for the model's own error. The measurement model is not derived by
 hand from the sensor chain's timing: :func:`fit_measurement` runs the profile's own chain on a
 simulated trajectory and fits ``lag``, ``accel_coef`` and ``bias`` by least squares and the
-variance terms by non-negative least squares on the squared residuals, so it follows any
-profile (an identified one included). The position noise grows as (x + offset)² because the
-sensor's slope k/d² falls with the distance d; the speed term is the sensor's refresh jitter
-(a sample's age varies with the 38 ms period against the 50 ms step).
+three variance terms by non-negative least squares on the squared residuals, so it follows any
+profile (an identified one included). The position noise's std grows as (x + offset)² because
+the sensor's slope k/d² falls with the distance d; the speed term is the sensor's refresh
+jitter (a sample's age varies with the 38 ms period against the 50 ms step).
 
 On the ``ideal`` model the measurement is the true state and the estimate is the measurement.
 With ``velocity_estimate = "true"`` the measured velocity is a second, exact channel.
@@ -54,14 +54,16 @@ __all__ = [
     "ESTIMATE_SIZE",
     "FIT_SEED",
     "FIT_STEPS",
+    "VARIANCE_FLOOR",
     "MeasurementModel",
+    "filter_step",
     "fit_measurement",
     "measurement_model",
+    "reset_estimate",
 ]
 
-ACCEL_STD_FLOOR = (
-    0.02  # m/s^2, project choice: the model's error the filter allows for (docs/control.md)
-)
+# m/s^2, project choice: the model's error the filter allows for (docs/control.md measures it)
+ACCEL_STD_FLOOR = 0.02
 FIT_STEPS = 6000  # steps of the simulated trajectory the measurement model is fitted on (5 min)
 FIT_SEED = 1_000_000  # its noise stream: apart from the control tests' seeds (0, 1, ...)
 VARIANCE_FLOOR = 1e-10  # m^2: keeps the innovation variance positive on a noise-free chain
@@ -76,7 +78,7 @@ class MeasurementModel(NamedTuple):
 
     ``exact = 1``: the measurement is the state (the ideal model). Otherwise the measured
     position is z = x - lag·v + accel_coef·a + bias with variance
-    sensor_var·(x + offset)⁴ + speed_var·v² + VARIANCE_FLOOR; ``velocity_measured = 1`` when the
+    sensor_var·(x + offset)⁴ + speed_var·v² + position_var; ``velocity_measured = 1`` when the
     measured velocity is the true one (``velocity_estimate = "true"``) with variance
     ``velocity_var``. ``accel_var_floor`` is :data:`ACCEL_STD_FLOOR` squared (or another floor).
     """
@@ -87,6 +89,7 @@ class MeasurementModel(NamedTuple):
     bias: float  # m
     sensor_var: float  # m^2 per m^4 of (x + offset)^4
     speed_var: float  # s^2 (m^2 per (m/s)^2)
+    position_var: float  # m^2
     offset: float  # m, the sensor offset of the profile
     velocity_measured: int
     velocity_var: float  # (m/s)^2
@@ -104,7 +107,7 @@ def fit_measurement(
     The profile's realistic model is run for ``steps`` steps under a PD law on its true state
     toward targets redrawn every 2 s, with one random action in four (so the fit sees the speeds
     and accelerations of control). The position residual z - x is regressed on (v, a, 1), the
-    squared residuals on ((x + offset)⁴, v²) with non-negative weights.
+    squared residuals on ((x + offset)⁴, v², 1) with non-negative weights.
     """
     from scipy.optimize import nnls
 
@@ -139,7 +142,7 @@ def fit_measurement(
     design = np.column_stack([vs, accs, np.ones(steps)])
     coef, *_ = np.linalg.lstsq(design, zs - xs, rcond=None)
     resid = zs - xs - design @ coef
-    noise_design = np.column_stack([(xs + profile.sensor_offset) ** 4, vs**2])
+    noise_design = np.column_stack([(xs + profile.sensor_offset) ** 4, vs**2, np.ones(steps)])
     variances, _ = nnls(noise_design, resid**2)
     velocity_measured = int(profile.velocity_estimate == "true")
     velocity_var = float(np.mean((zvs - vs) ** 2)) if velocity_measured else 0.0
@@ -150,6 +153,7 @@ def fit_measurement(
         bias=float(coef[2]),
         sensor_var=float(variances[0]),
         speed_var=float(variances[1]),
+        position_var=float(variances[2]),
         offset=float(profile.sensor_offset),
         velocity_measured=velocity_measured,
         velocity_var=velocity_var,
@@ -164,8 +168,11 @@ def measurement_model(
     (:func:`fit_measurement`)."""
     if profile.model == "realistic":
         return fit_measurement(profile, accel_std_floor=accel_std_floor)
-    return MeasurementModel(1, 0.0, 0.0, 0.0, 0.0, 0.0, float(profile.sensor_offset), 1, 0.0,
-                            float(accel_std_floor) ** 2)  # fmt: skip
+    return MeasurementModel(
+        exact=1, lag=0.0, accel_coef=0.0, bias=0.0, sensor_var=0.0, speed_var=0.0,
+        position_var=0.0, offset=float(profile.sensor_offset), velocity_measured=1,
+        velocity_var=0.0, accel_var_floor=float(accel_std_floor) ** 2,
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------
@@ -175,7 +182,7 @@ def measurement_model(
 def position_variance(m, x, v):
     """R(x, v): the variance of the measured position about its mean (m^2)."""
     d = x + m.offset
-    return m.sensor_var * d * d * d * d + m.speed_var * v * v + VARIANCE_FLOOR
+    return m.sensor_var * d * d * d * d + m.speed_var * v * v + m.position_var + VARIANCE_FLOOR
 
 
 @kernel

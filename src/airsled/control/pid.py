@@ -72,7 +72,7 @@ def tune_pid(
         cost, PID_BOUNDS, maxiter=maxiter, popsize=DE_POPSIZE, seed=DE_SEED, polish=False,
         tol=1e-6,
     )  # fmt: skip
-    gains = tuple(float(g) for g in 10.0 ** res.x)
+    gains = tuple(float(g) for g in 10.0**res.x)
     c = pid_controller(profile, gains, m)
     c.info.update(
         kp=gains[0], ki=gains[1], kd=gains[2], i_max=gains[3], tuning_score=-float(res.fun),

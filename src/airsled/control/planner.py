@@ -12,10 +12,11 @@ Latency (the realistic model: an action takes effect one step late). The state i
 With G_t(y) = max_a V_t(y, a) this is G_t(y) = max_p [r(f(y, p)) + G_{t+1}(f(y, p))]: the
 Bellman recursion of the 2-D problem without latency (:func:`airsled.experiments.optimal.solve`
 on the model's mean step). So the 3-D DP is solved *exactly* by the 2-D one, and its policy at
-(x, v, p) is the 2-D lookahead at the predicted state f(x, v, p) one step later; the test suite
-checks this against a DP on the (x, v, p) grid. The controller predicts from its Kalman
-estimate (:mod:`airsled.control.estimator`), not from the late, noisy measurement: a one-step
-prediction from the measured state makes the DP worse (docs/control.md).
+(x, v, p) is the 2-D lookahead at the predicted state f(x, v, p) one step later; the test
+suite checks this against the brute-force best of every action sequence under latency. The
+controller predicts from its Kalman estimate (:mod:`airsled.control.estimator`), not from the
+late, noisy measurement: a one-step prediction from the measured state makes the DP worse
+(docs/control.md).
 
 Time. The control test has 400 steps; by default the controller looks ahead on one table, the
 value with :data:`~airsled.experiments.optimal.CONTROL_TEST_STEPS` - 1 steps to go (the
@@ -72,12 +73,15 @@ def value_table(
     nx: int = optimal.DEFAULT_NX,
     nv: int = optimal.DEFAULT_NV,
     steps_to_go: int = optimal.CONTROL_TEST_STEPS - 1,
+    v_range: float | None = None,
 ) -> tuple[np.ndarray, tuple[float, float, int, float, float, int]]:
     """The value V with ``steps_to_go`` steps left on the model's mean step, flat (1, nx·nv),
-    and its grid (x_lo, dx, nx, v_lo, dv, nv); only two tables are held while it is solved."""
+    and its grid (x_lo, dx, nx, v_lo, dv, nv); only two tables are held while it is solved.
+    ``v_range`` as in :func:`airsled.experiments.optimal.solve`."""
     if nx < 2 or nv < 2 or steps_to_go < 0:
         raise ValueError(f"need nx, nv >= 2 and steps_to_go >= 0, got {nx}, {nv}, {steps_to_go}")
-    v_range = optimal.SPEED_MARGIN * optimal.reachable_speed(profile)
+    if v_range is None:
+        v_range = optimal.SPEED_MARGIN * optimal.reachable_speed(profile)
     x_grid = np.linspace(0.0, profile.track_length, nx)
     v_grid = np.linspace(-v_range, v_range, nv)
     rewards, base, wx, wv = _successor_tables(profile.kernel_params(), x_grid, v_grid)
@@ -93,24 +97,35 @@ def plan_dp(
     nx: int = optimal.DEFAULT_NX,
     nv: int = optimal.DEFAULT_NV,
     time_indexed: bool = False,
+    horizon: int = optimal.CONTROL_TEST_STEPS,
+    v_range: float | None = None,
     measurement: MeasurementModel | None = None,
     accel_std_floor: float = ACCEL_STD_FLOOR,
 ) -> Controller:
-    """The latency-aware DP controller of ``profile`` (module docstring), with its estimator."""
+    """The latency-aware DP controller of ``profile`` (module docstring), with its estimator.
+
+    ``horizon``: the steps of the episode the plan is for (the control test's 400); the
+    stationary plan looks ahead on the value with horizon - 1 steps to go, the time-indexed one
+    on the value of the step its action starts. ``v_range`` as in
+    :func:`airsled.experiments.optimal.solve`; ``measurement`` replaces the fitted estimator.
+    """
     start = time.perf_counter()
+    cpu = time.process_time()
     m = measurement if measurement is not None else measurement_model(profile, accel_std_floor)
     fitted = time.perf_counter()
     if time_indexed:
-        policy = optimal.solve(profile, nx=nx, nv=nv, horizon=optimal.CONTROL_TEST_STEPS)
+        policy = optimal.solve(profile, nx=nx, nv=nv, horizon=horizon, v_range=v_range)
         tables = policy.values.reshape(policy.horizon + 1, -1)
         grid = policy._grid_args()
     else:
-        tables, grid = value_table(profile, nx, nv)
+        tables, grid = value_table(profile, nx, nv, horizon - 1, v_range)
     done = time.perf_counter()
     info = {
         "nx": nx,
         "nv": nv,
+        "horizon": horizon,
         "time_indexed": time_indexed,
+        "cpu_seconds": time.process_time() - cpu,
         "estimator_seconds": fitted - start,
         "solve_seconds": done - fitted,
         "plan_seconds": done - start,
