@@ -20,6 +20,7 @@ the host): fitting the estimator and solving the DP, warm (after numba's first c
 
     python benchmarks/bench_control.py                  # 30 seeds
     python benchmarks/bench_control.py --seeds 8 --json /tmp/control.json
+    python benchmarks/bench_control.py --floor-sweep    # the estimator's ACCEL_STD_FLOOR
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=30, help="noise seeds 0..N-1 per case")
     ap.add_argument("--timing-repeats", type=int, default=3)
     ap.add_argument("--json", help="also write the figures to this JSON file")
+    ap.add_argument(
+        "--floor-sweep",
+        action="store_true",
+        help="instead: the DP's median on cases b, e1, e2 against the estimator's floor",
+    )
     a = ap.parse_args()
 
     from airsled.control.controller import control_test
@@ -74,6 +80,9 @@ def main() -> None:
             real,
         ),
     }
+    if a.floor_sweep:
+        floor_sweep(cases, a.seeds)
+        return
     plans: dict[tuple[str, str], object] = {}
     seeds = range(a.seeds)
     out: dict[str, dict] = {"seeds": a.seeds, "cases": {}, "plans": {}}
@@ -123,6 +132,23 @@ def main() -> None:
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=1)
+
+
+def floor_sweep(cases: dict, n_seeds: int) -> None:
+    """The latency-aware DP's median on cases b, e1 and e2 for several estimator floors."""
+    import numpy as np
+
+    from airsled.control.controller import control_test
+    from airsled.control.planner import plan_dp
+
+    print(f"ACCEL_STD_FLOOR (m/s^2) | median b | e1 | e2  ({n_seeds} seeds)")
+    for floor in (0.005, 0.02, 0.05, 0.1, 0.2):
+        row = []
+        for case in ("b", "e1", "e2"):
+            _, model, plant = cases[case]
+            c = plan_dp(model, accel_std_floor=floor)
+            row.append(float(np.median(control_test(c, plant, range(n_seeds)).combined)))
+        print(f"{floor:<6} | " + " | ".join(f"{r:.3f}" for r in row), flush=True)
 
 
 if __name__ == "__main__":

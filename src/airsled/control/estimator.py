@@ -62,10 +62,14 @@ __all__ = [
     "reset_estimate",
 ]
 
-# m/s^2, project choice: the model's error the filter allows for (docs/control.md measures it)
-ACCEL_STD_FLOOR = 0.02
+# m/s^2, project choice: the model's error the filter allows for; 0.05 keeps the true model's
+# score and halves the cost of a 3 % thrust/gravity error against 0.02 (docs/control.md)
+ACCEL_STD_FLOOR = 0.05
 FIT_STEPS = 6000  # steps of the simulated trajectory the measurement model is fitted on (5 min)
 FIT_SEED = 1_000_000  # its noise stream: apart from the control tests' seeds (0, 1, ...)
+FIT_HOLD = 40  # steps each goal of the fit's trajectory is held (2 s)
+FIT_EXPLORE = 0.25  # share of its steps with a random action
+FIT_KP, FIT_KD = 40.0, 25.0  # its PD law, action indices per m and per m/s
 VARIANCE_FLOOR = 1e-10  # m^2: keeps the innovation variance positive on a noise-free chain
 
 # Slots of the estimate vector
@@ -96,6 +100,26 @@ class MeasurementModel(NamedTuple):
     accel_var_floor: float  # (m/s^2)^2
 
 
+@kernel
+def _fit_run(p, state, rng, goals, explore, random_actions, hover, xs, vs, accs, zs, zvs):
+    """The fit's trajectory: a PD law (in action indices) on the true state toward
+    goals[k // FIT_HOLD], or random_actions[k] where explore[k]."""
+    applied = 0
+    for k in range(xs.shape[0]):
+        x, v = state[kernels.X], state[kernels.V]
+        if explore[k]:
+            action = random_actions[k]
+        else:
+            u = round(hover + FIT_KP * (goals[k // FIT_HOLD] - x) - FIT_KD * v)
+            action = int(min(max(u, 0), p.n_actions - 1))
+        # the acceleration of the step simulated: the pending action under latency
+        now = applied if (p.realistic == 1 and p.latency_steps == 1) else action
+        accs[k] = mean_accel(p, x, now)
+        zs[k], zvs[k] = kernels.step(state, p, action, rng)
+        applied = action
+        xs[k], vs[k] = state[kernels.X], state[kernels.V]
+
+
 def fit_measurement(
     profile: RigProfile,
     steps: int = FIT_STEPS,
@@ -105,9 +129,10 @@ def fit_measurement(
     """Fit the measurement model of ``profile``'s sensor chain on a simulated trajectory.
 
     The profile's realistic model is run for ``steps`` steps under a PD law on its true state
-    toward targets redrawn every 2 s, with one random action in four (so the fit sees the speeds
-    and accelerations of control). The position residual z - x is regressed on (v, a, 1), the
-    squared residuals on ((x + offset)⁴, v², 1) with non-negative weights.
+    toward targets redrawn every :data:`FIT_HOLD` steps, with a random action in
+    :data:`FIT_EXPLORE` of the steps (so the fit sees the speeds and accelerations of control).
+    The position residual z - x is regressed on (v, a, 1), the squared residuals on
+    ((x + offset)⁴, v², 1) with non-negative weights.
     """
     from scipy.optimize import nnls
 
@@ -121,24 +146,10 @@ def fit_measurement(
         np.argmin([abs(profile.thrust(m) - profile.gravity) for m in profile.motor_values])
     )
     xs, vs, accs, zs, zvs = (np.empty(steps) for _ in range(5))
-    goal = profile.target
-    applied = 0
-    for k in range(steps):
-        if k % 40 == 0:
-            goal = rng.uniform(0.15, profile.track_length - 0.15)
-        x, v = state[kernels.X], state[kernels.V]
-        if rng.random() < 0.25:
-            action = int(rng.integers(0, profile.n_actions))
-        else:
-            action = int(
-                np.clip(round(hover + 40.0 * (goal - x) - 25.0 * v), 0, profile.n_actions - 1)
-            )
-        # the acceleration of the step just simulated: the pending action under latency
-        applied_now = applied if p.latency_steps == 1 else action
-        accs[k] = mean_accel(p, x, applied_now)
-        zx, zv = kernels.step(state, p, action, rng)
-        applied = action
-        xs[k], vs[k], zs[k], zvs[k] = state[kernels.X], state[kernels.V], zx, zv
+    goals = rng.uniform(0.15, profile.track_length - 0.15, size=steps // FIT_HOLD + 1)
+    explore = rng.random(steps) < FIT_EXPLORE
+    random_actions = rng.integers(0, profile.n_actions, size=steps)
+    _fit_run(p, state, rng, goals, explore, random_actions, hover, xs, vs, accs, zs, zvs)
     design = np.column_stack([vs, accs, np.ones(steps)])
     coef, *_ = np.linalg.lstsq(design, zs - xs, rcond=None)
     resid = zs - xs - design @ coef

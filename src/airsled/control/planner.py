@@ -19,9 +19,10 @@ late, noisy measurement: a one-step prediction from the measured state makes the
 (docs/control.md).
 
 Time. The control test has 400 steps; by default the controller looks ahead on one table, the
-value with :data:`~airsled.experiments.optimal.CONTROL_TEST_STEPS` - 1 steps to go (the
-finite-horizon policy at its first step), so it acts the same at every step of an episode of
-any length and its plan is 0.5 MB; ``time_indexed=True`` keeps every step's table (186 MB).
+value with :data:`STATIONARY_STEPS_TO_GO` steps to go (the finite-horizon policy far from its
+end), so it acts the same at every step of an episode of any length, its plan is 0.5 MB and it
+solves in a third of the full horizon's time; ``time_indexed=True`` keeps every step's table of
+the horizon (186 MB for 400 steps).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from airsled.params import RigProfile
 __all__ = [
     "CONTROLLER_KINDS",
     "REALISTIC_CEILING_SEEDS",
+    "STATIONARY_STEPS_TO_GO",
     "plan_controller",
     "plan_dp",
     "realistic_ceiling",
@@ -51,6 +53,9 @@ __all__ = [
 
 CONTROLLER_KINDS = ("dp", "pid", "lqr")
 REALISTIC_CEILING_SEEDS = tuple(range(30))  # noise seeds of the realistic ceiling (docs/control.md)
+# steps to go of the stationary plan's value: 6 s, over three times the optimum's settling time
+# (1.7 s, docs/optimal.md); 80 to 399 give the same actions on the control test (docs/control.md)
+STATIONARY_STEPS_TO_GO = 120
 
 
 @kernel(parallel=True, nogil=False)
@@ -105,8 +110,9 @@ def plan_dp(
     """The latency-aware DP controller of ``profile`` (module docstring), with its estimator.
 
     ``horizon``: the steps of the episode the plan is for (the control test's 400); the
-    stationary plan looks ahead on the value with horizon - 1 steps to go, the time-indexed one
-    on the value of the step its action starts. ``v_range`` as in
+    stationary plan looks ahead on the value with min(horizon - 1,
+    :data:`STATIONARY_STEPS_TO_GO`) steps to go, the time-indexed one on the value of the step
+    its action starts. ``v_range`` as in
     :func:`airsled.experiments.optimal.solve`; ``measurement`` replaces the fitted estimator.
     """
     start = time.perf_counter()
@@ -118,7 +124,8 @@ def plan_dp(
         tables = policy.values.reshape(policy.horizon + 1, -1)
         grid = policy._grid_args()
     else:
-        tables, grid = value_table(profile, nx, nv, horizon - 1, v_range)
+        steps_to_go = min(horizon - 1, STATIONARY_STEPS_TO_GO)
+        tables, grid = value_table(profile, nx, nv, steps_to_go, v_range)
     done = time.perf_counter()
     info = {
         "nx": nx,

@@ -84,6 +84,8 @@ class Reproduction:
     command: str
     studies: dict[str, StudyResult] = field(default_factory=dict)
     ceilings: dict[str, Ceiling] = field(default_factory=dict)  # study name -> its ceiling
+    #: the rig study's realistic-model ceiling (studies.solve_realistic_ceiling), if realistic
+    realistic_ceiling: dict[str, Any] | None = None
     claims: list[ClaimResult] = field(default_factory=list)  # at the paper's seed count
     #: the verdicts at the paper's count (``claims``) and at the powered count
     paper: Judgement | None = None
@@ -218,6 +220,12 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
     ceiling = rep.ceilings[name]
     comb = ceiling.values["combined"]
     model = res.study.config.rig.model
+    # the realistic model's own ceiling, beside the ideal one (docs/control.md)
+    real = rep.realistic_ceiling if model == "realistic" else None
+
+    def real_ratio(reward: float) -> list[str]:
+        return [] if real is None else [f"{reward / real['median']:.2f}"]
+
     lines = [
         f"![Fig. 6, {name} study]({rep.figures[f'control-{name}']})",
         "",
@@ -233,6 +241,7 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
                 f"{b['x0=1.0']['reward']:.2f}",
                 f"{b['combined']:.2f}",
                 f"{b['combined'] / comb:.2f}",
+                *real_ratio(b["combined"]),
                 _settle(b["x0=0.2"]["settling_time"]),
                 _settle(b["x0=1.0"]["settling_time"]),
             ]
@@ -245,10 +254,26 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
             f"{ceiling.values['reward_1.0']:.2f}",
             f"{comb:.2f}",
             "1.00",
+            *real_ratio(comb),
             _settle(ceiling.settling["x0=0.2"]),
             _settle(ceiling.settling["x0=1.0"]),
         ]
     )
+    if real is not None:
+        rows.append(
+            [
+                f"*Latency-aware DP on the true realistic model (median of {real['n_seeds']} "
+                "noise seeds)*",
+                "",
+                f"{real['median_x0=0.2']:.2f}",
+                f"{real['median_x0=1.0']:.2f}",
+                f"{real['median']:.2f}",
+                f"{real['median'] / comb:.2f}",
+                "1.00",
+                "",
+                "",
+            ]
+        )
     if name == "rig":
         pbest = PAPER_CONTROL_TEST["best_combined"]
         rows.append(
@@ -259,21 +284,27 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
                 "",
                 f"{pbest:.2f}",
                 f"{pbest / comb:.2f}",
+                *real_ratio(pbest),
                 f"{PAPER_CONTROL_TEST['best_settling_0.2']:.2f} s (A2C(λ) Off-PAC)",
                 f"{PAPER_CONTROL_TEST['best_settling_1.0']:.2f} s (A2C)",
             ]
         )
-    lines += md_table(
-        ["Algorithm (best seed)", "seed", "x₀ = 0.2", "x₀ = 1.0", "Combined", "× ceiling",
-         "Settling 0.2", "Settling 1.0"],
-        rows,
-    )  # fmt: skip
+    header = ["Algorithm (best seed)", "seed", "x₀ = 0.2", "x₀ = 1.0", "Combined", "× ceiling"]
+    if real is not None:
+        header.append("× realistic ceiling")
+    lines += md_table([*header, "Settling 0.2", "Settling 1.0"], rows)
     bound = (
         "the ceiling is the optimum of the *ideal* model, an optimistic bound for this "
         "realistic model"
         if model == "realistic"
         else "the ceiling is the optimum of this same (ideal) model"
     )
+    if real is not None:
+        bound += (
+            f"; × realistic ceiling divides by the realistic model's own, {real['median']:.2f} "
+            "(the latency-aware DP planned on its true mean dynamics, acting through its "
+            "sensor chain with a Kalman estimator; docs/control.md)"
+        )
     lines += [
         "",
         f"Sorted by combined reward. × ceiling = combined reward / optimal combined reward "
@@ -351,6 +382,16 @@ def render_report(rep: Reproduction) -> str:
         f"{variant_label(*best_sim)} on the simulation study, "
         f"{sc[best_sim]['best']['combined']:.2f} "
         f"({sc[best_sim]['best']['combined'] / sim_ceiling:.2f}×)",
+    ]
+    if rep.realistic_ceiling is not None:
+        real = rep.realistic_ceiling["median"]
+        L += [
+            f"- Realistic model's ceiling (latency-aware DP on its true mean dynamics, through "
+            f"its sensor chain; docs/control.md): {real:.2f}. Best learned on the rig study: "
+            f"{rc[best_rig]['best']['combined'] / real:.2f}× it; the paper's best: "
+            f"{PAPER_CONTROL_TEST['best_combined'] / real:.2f}×",
+        ]
+    L += [
         "",
     ]
     rows = [
@@ -581,6 +622,19 @@ def render_report(rep: Reproduction) -> str:
         "controllers.",
         "",
     ]
+    if rep.realistic_ceiling is not None:
+        r = rep.realistic_ceiling
+        L += [
+            "The realistic model's own ceiling is the latency-aware DP planned on its true "
+            "mean dynamics (thrust, G, the wires' mean push, the padded ends; the pending "
+            "action part of the state), acting on what the host measures through a Kalman "
+            "estimator fitted on its sensor chain (`airsled.control`, docs/control.md): median "
+            f"combined {r['median']:.4f} [95 % CI {r['ci'][0]:.4f}, {r['ci'][1]:.4f}] over "
+            f"{r['n_seeds']} noise seeds (x₀ = 0.2: {r['median_x0=0.2']:.4f}, x₀ = 1.0: "
+            f"{r['median_x0=1.0']:.4f}; grid {r['grid']} × {r['grid']}). It is the control "
+            "test's reward of the *measured* position, as for the learned controllers.",
+            "",
+        ]
 
     # ---- readings
     n_tests = len(sim.study.config.scheme.test_episodes)

@@ -167,8 +167,11 @@ def write_tables(rep: Reproduction, root: Path) -> None:
     )  # fmt: skip
     rep.tables["selection"] = "tables/selection.csv"
 
+    real = rep.realistic_ceiling
     for name in ("rig", "simulation"):
         ceiling = rep.ceilings[name].values["combined"]
+        # the realistic model's own ceiling beside the ideal one (docs/control.md)
+        with_real = real is not None and rep.studies[name].study.config.rig.model == "realistic"
         rows = []
         for (a, var), e in rep.studies[name].control.items():
             b = e["best"]
@@ -176,14 +179,25 @@ def write_tables(rep: Reproduction, root: Path) -> None:
                 [a, var, variant_label(a, var), e["best_seed"], b["x0=0.2"]["reward"],
                  b["x0=1.0"]["reward"], b["combined"], b["combined"] / ceiling,
                  b["x0=0.2"]["settling_time"], b["x0=1.0"]["settling_time"]]
+                + ([b["combined"] / real["median"]] if with_real else [])
             )  # fmt: skip
         write_csv(
             tdir / f"control_{name}.csv",
             ["algorithm", "variant", "label", "best_seed", "reward_0.2", "reward_1.0",
-             "combined", "ratio_to_ceiling", "settling_0.2_s", "settling_1.0_s"],
+             "combined", "ratio_to_ceiling", "settling_0.2_s", "settling_1.0_s"]
+            + (["ratio_to_realistic_ceiling"] if with_real else []),
             rows,
         )  # fmt: skip
         rep.tables[f"control-{name}"] = f"tables/control_{name}.csv"
+    if real is not None:
+        write_csv(
+            tdir / "realistic_ceiling.csv",
+            ["median", "ci_low", "ci_high", "median_0.2", "median_1.0", "min", "max",
+             "n_seeds", "grid"],
+            [[real["median"], *real["ci"], real["median_x0=0.2"], real["median_x0=1.0"],
+              real["min"], real["max"], real["n_seeds"], real["grid"]]],
+        )  # fmt: skip
+        rep.tables["realistic-ceiling"] = "tables/realistic_ceiling.csv"
 
     rows = []
     for name, c in rep.ceilings.items():

@@ -219,6 +219,12 @@ def reproduce(
                 rep.ceilings["rig"] = rep.ceilings["simulation"]
             else:
                 rep.ceilings["rig"] = studies_mod.solve_ceiling(rig_profile, options.dp_grid)
+            if rig_profile.model == "realistic":  # its own ceiling (docs/control.md)
+                from airsled.control.planner import plan_dp, realistic_ceiling
+
+                dp = plan_dp(rig_profile, nx=options.dp_grid, nv=options.dp_grid)
+                _, result = realistic_ceiling(rig_profile, controller=dp)
+                rep.realistic_ceiling = {**result.summary(), "grid": options.dp_grid}
 
         with stage("claims (bootstrap CIs)", n_episodes * STAGE_WEIGHTS["claims"]):
             data = claim_data(rep.studies, CONTROL_STEPS * rig_profile.dt)
