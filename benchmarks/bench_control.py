@@ -105,6 +105,10 @@ def main() -> None:
             )
     for name, info in out["plans"].items():
         print(f"plan {name}: {json.dumps(info)}")
+    for (model_repr, kind), c in plans.items():
+        if kind == "lqr":
+            print(f"lqr gain {model_repr[:60]}...: {c.info['gain']}")
+    out["estimator"] = estimator_report(plans[(repr(real), "dp")], real, a.seeds)
 
     # planning time of the latency-aware DP on the realistic model, warm
     times: dict[str, list[float]] = {
@@ -132,6 +136,45 @@ def main() -> None:
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=1)
+
+
+def estimator_report(dp, real, n_seeds: int) -> dict:
+    """The fitted measurement model, and what the estimator costs the DP: the same plan fed the
+    rig's true state (a perfect sensor, reward still on the measured x) against its estimate."""
+    import math
+
+    import numpy as np
+
+    from airsled.control.estimator import measurement_model
+    from airsled.rig import kernels
+    from airsled.rig.simulated import SimulatedRig
+
+    m = dp.measurement
+    d = real.target + real.sensor_offset
+    std = math.sqrt(m.sensor_var * d**4 + m.position_var)
+    oracle = dp.fresh()
+    oracle.measurement = measurement_model(real.replace(model="ideal"))
+    combined = {"estimate": [], "true state": []}
+    for seed in range(n_seeds):
+        for name, base in (("estimate", dp), ("true state", oracle)):
+            total = 0.0
+            for x0 in (0.2, 1.0):
+                rig = SimulatedRig(real, np.random.default_rng(seed), start_x=x0)
+                c = base.fresh()
+                obs = rig.observe()
+                c.reset(obs)
+                for _ in range(400):
+                    a = c.act(obs if name == "estimate" else rig.true_state())
+                    obs = rig.step(a)
+                    total += kernels.reward(rig.kernel_params, obs[0])
+            combined[name].append(total)
+    med = {k: float(np.median(v)) for k, v in combined.items()}
+    print(
+        f"estimator: lag {m.lag * 1e3:.1f} ms, noise std at the target {std * 1e3:.2f} mm; "
+        f"DP median on the realistic model fed its estimate {med['estimate']:.3f}, fed the "
+        f"true state {med['true state']:.3f} ({n_seeds} seeds)"
+    )
+    return {"lag_s": m.lag, "noise_std_at_target_m": std, "median": med}
 
 
 def floor_sweep(cases: dict, n_seeds: int) -> None:
