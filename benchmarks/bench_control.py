@@ -105,9 +105,10 @@ def main() -> None:
             )
     for name, info in out["plans"].items():
         print(f"plan {name}: {json.dumps(info)}")
+    names = {repr(model): name for name, model, _ in cases.values()}
     for (model_repr, kind), c in plans.items():
         if kind == "lqr":
-            print(f"lqr gain {model_repr[:60]}...: {c.info['gain']}")
+            print(f"lqr gain, {names[model_repr]}: {[round(k, 4) for k in c.info['gain']]}")
     out["estimator"] = estimator_report(plans[(repr(real), "dp")], real, a.seeds)
 
     # planning time of the latency-aware DP on the realistic model, warm

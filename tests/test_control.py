@@ -220,6 +220,20 @@ def test_the_estimator_makes_the_plan_work_on_the_realistic_model(
     assert np.median(kf) > np.median(wrong) + 3.0
 
 
+@pytest.mark.parametrize(
+    "variant",
+    [{"velocity_estimate": "true"}, {"latency_steps": 0}],
+    ids=["true-velocity", "no-latency"],
+)
+def test_the_plan_follows_the_models_velocity_sensor_and_latency(variant: dict) -> None:
+    """A perfect velocity channel is fused as a second measurement; without latency nothing is
+    predicted through a pending action. Either way the plan on the true model works."""
+    model = REALISTIC.replace(**variant)
+    c = plan_dp(model)
+    assert c.measurement.velocity_measured == int("velocity_estimate" in variant)
+    assert np.all(control_test(c, model, SEEDS).combined > -6.3)
+
+
 def test_realistic_ceiling_is_the_median_of_the_dp_on_the_true_realistic_model(
     realistic_dp: Controller,
 ) -> None:

@@ -67,7 +67,7 @@ class Controller:
 
     def fresh(self) -> Controller:
         """A copy with its own state, sharing the plan (the value table is not copied)."""
-        return dataclasses.replace(self, state=np.zeros(laws.STATE_SIZE))
+        return dataclasses.replace(self, state=np.zeros(laws.STATE_SIZE), info=dict(self.info))
 
     @property
     def estimate(self) -> tuple[float, float]:

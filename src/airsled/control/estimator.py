@@ -223,9 +223,10 @@ def reset_estimate(p, m, est, z_x, z_v):
     est[EST_V] = z_v
     est[EST_PXX] = r
     est[EST_PXV] = 0.0
-    est[EST_PVV] = r if m.velocity_measured == 1 else 2.0 * r / (p.dt * p.dt)
     if m.velocity_measured == 1:
         est[EST_PVV] = m.velocity_var + VARIANCE_FLOOR
+    else:
+        est[EST_PVV] = 2.0 * r / (p.dt * p.dt)
 
 
 @kernel
