@@ -21,7 +21,7 @@ late, noisy measurement: a one-step prediction from the measured state makes the
 Time. The control test has 400 steps; by default the controller looks ahead on one table, the
 value with :data:`STATIONARY_STEPS_TO_GO` steps to go (the finite-horizon policy far from its
 end), so it acts the same at every step of an episode of any length, its plan is 0.5 MB and it
-solves in a third of the full horizon's time; ``time_indexed=True`` keeps every step's table of
+solves in 120 backups instead of 399; ``time_indexed=True`` keeps every step's table of
 the horizon (186 MB for 400 steps).
 """
 
