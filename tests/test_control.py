@@ -275,6 +275,21 @@ def test_python_loop_of_reset_and_act_equals_the_compiled_control_test(
     assert acc == total
 
 
+def test_an_overridden_action_is_what_the_estimate_predicts_with(realistic_dp: Controller) -> None:
+    """A safety override (paper §3.1) sends another action; told so, the controller's pending
+    action (applied next step under latency) is the one sent."""
+    c = realistic_dp.fresh()
+    c.reset((0.6, 0.0), pending=0)
+    c.act((0.6, 0.0))
+    c.sent(10)
+    assert c.state[laws.PENDING] == 10
+    ideal = plan_dp(RigProfile(), nx=21, nv=21)
+    ideal.reset((0.6, 0.0))
+    ideal.act((0.6, 0.0))
+    ideal.sent(0)
+    assert ideal.state[laws.APPLIED] == 0
+
+
 def test_controller_pickles_and_fresh_copies_share_the_plan(realistic_dp: Controller) -> None:
     c = realistic_dp.fresh()
     again = pickle.loads(pickle.dumps(c))

@@ -38,7 +38,7 @@ class Controller:
     on). ``reset(obs, pending)`` starts an episode from the measured (x, v); ``pending`` is the
     action the rig holds (0, motor off, after a placement). ``act(obs)`` takes the measurement
     made after the previous action's step (the first call after ``reset`` takes the reset's)
-    and returns the action index to send.
+    and returns the action index to send; :meth:`sent` records another action sent instead.
     """
 
     name: str
@@ -79,6 +79,12 @@ class Controller:
             self.kernel_params, self.measurement, self.state, float(obs[0]), float(obs[1]),
             int(pending),
         )  # fmt: skip
+
+    def sent(self, action: int) -> None:
+        """Record that ``action``, not the one :meth:`act` returned, was sent this step (a safety
+        override, paper §3.1), so that the estimate predicts with what the rig applies."""
+        slot = laws.PENDING if laws.has_latency(self.kernel_params) else laws.APPLIED
+        self.state[slot] = int(action)
 
     def act(self, obs: Sequence[float]) -> int:
         return int(
