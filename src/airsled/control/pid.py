@@ -45,7 +45,9 @@ def pid_controller(
     return Controller("pid", profile, laws.LAW_PID, np.array(gains, dtype=float), measurement)
 
 
-def tuning_score(controller: Controller, profile: RigProfile, seeds=TUNE_SEEDS) -> float:
+def tuning_score(
+    controller: Controller, profile: RigProfile, seeds: tuple[int, ...] = TUNE_SEEDS
+) -> float:
     """Mean combined control-test reward of ``controller`` on ``profile`` over ``seeds``."""
     return float(control_test(controller, profile, seeds).combined.mean())
 
