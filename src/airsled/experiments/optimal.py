@@ -94,6 +94,9 @@ def mean_step(p, x, v, action):
     return kernels.track_ends(p, x2, v2)
 
 
+_successor = mean_step  # its name before the realistic model's mean step (tests use it)
+
+
 @kernel
 def _cell(z, lo, step, n):
     """Lower node index and weight of the upper node for z on a uniform grid (clamped)."""
