@@ -485,7 +485,7 @@ def test_missing_input_and_bad_base_profile_exit_2(tmp_path):
     base = tmp_path / "base.toml"
     base.write_text("[rig]\nmass = -1.0\n")
     result = calibrate("sensor", example_path(EXAMPLE_SENSOR), "--out", out, "--base-profile", base)
-    _assert_refused(result, base, None, "mass must be > 0", out)
+    _assert_refused(result, base, None, "mass must be in (0, 100] kg", out)
     result = calibrate("thrust", example_path(EXAMPLE_FORCES), "--out", tmp_path / "no" / "x.toml")
     assert result.exit_code == 2 and "does not exist" in result.stderr
     result = calibrate(

@@ -128,15 +128,15 @@ def test_bad_flags_give_one_line_exit_2_and_write_nothing(tmp_path, capsys, args
         ("[agent]\nalpha = 'fast'\n", "[agent] alpha must be float"),
         ("[agent]\nlearning_rate = 0.1\n", "unknown key 'learning_rate' in [agent]"),
         ("[scheme]\nn_episodes = 10.5\n", "[scheme] n_episodes must be int"),
-        ("[rig]\nmass = -1.0\n", "mass must be > 0"),
+        ("[rig]\nmass = -1.0\n", "mass must be in (0, 100] kg"),
         ("[rig]\nmodel = 'exact'\n", "model must be one of"),
-        ("episodes = 0\n", "n_episodes must be >= 1"),
+        ("episodes = 0\n", "n_episodes must be in [1, 1e9] episodes"),
         ("seeds = [1, 'x']\n", "seeds must be non-negative integers"),
         ("algo = \n", "not valid TOML"),
         ("[agent]\nalpha = 1e400\n", "alpha must be a finite number, got inf"),
         ("alpha = nan\n", "alpha must be a finite number, got nan"),
         ("[rig]\nthrust_a_max = inf\n", "thrust_a_max must be a finite number"),
-        ("[scheme]\ntrain_steps = 100000000000000000\n", "train_steps must be at most"),
+        ("[scheme]\ntrain_steps = 100000000000000000\n", "train_steps must be in [1, 1000000]"),
     ],
 )
 def test_bad_config_files_give_one_line_exit_2(tmp_path, capsys, text, message):
@@ -357,7 +357,7 @@ def test_a_diverged_run_stops_with_seed_and_episode_and_the_others_are_kept(
 def test_a_huge_learning_rate_diverges_for_real_and_nothing_is_kept(tmp_path, capsys):
     out = tmp_path / "run"
     code, _, err = run_cli(
-        capsys, "train", "--alpha", "1e300", "--seeds", "0-1", "--episodes", "3", "--out", str(out)
+        capsys, "train", "--alpha", "1000", "--seeds", "0-1", "--episodes", "3", "--out", str(out)
     )
     assert code == 2 and "diverged" in err and "seed0 at episode 0" in err
     assert "nothing was kept" in err and not out.exists()
@@ -378,7 +378,7 @@ def test_missing_parents_are_created_and_said_so(tmp_path, capsys):
 def test_a_failed_run_removes_the_parents_it_created(tmp_path, capsys):
     out = tmp_path / "deep" / "run"
     code, _, err = run_cli(
-        capsys, "train", "--alpha", "1e300", "--seeds", "0", "--episodes", "3", "--out", str(out)
+        capsys, "train", "--alpha", "1000", "--seeds", "0", "--episodes", "3", "--out", str(out)
     )
     assert code == 2 and not (tmp_path / "deep").exists()
 
@@ -485,7 +485,7 @@ def test_a_failed_overwrite_leaves_the_previous_run_byte_for_byte(small_run, tmp
         capsys,
         "train",
         "--alpha",
-        "1e300",
+        "1000",
         "--seeds",
         "0",
         "--episodes",

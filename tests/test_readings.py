@@ -133,7 +133,7 @@ def test_an_existing_out_is_never_replaced_silently(quick_study, tmp_path, capsy
         (["--set", "agent.no_such_key=1"], "unknown setting 'agent.no_such_key'"),
         (["--set", "episode_end"], "KEY=VALUE"),
         (["--set", "rig.restitution=1.5"], "rig.restitution: restitution must be in (0, 1]"),
-        (["--set", "rig.speed_limit=-1"], "rig.speed_limit: speed_limit must be > 0"),
+        (["--set", "rig.speed_limit=-1"], "rig.speed_limit: speed_limit must be in (0, 100]"),
         (["--set", "rig.track_ends=wall"], "track_ends must be one of stop, bounce, clip"),
         (["--studies", "table2"], "choose from simulation, rig"),
         (["--seeds", "1"], "--seeds"),

@@ -38,6 +38,7 @@ from airsled.params import (
     ParameterError,
     RigProfile,
     SchemeParams,
+    check_together,
 )
 
 __all__ = [
@@ -97,6 +98,10 @@ class RunConfig:
             raise ConfigError("at least one seed is needed")
         if len(set(self.seeds)) != len(self.seeds):
             raise ConfigError(f"seeds repeat: {list(self.seeds)}")
+        try:  # a field's own range is its dataclass's; these are the scheme's and the rig's
+            check_together(self.scheme, self.rig)
+        except ParameterError as exc:
+            raise ConfigError(f"[scheme] {exc}") from None
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field, fields
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 __all__ = [
@@ -23,6 +24,8 @@ __all__ = [
     "RigKernelParams",
     "AgentKernelParams",
     "ParameterError",
+    "Range",
+    "check_together",
     "describe",
     "MODELS",
     "ALGORITHMS",
@@ -57,6 +60,57 @@ class ParameterError(ValueError):
 
 def _p(default: Any, unit: str, source: str, doc: str, **kw: Any) -> Any:
     return field(default=default, metadata={"unit": unit, "source": source, "doc": doc, **kw})
+
+
+class Range(NamedTuple):
+    """The physical range of a numeric parameter, in its unit: ``low`` to ``high``, each end
+    included unless open, and why (one phrase). Every numeric field has one (in its metadata,
+    ``"range"``); the dataclasses check it before anything runs, and ``airsled params`` shows
+    it. The ranges also bound the work of one step (force samples, sensor and ADC updates,
+    PPO passes, replayed samples), so that no accepted configuration makes a step endless."""
+
+    low: float
+    high: float
+    why: str
+    low_open: bool = False
+    high_open: bool = False
+
+    def contains(self, value: float) -> bool:
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return bool(above and below)
+
+    def interval(self) -> str:
+        """``(0, 10]``: brackets include an end, parentheses exclude it."""
+        return (
+            f"{'(' if self.low_open else '['}{_number(self.low)}, "
+            f"{_number(self.high)}{')' if self.high_open else ']'}"
+        )
+
+
+def _number(value: float) -> str:
+    if float(value).is_integer() and abs(value) < 1e7:
+        return str(int(value))
+    return f"{value:g}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+def _closed(low: float, high: float, why: str) -> Range:
+    return Range(low, high, why)
+
+
+def _above(low: float, high: float, why: str) -> Range:
+    """``(low, high]``: above ``low``, at most ``high``."""
+    return Range(low, high, why, low_open=True)
+
+
+def _set_ranges(cls: type, ranges: dict[str, Range]) -> None:
+    """Put each field's :class:`Range` into its metadata (next to unit, source and doc)."""
+    by_name = {f.name: f for f in fields(cls)}
+    for name, bounds in ranges.items():
+        f = by_name[name]
+        if not bounds.contains(f.default):
+            raise AssertionError(f"{cls.__name__}.{name}: the default lies outside its range")
+        f.metadata = MappingProxyType({**f.metadata, "range": bounds})
 
 
 # --------------------------------------------------------------------------------------
@@ -193,34 +247,11 @@ class RigProfile:
     )
 
     def __post_init__(self) -> None:
-        _check_choices(self)
-        positive = (
-            "track_length dt gravity mass motor_max thrust_a_max thrust_tau thrust_sample_rate "
-            "sensor_k sensor_period adc_period adc_vref wire_zone"
-        )
-        for name in positive.split():
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        _check_choices(self)  # every field's type, finiteness and range (RIG_RANGES)
         if not 0.0 < self.target < self.track_length:
             raise ParameterError(
                 f"target must lie inside the track (0, {self.track_length}), got {self.target}"
             )
-        if self.n_actions < 2:
-            raise ParameterError(f"n_actions must be >= 2, got {self.n_actions}")
-        if self.thrust_noise_std < 0 or self.sensor_noise_std < 0 or self.wire_accel_std < 0:
-            raise ParameterError("noise standard deviations must be >= 0")
-        if not 0.0 <= self.thrust_noise_mode <= 1.0:
-            raise ParameterError(
-                f"thrust_noise_mode must be in [0, 1], got {self.thrust_noise_mode}"
-            )
-        if self.latency_steps not in (0, 1):
-            raise ParameterError(f"latency_steps must be 0 or 1, got {self.latency_steps}")
-        if not 0.0 <= self.max_bad_step_share <= 1.0:
-            raise ParameterError(
-                f"max_bad_step_share must be a fraction in [0, 1], got {self.max_bad_step_share}"
-            )
-        if self.pair_average < 1 or self.host_average < 1:
-            raise ParameterError("pair_average and host_average must be >= 1")
         if self.pair_average * self.host_average * self.adc_period > self.dt + 1e-12:
             raise ParameterError(
                 "pair_average * host_average * adc_period must fit in one step dt "
@@ -228,13 +259,6 @@ class RigProfile:
             )
         if 2 * self.wire_zone > self.track_length:
             raise ParameterError("wire_zone must be at most half the track length")
-        for name in ("restitution", "rig_restitution"):
-            if not 0.0 < getattr(self, name) <= 1.0:
-                raise ParameterError(
-                    f"{name} must be in (0, 1] (1 = elastic), got {getattr(self, name)!r}"
-                )
-        if not self.speed_limit > 0.0:
-            raise ParameterError(f"speed_limit must be > 0 m/s, got {self.speed_limit!r}")
 
     # ----------------------------------------------------------------------------
     @property
@@ -289,6 +313,46 @@ class RigProfile:
 
     def replace(self, **changes: Any) -> RigProfile:
         return dataclasses.replace(self, **changes)
+
+
+#: The physical range of every numeric field of :class:`RigProfile` (in its unit). Besides
+#: these, a profile holds target < track_length, 2 wire_zone <= track_length and
+#: pair_average * host_average * adc_period <= dt; and a run, start_x <= track_length and
+#: explore_half_size <= n_actions (:func:`check_together`).
+RIG_RANGES: dict[str, Range] = {
+    "track_length": _above(0, 100, "an air track of at most 100 m"),
+    "target": _above(0, 100, "a place on the track, below track_length"),
+    "v_max": _above(0, 100, "the state's velocity box [-v_max, v_max] needs a width"),
+    "dt": _closed(1e-3, 10, "a control period between 1 ms and 10 s"),
+    "gravity": _above(0, 9.81, "G = g sin(incline), at most g"),
+    "mass": _above(0, 100, "a sled of at most 100 kg"),
+    "n_actions": _closed(2, 1000, "at least two motor values, at most 1000"),
+    "motor_max": _above(0, 255, "a MOTOR command is one byte (docs/protocol.md §4.5)"),
+    "restitution": _above(0, 1, "a bounce keeps at most the speed the sled hit the end with"),
+    "rig_restitution": _above(0, 1, "a bounce keeps at most the speed the sled hit the end with"),
+    "speed_limit": _above(0, 100, "a speed limit of at most 100 m/s"),
+    "thrust_a_max": _above(0, 100, "a propeller of at most about 10 g"),
+    "thrust_tau": _above(0, 1e6, "a thrust-curve scale of at most 1e6 motor units"),
+    "thrust_noise_std": _closed(0, 10, "a force noise of at most 10 N"),
+    "thrust_noise_mode": _closed(0, 1, "the triangle's peak lies between its ends"),
+    "thrust_sample_rate": _above(0, 1e5, "with dt <= 10 s, at most 1e6 force samples per step"),
+    "sensor_k": _above(0, 100, "a sensor curve of at most 100 V*m"),
+    "sensor_v0": _closed(-10, 10, "an output offset within ±10 V"),
+    "sensor_offset": _above(0, 10, "the sensor sits below x = 0, so d = x + offset > 0"),
+    "sensor_noise_std": _closed(0, 10, "an output noise of at most 10 V"),
+    "sensor_period": _closed(1e-4, 10, "with dt <= 10 s, at most 1e5 sensor updates per step"),
+    "adc_period": _closed(1e-4, 10, "with dt <= 10 s, at most 1e5 ADC samples per step"),
+    "adc_vref": _above(0, 100, "a reference of at most 100 V"),
+    "adc_bits": _closed(1, 24, "an ADC of 1 to 24 bits"),
+    "pair_average": _closed(1, 1000, "at most 1000 samples per pair average"),
+    "host_average": _closed(1, 8, "the host keeps the newest 8 pair averages"),
+    "max_bad_step_share": _closed(0, 1, "a fraction"),
+    "wire_zone": _above(0, 50, "an end zone of at most half the track"),
+    "wire_accel": _closed(0, 100, "a push toward the centre of at most 100 m/s^2"),
+    "wire_accel_std": _closed(0, 100, "a variability of at most 100 m/s^2"),
+    "latency_steps": _closed(0, 1, "none or one step of actuation latency"),
+}
+_set_ranges(RigProfile, RIG_RANGES)
 
 
 class RigKernelParams(NamedTuple):
@@ -411,24 +475,7 @@ class AgentParams:
     )
 
     def __post_init__(self) -> None:
-        _check_choices(self)
-        for name in ("alpha", "alpha_rig"):
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("alpha_op_factor", "alpha_er_factor_a2c", "alpha_er_factor_ppo"):
-            if getattr(self, name) < 0:
-                raise ParameterError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("lambda_w", "lambda_theta", "gamma", "epsilon"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ParameterError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
-        if not 0.0 < self.clip_epsilon < 1.0:
-            raise ParameterError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
-        if self.ppo_epochs < 1:
-            raise ParameterError(f"ppo_epochs must be >= 1, got {self.ppo_epochs}")
-        if not self.critic_alpha > 0:
-            raise ParameterError(f"critic_alpha must be > 0, got {self.critic_alpha!r}")
-        if not 1 <= self.fourier_order <= 12:
-            raise ParameterError(f"fourier_order must be in 1..12, got {self.fourier_order}")
+        _check_choices(self)  # every field's type, finiteness and range (AGENT_RANGES)
 
     def n_features(self, state_dim: int = 2) -> int:
         return (self.fourier_order + 1) ** state_dim
@@ -475,6 +522,26 @@ class AgentParams:
 
     def replace(self, **changes: Any) -> AgentParams:
         return dataclasses.replace(self, **changes)
+
+
+#: The range of every numeric field of :class:`AgentParams`.
+AGENT_RANGES: dict[str, Range] = {
+    "alpha": _above(0, 1000, "a step size; far below 1000 every run diverges"),
+    "alpha_rig": _above(0, 1000, "a step size; far below 1000 every run diverges"),
+    "alpha_op_factor": _closed(0, 100, "a rate of at most 100 α"),
+    "alpha_er_factor_a2c": _closed(0, 100, "a rate of at most 100 α"),
+    "alpha_er_factor_ppo": _closed(0, 100, "a rate of at most 100 α"),
+    "lambda_w": _closed(0, 1, "a trace decay"),
+    "lambda_theta": _closed(0, 1, "a trace decay"),
+    "gamma": _closed(0, 1, "a discount"),
+    "clip_epsilon": Range(0, 1, "a clip around the ratio 1", low_open=True, high_open=True),
+    "ppo_epochs": _closed(1, 1000, "at most 1000 passes per step"),
+    "epsilon": _closed(0, 1, "a probability"),
+    "fourier_order": _closed(1, 12, "at most 13^2 = 169 features"),
+    "init_weight": _closed(-1e6, 1e6, "a weight on the returns' scale (at most 1e3 a run)"),
+    "critic_alpha": _above(0, 1000, "a step size; far below 1000 every run diverges"),
+}
+_set_ranges(AgentParams, AGENT_RANGES)
 
 
 class AgentKernelParams(NamedTuple):
@@ -533,24 +600,11 @@ class SchemeParams:
     start_x: float = _p(0.0, "m", "issue #2", "the first episode of a run starts at rest here")
 
     def __post_init__(self) -> None:
-        _check_choices(self)
-        for name in (
-            "n_episodes",
-            "train_steps",
-            "explore_steps",
-            "test_every",
-            "replay_episodes",
-            "replay_draws",
-            "explore_half_size",
-        ):
-            if getattr(self, name) < 1:
-                raise ParameterError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        _check_choices(self)  # every field's type, finiteness and range (SCHEME_RANGES)
         if self.test_every % 2:
             raise ParameterError(
                 f"test_every must be even (tests are training episodes), got {self.test_every}"
             )
-        if self.safety_distance < 0 or self.safety_velocity < 0:
-            raise ParameterError("safety_distance and safety_velocity must be >= 0")
 
     def replace(self, **changes: Any) -> SchemeParams:
         return dataclasses.replace(self, **changes)
@@ -565,19 +619,59 @@ class SchemeParams:
         return "test" if episode % self.test_every == 0 else "train"
 
 
+#: The range of every numeric field of :class:`SchemeParams`.
+SCHEME_RANGES: dict[str, Range] = {
+    "n_episodes": _closed(1, 10**9, "at most 1e9 episodes per run"),
+    "train_steps": _closed(1, 1_000_000, "at most 1e6 steps per episode (14 h at 20 Hz)"),
+    "explore_steps": _closed(1, 1_000_000, "at most 1e6 steps per episode (14 h at 20 Hz)"),
+    "test_every": _closed(2, 1_000_000, "an even number of episodes"),
+    "explore_half_size": _closed(1, 1000, "a part of the action set, at most n_actions"),
+    "safety_distance": _closed(0, 100, "a zone at most as long as the track"),
+    "safety_velocity": _closed(0, 100, "a speed of at most 100 m/s"),
+    "replay_episodes": _closed(1, 1000, "a buffer of at most 1000 episodes"),
+    "replay_draws": _closed(1, 10_000, "at most 1e4 replayed samples per step"),
+    "start_x": _closed(0, 100, "a place on the track, at most track_length"),
+}
+_set_ranges(SchemeParams, SCHEME_RANGES)
+
+
+def check_together(scheme: SchemeParams, rig: RigProfile) -> None:
+    """What a run needs of its scheme and its rig together: the first episode starts on the
+    track, and an exploration half is part of the action set (paper §3.1)."""
+    if not 0.0 <= scheme.start_x <= rig.track_length:
+        raise ParameterError(
+            f"start_x must lie on the track [0, track_length = {_number(rig.track_length)}] m, "
+            f"got {scheme.start_x!r}"
+        )
+    if scheme.explore_half_size > rig.n_actions:
+        raise ParameterError(
+            f"explore_half_size must be at most n_actions = {rig.n_actions} actions, got "
+            f"{scheme.explore_half_size!r}"
+        )
+
+
 #: the largest integer parameter accepted: the compiled kernels take 64-bit integers
 _INT_LIMIT = 2**53
 
 
 def _check_finite(obj: Any) -> None:
-    """Every float field finite and every int field within 64-bit range (issue #11): an ``inf``
-    or ``nan`` that passes ``> 0`` checks would otherwise reach the kernels and yield NaNs."""
+    """Every float field finite, every int field within 64-bit range, and every numeric field
+    inside its physical :class:`Range`: an ``inf`` or ``nan`` that passes ``> 0`` checks would
+    otherwise reach the kernels and yield NaNs, and a value outside its range divides by zero
+    or makes a step endless (2^63 force samples)."""
     for f in fields(obj):
         value = getattr(obj, f.name)
         if isinstance(value, bool) or not isinstance(value, int | float):
             continue
         if isinstance(value, float) and not math.isfinite(value):
             raise ParameterError(f"{f.name} must be a finite number, got {value!r}")
+        bounds = f.metadata.get("range")
+        if bounds is not None and not bounds.contains(value):
+            unit = f.metadata.get("unit", "-")
+            unit = "" if unit == "-" else f" {unit}"
+            raise ParameterError(
+                f"{f.name} must be in {bounds.interval()}{unit} ({bounds.why}), got {value!r}"
+            )
         if isinstance(value, int) and abs(value) > _INT_LIMIT:
             raise ParameterError(f"{f.name} must be at most {_INT_LIMIT:,} in size, got {value!r}")
 
@@ -594,14 +688,29 @@ def _check_choices(obj: Any) -> None:
 
 
 def describe(cls: type) -> list[dict[str, Any]]:
-    """Rows of (name, default, unit, source, doc) for a parameter dataclass."""
+    """Rows of (name, default, unit, range, range_why, source, doc) for a parameter dataclass;
+    ``range`` is the interval (``(0, 10]``) of a numeric field and ``range_why`` its reason, the
+    choices of a named option, or true / false."""
     rows = []
     for f in fields(cls):
+        bounds = f.metadata.get("range")
+        choices = f.metadata.get("choices")
+        why = ""
+        if bounds is not None:
+            allowed, why = bounds.interval(), bounds.why
+        elif choices is not None:
+            allowed = " / ".join(map(str, choices))
+        elif isinstance(f.default, bool):
+            allowed = "true / false"
+        else:
+            allowed = ""
         rows.append(
             {
                 "name": f.name,
                 "default": f.default,
                 "unit": f.metadata.get("unit", ""),
+                "range": allowed,
+                "range_why": why,
                 "source": f.metadata.get("source", ""),
                 "doc": f.metadata.get("doc", ""),
             }

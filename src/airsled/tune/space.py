@@ -214,12 +214,15 @@ def _type_name(value: Any) -> str:
     return type(value).__name__
 
 
-def _check_value(config: RunConfig, name: str, value: Any) -> None:
-    """Raise SpaceError unless ``value`` is in the parameter's own domain."""
+def _check_value(config: RunConfig, name: str, value: Any, what: str | None = None) -> None:
+    """Raise SpaceError unless ``value`` is in the parameter's own domain (its type, its
+    physical range in ``airsled params`` and what the run needs of it); ``what`` names the
+    value in the message (default ``name = value``)."""
     try:
         apply(config, {name: value})
     except (ParameterError, ValueError) as exc:
-        raise SpaceError(f"{name} = {value!r} is outside its domain: {exc}") from None
+        what = what or f"{name} = {value!r}"
+        raise SpaceError(f"{what} is outside its domain: {exc}") from None
 
 
 def _dimension(
@@ -295,8 +298,8 @@ def _dimension(
         raise SpaceError(f"{where}: empty range, low ({low!r}) must be below high ({high!r})")
     if log and low <= 0:
         raise SpaceError(f"{where}: a log range needs low > 0, got {low!r}")
-    for v in (low, high):
-        _check_value(config, name, float(v) if not is_int else v)
+    for key, v in (("low", low), ("high", high)):  # both ends inside the parameter's range
+        _check_value(config, name, float(v) if not is_int else v, f"{where}: {key} = {v!r}")
     return Dimension(
         name,
         section,
