@@ -16,7 +16,14 @@ from typing import Annotated, Any
 
 import typer
 
-from airsled.cli_common import UserError, err, fail, out
+from airsled.cli_common import (
+    UserError,
+    check_text_arguments,
+    err,
+    fail,
+    out,
+    tolerate_closed_stdout,
+)
 from airsled.cli_options import (
     AlgoOption,
     EpisodesOption,
@@ -475,7 +482,8 @@ def params(
         False
     ),
 ) -> None:
-    """List every parameter with its default, unit and source (paper section or SPEC default)."""
+    """List every parameter with its default, unit, allowed range and source (paper section or
+    SPEC default)."""
     from rich.markup import escape
 
     from airsled.params import AgentParams, RigProfile, SchemeParams, describe
@@ -489,18 +497,21 @@ def params(
         rows = describe(cls)
         if markdown:
             print(f"\n## {title}\n")
-            print("| name | default | unit | source | meaning |\n|---|---|---|---|---|")
+            print("| name | default | unit | range | source | meaning |\n|---|---|---|---|---|---|")
             for r in rows:
+                allowed = f"{r['range']}: {r['range_why']}" if r["range_why"] else r["range"]
                 print(
-                    f"| `{r['name']}` | {r['default']!r} | {r['unit']} | {r['source']} | "
-                    f"{r['doc']} |"
+                    f"| `{r['name']}` | {r['default']!r} | {r['unit']} | {allowed} | "
+                    f"{r['source']} | {r['doc']} |"
                 )
         else:
             out.print(f"\n[bold]{escape(title)}[/bold]")
             for r in rows:
                 out.print(
-                    f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['source']}",
+                    f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['range']:<16} "
+                    f"{r['source']}",
                     markup=False,
+                    soft_wrap=True,  # one line per parameter, however narrow the terminal
                 )
 
 
@@ -528,11 +539,24 @@ def _is_one_of(exc: BaseException, names: tuple[tuple[str, str], ...]) -> bool:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point: user errors become one line and exit code 2."""
+    """Console entry point: user errors become one line and exit code 2.
+
+    A reader that closes stdout early (``airsled params | head -1``) is not an error: the
+    command finishes and exits with its own code, its further output dropped."""
     global _ARGV
     _ARGV = list(argv) if argv is not None else sys.argv[1:]
+    restore_stdout = tolerate_closed_stdout()
+    try:
+        _main(argv)
+    finally:
+        sys.stdout.flush()  # the last of the output, while a closed pipe is still tolerated
+        restore_stdout()
+
+
+def _main(argv: list[str] | None) -> None:
     _mount_subcommands(_ARGV)
     try:
+        check_text_arguments(_ARGV)
         # without standalone mode, click returns the code of a typer.Exit instead of raising
         code = app(args=argv, prog_name="airsled", standalone_mode=False)
         if isinstance(code, int) and code != 0:
@@ -542,6 +566,8 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
+    except BrokenPipeError:  # stderr's reader went away: cut off, as SIGPIPE ends a Unix tool
+        sys.exit(128 + 13)
     except OSError as exc:  # a file the command could not read or write (disk full, a folder)
         where = f"{exc.filename}: " if exc.filename else ""
         device = type(exc).__module__.split(".")[0] == "serial"  # pyserial's errors are OSErrors
