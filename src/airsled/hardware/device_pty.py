@@ -40,9 +40,13 @@ class DevicePty:
         self.symlink = Path(symlink) if symlink is not None else None
         if self.symlink is not None:
             try:
-                if self.symlink.is_symlink():
-                    self.symlink.unlink()
-                self.symlink.symlink_to(self.path)
+                if self.symlink.exists() and not self.symlink.is_symlink():
+                    raise FileExistsError(17, "a file that is not a link is there")
+                # a new link, renamed over the old one: the path always names a device
+                temp = self.symlink.with_name(f".{self.symlink.name}.{os.getpid()}.{master}")
+                temp.unlink(missing_ok=True)
+                temp.symlink_to(self.path)
+                os.replace(temp, self.symlink)
             except OSError as exc:
                 os.close(master)
                 self.fd = None
@@ -108,12 +112,19 @@ class DevicePty:
         self._poller.poll(max(0.0, timeout) * 1e3)
 
     def close(self) -> None:
-        """Close the master (the host sees a hang-up) and remove the symlink (idempotent)."""
+        """Close the master (the host sees a hang-up) and remove the symlink if it is still
+        this device's (idempotent): a second device started with the same link has replaced
+        it, and its link must stay while it runs."""
         fd, self.fd = self.fd, None
         if fd is not None:
             os.close(fd)
-        if self.symlink is not None and self.symlink.is_symlink():
-            self.symlink.unlink()
+        link, self.symlink = self.symlink, None
+        if link is not None:
+            try:
+                if os.readlink(link) == self.path:
+                    link.unlink()
+            except OSError:  # gone already, or not a link any more: not ours to remove
+                pass
 
 
 class EmulatedDevice:

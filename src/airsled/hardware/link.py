@@ -9,7 +9,9 @@ frames (:class:`~airsled.hardware.protocol.FrameDecoder`) and keeps:
 * the latest :class:`~airsled.hardware.protocol.Status` and
   :class:`~airsled.hardware.protocol.Hello`;
 * counters: frames, CRC errors, protocol errors, readings lost (gaps in the sequence number),
-  and boots seen (HELLO frames sent after a reset).
+  boots seen (HELLO frames sent after a reset), and for a stepped device the replies asked for
+  again and the commands sent again (:meth:`SerialLink.command_and_sync`);
+  :meth:`SerialLink.describe_line` says them in one phrase.
 
 A read or write failure ends the thread and is kept in :attr:`SerialLink.error`; every later
 call raises :class:`LinkError` with that one line. The link never raises from its thread.
@@ -118,6 +120,8 @@ class SerialLink:
         self._thread: threading.Thread | None = None
         self._nonces = itertools.count(1)
         self._pongs: dict[int, tuple[Pong, float]] = {}
+        self._awaited: set[int] = set()  # the nonces of PINGs whose PONG is still wanted
+        self._pong_time_us: int | None = None  # device time of the newest PONG taken
         self.error: str | None = None
         """Why the link failed (one line), or None while it works."""
         self.hello: Hello | None = None
@@ -132,6 +136,12 @@ class SerialLink:
         self.readings_lost = 0
         """Readings missing from the sequence numbers (lost or corrupted on the line)."""
         self.bytes_received = 0
+        self.replies_lost = 0
+        """PINGs sent again because no PONG came within the reply timeout (stepped devices)."""
+        self.commands_resent = 0
+        """MOTOR commands sent again because the device's clock showed it never got them."""
+        self.syncs_failed = 0
+        """Commands that no PONG answered before their deadline, however often asked."""
         self._last_seq: int | None = None
 
     # -- thread --------------------------------------------------------------------------
@@ -189,7 +199,8 @@ class SerialLink:
                         self._last_seq = None
                         self._readings.clear()
                 elif isinstance(msg, Pong):
-                    self._pongs[msg.nonce] = (msg, now)
+                    if msg.nonce in self._awaited:  # a late answer to a finished wait is dropped
+                        self._pongs[msg.nonce] = (msg, now)
                 else:  # a host-to-device message coming back: a loop-back or a wiring fault
                     self.protocol_errors += 1
             if frames:
@@ -221,7 +232,34 @@ class SerialLink:
                 "readings_received": self.readings_received,
                 "readings_lost": self.readings_lost,
                 "boots": self.boots,
+                "replies_lost": self.replies_lost,
+                "commands_resent": self.commands_resent,
+                "syncs_failed": self.syncs_failed,
             }
+
+    def describe_line(self) -> str:
+        """What the line carried, in one phrase: frames, CRC failures, bytes skipped, readings
+        lost, replies asked for again, commands sent again (docs/protocol.md §2.2)."""
+        s = self.stats()
+        sent = s["readings_received"] + s["readings_lost"]
+        parts = [
+            f"{s['frames']} frames received",
+            f"{s['crc_errors']} failed the CRC",
+            f"{s['bytes_skipped']} bytes skipped",
+            f"{s['readings_lost']} of {sent} readings lost",
+        ]
+        if s["protocol_errors"]:
+            parts.append(f"{s['protocol_errors']} invalid frames")
+        if s["replies_lost"] or s["commands_resent"] or s["syncs_failed"]:
+            parts.append(f"{s['replies_lost']} replies asked for again")
+            parts.append(f"{s['commands_resent']} commands sent again")
+        return ", ".join(parts)
+
+    def line_is_noisy(self) -> bool:
+        """Whether the line damaged or lost anything: a CRC failure, a skipped byte, a lost
+        reading, a reply asked for again."""
+        s = self.stats()
+        return any(s[k] for k in ("crc_errors", "bytes_skipped", "readings_lost", "replies_lost"))
 
     def take_readings(self) -> list[TimedReading]:
         """All readings received since the last call, oldest first; empties the buffer."""
@@ -285,28 +323,97 @@ class SerialLink:
         """Command the motor (0-100); each valid command also feeds the device's failsafe."""
         self.send(Motor(value).encode())
 
-    def command_and_sync(self, value: int, timeout: float) -> bool:
+    def _await_pong(self, nonces: set[int], timeout: float) -> Pong | None:
+        """Wait for the PONG of any of ``nonces`` (PINGs of one wait); None on time-out."""
+        if not self.wait(lambda: any(n in self._pongs for n in nonces), timeout):
+            return None
+        with self._cond:
+            answered = [self._pongs.pop(n) for n in nonces if n in self._pongs]
+        return min(answered, key=lambda pong: pong[1])[0]
+
+    def _new_nonce(self, nonces: set[int]) -> int:
+        nonce = next(self._nonces) & 0xFFFF
+        with self._cond:
+            self._awaited.add(nonce)
+        nonces.add(nonce)
+        return nonce
+
+    def _forget(self, nonces: set[int]) -> None:
+        with self._cond:
+            self._awaited -= nonces
+            for n in nonces:
+                self._pongs.pop(n, None)
+
+    def command_and_sync(
+        self,
+        value: int,
+        timeout: float,
+        *,
+        reply_timeout: float = 0.25,
+        min_advance_us: int | None = None,
+    ) -> bool:
         """Command the motor and PING in one write; wait for the PONG. A device answers
         frames in order, so once the PONG is in, everything it sent for the command is too
-        (a stepped device: the whole control period). False on time-out."""
-        nonce = next(self._nonces) & 0xFFFF
-        self.send(Motor(value).encode() + Ping(nonce).encode())
-        if not self.wait(lambda: nonce in self._pongs, timeout):
-            return False
-        with self._cond:
-            self._pongs.pop(nonce, None)
-        return True
+        (a stepped device: the whole control period). False when ``timeout`` passed without
+        one.
+
+        A lost reply is asked for again within the deadline: after ``reply_timeout`` s without
+        a PONG, a new PING (never a second MOTOR, which would run a second period); the PONG of
+        any of the command's PINGs answers it (:attr:`replies_lost` counts the PINGs sent
+        again). With ``min_advance_us`` (a stepped device), the PONG's device time tells
+        whether the command ran: a stepped device's clock moves by a control period for each
+        MOTOR and by little else, so a PONG less than ``min_advance_us`` after the previous one
+        means the MOTOR itself was lost, and it is sent again with a new PING
+        (:attr:`commands_resent`). docs/protocol.md §4.1 describes the rule."""
+        deadline = time.perf_counter() + timeout
+        nonces: set[int] = set()
+        frame = Motor(value).encode()
+        self.send(frame + Ping(self._new_nonce(nonces)).encode())
+        try:
+            while True:
+                left = deadline - time.perf_counter()
+                pong = self._await_pong(nonces, max(0.0, min(reply_timeout, left)))
+                if pong is None:
+                    if time.perf_counter() >= deadline:
+                        self.syncs_failed += 1
+                        return False
+                    self.replies_lost += 1
+                    self.send(Ping(self._new_nonce(nonces)).encode())
+                    continue
+                previous, self._pong_time_us = self._pong_time_us, pong.time_us
+                ran = (
+                    min_advance_us is None
+                    or previous is None
+                    or (pong.time_us - previous) & 0xFFFFFFFF >= min_advance_us
+                )
+                if ran:
+                    return True
+                if time.perf_counter() >= deadline:
+                    self.syncs_failed += 1
+                    return False
+                self.commands_resent += 1  # the device's clock stood still: no MOTOR came
+                self._pong_time_us = previous
+                self._forget(nonces)
+                nonces.clear()
+                self.send(frame + Ping(self._new_nonce(nonces)).encode())
+        finally:
+            self._forget(nonces)
 
     def ping(self, timeout: float = 1.0) -> float | None:
         """Round-trip time of a PING (s), or None if no PONG came back in time."""
-        nonce = next(self._nonces) & 0xFFFF
+        nonces: set[int] = set()
+        self._new_nonce(nonces)
         sent = time.perf_counter()
-        self.send(Ping(nonce).encode())
-        if not self.wait(lambda: nonce in self._pongs, timeout):
-            return None
-        with self._cond:
-            _, received = self._pongs.pop(nonce)
-        return received - sent
+        self.send(Ping(next(iter(nonces))).encode())
+        try:
+            if not self.wait(lambda: any(n in self._pongs for n in nonces), timeout):
+                return None
+            with self._cond:
+                pong, received = self._pongs.pop(next(iter(nonces)))
+            self._pong_time_us = pong.time_us
+            return received - sent
+        finally:
+            self._forget(nonces)
 
     # -- shutdown --------------------------------------------------------------------------
     def close(self) -> None:

@@ -14,8 +14,11 @@ a short spin). Every step is recorded (:attr:`SerialRig.timing`, see
 Stepped devices: a simulated device started with ``--speed 0`` advertises a control period of 0
 and keeps no time of its own; it runs one control period per MOTOR command. The rig then sends
 each command with a PING and waits for the PONG (the device answers it after the period's
-readings), however long the machine takes: no deadline, no over-run, no reading missed because
-the host or the device was descheduled. Tests use it; a real Nano never advertises 0.
+readings), however long the machine takes: no over-run, no reading missed because the host or
+the device was descheduled. Tests use it; a real Nano never advertises 0. A reply lost on the
+line is asked for again (a new PING after ``reply_timeout``), a command lost on the line is sent
+again (the PONG's device time shows that the period did not run), both counted; a step that no
+PONG answers within ``step_timeout`` stops the run with the line's counts.
 
 One host per port: the port is locked (:mod:`airsled.hardware.port_lock`), so a second host
 fails at once with "PORT is in use by PID N".
@@ -99,8 +102,12 @@ class SerialRig:
         what keeps the jitter down (docs/performance.md). If it is refused, a warning says
         why and the rig runs with normal scheduling.
     step_timeout:
-        Stepped devices only: seconds to wait for a step's PONG before counting the step as
-        missing (a stepped device answers as soon as the machine lets it run).
+        Stepped devices only: the deadline of a step (s). A step no PONG answers by then, however
+        often asked, stops the run (:class:`RigError`, with the line's counts); a stepped device
+        answers as soon as the machine lets it run.
+    reply_timeout:
+        Stepped devices only: seconds without a PONG after which it is asked for again (a new
+        PING; a late answer to the first one counts as well, so a slow machine costs nothing).
     """
 
     GC_MIN_IDLE = 0.5
@@ -126,9 +133,16 @@ class SerialRig:
         gc_in_idle: bool = True,
         realtime_priority: int | None = None,
         step_timeout: float = 10.0,
+        reply_timeout: float = 0.25,
     ) -> None:
         self.profile = profile or RigProfile()
+        for name, value in (("step_timeout", step_timeout), ("reply_timeout", reply_timeout)):
+            if not 0 < value < math.inf:
+                raise ValueError(f"{name} must be a finite number of seconds > 0, got {value}")
         self.step_timeout = step_timeout
+        self.reply_timeout = reply_timeout
+        # a stepped device's clock runs one period per MOTOR and very little per other frame
+        self._min_advance_us = int(0.5 * self.profile.dt * 1e6)
         if max_missing_steps < 0:
             raise ValueError(f"max_missing_steps must be >= 0, got {max_missing_steps}")
         self.max_missing_steps = max_missing_steps
@@ -207,6 +221,12 @@ class SerialRig:
         except LinkError as exc:
             raise RigError(str(exc)) from exc
         if hello is None:
+            if self.link.line_is_noisy():
+                raise RigError(
+                    f"no banner from the device on {self.port_name} within {timeout:g} s: the "
+                    f"serial line damages or loses frames ({self.link.describe_line()}): check "
+                    f"the cable, the USB port and the baud rate ({NANO.baud}, docs/protocol.md §1)"
+                )
             raise RigError(
                 f"no banner from the device on {self.port_name} within {timeout:g} s: is the "
                 "airsled firmware flashed and the port right? (firmware/build.sh, docs/protocol.md)"
@@ -229,43 +249,76 @@ class SerialRig:
         return hello
 
     def _await_first_state(self, timeout: float) -> None:
-        need = self.profile.host_average
         deadline = time.perf_counter() + timeout
-        if self.stepped and self.hello.reason == Hello.REQUESTED:
-            # The banner came only on request: the device did not reset when the port opened
-            # (a virtual device can miss a close and a reopen between two looks at the port),
-            # and a stepped device's clock stands still until a command. One period with the
-            # motor off, as after a reset, gives the host its readings.
-            try:
-                self.link.command_and_sync(0, max(0.0, deadline - time.perf_counter()))
-            except LinkError as exc:
-                raise RigError(str(exc)) from exc
-        while len(self._recent) < need:
-            left = deadline - time.perf_counter()
-            try:
-                if left <= 0 or not self.link.wait_readings(1, left):
-                    raise RigError(
-                        f"no valid distance readings from the device on {self.port_name} "
-                        f"within {timeout:g} s after its banner: check the IR sensor on A0"
-                    )
-            except LinkError as exc:
-                raise RigError(str(exc)) from exc
-            for timed in self.link.take_readings():
-                if not timed.reading.out_of_range:
-                    self._recent.append(timed.reading.position)
-        if self.stepped:
-            # A stepped device sent its opening period's readings before the PONG of this PING:
-            # take them all now, so that none is left to count in the first step (on a loaded
-            # machine the last of them could arrive after the first two).
-            try:
-                self.link.ping(max(0.0, deadline - time.perf_counter()))
-            except LinkError as exc:
-                raise RigError(str(exc)) from exc
-            for timed in self.link.take_readings():
-                if not timed.reading.out_of_range:
-                    self._recent.append(timed.reading.position)
+        self._out_of_range_seen = 0
+        try:
+            if self.stepped:
+                self._await_first_state_stepped(deadline, timeout)
+            else:
+                while len(self._recent) < self.profile.host_average:
+                    left = deadline - time.perf_counter()
+                    if left <= 0 or not self.link.wait_readings(1, left):
+                        raise self._no_readings(timeout)
+                    self._take_opening_readings()
+        except LinkError as exc:
+            raise RigError(str(exc)) from exc
         self._x = sum(self._recent) / len(self._recent)
         self._v = 0.0
+
+    def _await_first_state_stepped(self, deadline: float, timeout: float) -> None:
+        """A stepped device's clock stands still until a command. After a reset it ran its
+        opening period, whose readings are all in once a PING is answered (so none is left to
+        count in the first step). A banner that came only on request means the device did not
+        reset when the port opened (a virtual device can miss a close and a reopen between two
+        looks at the port), and a line that lost the opening readings leaves too few: then one
+        more period with the motor off, as after a reset, gives the host its readings."""
+        run_period = self.hello.reason == Hello.REQUESTED
+        while True:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                raise self._no_readings(timeout)
+            if run_period:
+                answered = self.link.command_and_sync(
+                    SAFE_MOTOR,
+                    left,
+                    reply_timeout=self.reply_timeout,
+                    min_advance_us=self._min_advance_us,
+                )
+            else:
+                answered = self.link.ping(min(self.reply_timeout, left)) is not None
+                if not answered:
+                    self.link.replies_lost += 1
+            self._take_opening_readings()
+            if answered and len(self._recent) >= self.profile.host_average:
+                return
+            run_period = answered  # all the device sent is in, and too little: one more period
+
+    def _take_opening_readings(self) -> None:
+        for timed in self.link.take_readings():
+            if timed.reading.out_of_range:
+                self._out_of_range_seen += 1
+            else:
+                self._recent.append(timed.reading.position)
+
+    def _no_readings(self, timeout: float) -> RigError:
+        """Why no valid distance came after the banner: the line (it damaged or lost frames),
+        the sensor (its readings were out of range), or nothing arrived at all."""
+        where = (
+            f"no valid distance readings from the device on {self.port_name} within "
+            f"{timeout:g} s after its banner"
+        )
+        line = self.link.describe_line()
+        if self.link.line_is_noisy():
+            return RigError(
+                f"{where}: the serial line damages or loses frames ({line}): check the cable, "
+                "the USB port and the baud rate"
+            )
+        if self._out_of_range_seen:
+            return RigError(
+                f"{where}: all {self._out_of_range_seen} readings were out of the sensor's "
+                "range: check the IR sensor on A0"
+            )
+        return RigError(f"{where} ({line}): check the IR sensor on A0")
 
     # -- the Rig interface -----------------------------------------------------------------
     @property
@@ -325,9 +378,22 @@ class SerialRig:
         """A stepped device's step: the command and a PING, then wait for the PONG, which
         the device sends once it has run the period and sent its readings."""
         try:
-            self.link.command_and_sync(motor, self.step_timeout)
+            answered = self.link.command_and_sync(
+                motor,
+                self.step_timeout,
+                reply_timeout=self.reply_timeout,
+                min_advance_us=self._min_advance_us,
+            )
         except LinkError as exc:
             self._fail(str(exc))
+        if not answered:
+            self._check()  # a reset or a lost port says more
+            self._fail(
+                f"the device on {self.port_name} did not answer step {self._step} within "
+                f"{self.step_timeout:g} s, asked every {self.reply_timeout:g} s (the line: "
+                f"{self.link.describe_line()}): is the virtual rig running and the machine not "
+                "overloaded? (a slower machine: ?step_timeout=S in the rig spec)"
+            )
         sent = taken = time.perf_counter()
         if self._rearmed:
             self._rearmed = False
@@ -502,15 +568,21 @@ class SerialRig:
                 self.BOOT_GRACE / self.speed,
             )
             self._check()
+            cause = (
+                "the serial line damages or loses frames: check the cable and the USB port"
+                if self.link.line_is_noisy()
+                else "is it powered and the cable in?"
+            )
             self._fail(
-                f"too many missing readings from {self.port_name}: the device sent no reading "
-                f"for {self._missing_run} steps (limit {self.max_missing_steps}): is it powered "
-                "and the cable in?"
+                f"too many missing readings from {self.port_name}: no reading arrived for "
+                f"{self._missing_run} steps (limit {self.max_missing_steps}; the line: "
+                f"{self.link.describe_line()}): {cause}"
             )
         self._fail(
             f"too many missing readings from {self.port_name}: {self._missing_run} steps in a "
             f"row without a valid one (limit {self.max_missing_steps}; last step: "
-            f"{len(readings)} readings all out of sensor range): check the IR sensor"
+            f"{len(readings)} readings all out of sensor range; the line: "
+            f"{self.link.describe_line()}): check the IR sensor"
         )
 
     def _fail(self, message: str) -> None:
@@ -569,13 +641,22 @@ def flag_run_quality(rig: SerialRig, target: str | os.PathLike[str]) -> str | No
         atomic_write_text(config, tomli_w.dumps({"rig_quality": q} | data))
     if not q["degraded"]:
         return None
+    line = rig.link.describe_line()
+    if rig.link.line_is_noisy():
+        advice = "The serial line damages or loses frames: check the cable and the USB port"
+    elif rig.stepped:
+        advice = "The readings were out of the sensor's range: check the IR sensor"
+    else:
+        advice = (
+            "Check the host's load and the cable; on a virtual rig, run it stepped (virtual-rig "
+            "--speed 0), which never loses a step (docs/performance.md)"
+        )
     return (
         f"the rig run is degraded: {q['missing_steps']} missing and {q['overruns']} over-run "
         f"steps of {q['steps']} ({100 * q['bad_step_share']:.1f}% > max_bad_step_share "
-        f"{100 * q['max_bad_step_share']:g}%); its results are written to {target} and flagged "
-        "in metrics.json and config.toml (rig_quality). Check the host's load and the cable; on "
-        "a virtual rig, run it stepped (virtual-rig --speed 0), which never loses a step "
-        "(docs/performance.md)"
+        f"{100 * q['max_bad_step_share']:g}%; this session's line: {line}); its results are "
+        f"written to {target} and flagged in metrics.json and config.toml (rig_quality). "
+        f"{advice}"
     )
 
 
@@ -602,7 +683,7 @@ def parse_rig_spec(spec: str) -> tuple[str, dict[str, Any]]:
     """Split ``serial:PORT[?key=value&...]`` into the port and SerialRig keyword options.
 
     Options: ``baud`` (int), ``banner_timeout``, ``max_missing_steps``, ``spin``,
-    ``ready_timeout``, ``realtime_priority``, ``step_timeout``. Example:
+    ``ready_timeout``, ``realtime_priority``, ``step_timeout``, ``reply_timeout``. Example:
     ``serial:/dev/ttyUSB0?max_missing_steps=10&realtime_priority=20``.
     """
     scheme, sep, rest = spec.partition(":")
@@ -621,6 +702,7 @@ def parse_rig_spec(spec: str) -> tuple[str, dict[str, Any]]:
         "ready_timeout": float,
         "realtime_priority": int,
         "step_timeout": float,
+        "reply_timeout": float,
     }
     options: dict[str, Any] = {}
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
