@@ -525,6 +525,7 @@ _USER_ERRORS = (
     ("airsled.experiments.rundir", "RunDirError"),
     ("airsled.params", "ParameterError"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
+    ("airsled.hardware.serial_rig", "RigSpecError"),
     ("airsled.tensorboard", "TensorBoardError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)

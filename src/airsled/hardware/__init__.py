@@ -5,7 +5,10 @@ virtual rig.
 * :mod:`~airsled.hardware.link` -- the reader thread that keeps the newest readings;
 * :mod:`~airsled.hardware.serial_rig` -- :class:`SerialRig`, the Rig interface over serial;
 * :mod:`~airsled.hardware.timing` -- per-step timing records and the timing figure;
-* :mod:`~airsled.hardware.virtual_rig` -- a pseudo-terminal that behaves like the Nano;
+* :mod:`~airsled.hardware.virtual_rig` -- a pseudo-terminal that behaves like the Nano
+  (``airsled virtual-rig``; the device in :mod:`~airsled.hardware.virtual_nano`, the rig model
+  at its pins in :mod:`~airsled.hardware.plant`, the firmware itself in simavr in
+  :mod:`~airsled.hardware.firmware_rig`);
 * :mod:`~airsled.hardware.device` -- the firmware's constants (firmware/airsled/config.h).
 """
 

@@ -4,6 +4,9 @@ Both emulated devices (the Python virtual rig and the firmware in simavr) presen
 A host opens :attr:`DevicePty.path` like any serial port; the device sees the opening as the
 hang-up clearing (which on a real Nano pulses DTR and resets it), and what it writes while no
 host reads is lost, as a USB bridge loses it.
+
+Both serve the same way too: :func:`serve` announces a device and runs it until Ctrl-C, SIGTERM,
+its own stop or a duration.
 """
 
 from __future__ import annotations
@@ -14,8 +17,9 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable
 from pathlib import Path
-from typing import Self
+from typing import Any, Self
 
 
 class DevicePty:
@@ -166,3 +170,42 @@ class EmulatedDevice:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def serve(rig: Any, duration: float | None, on_ready: Callable[[Any], None] | None) -> str:
+    """Announce a device rig (``on_ready``, default: its path on stdout) and run it until
+    Ctrl-C, its own stop or ``duration`` wall seconds; always stop it. Returns why it stopped.
+    Serves the Python emulation and the firmware in simavr alike."""
+    restore = _stop_on_signals()
+    try:
+        if on_ready is None:
+            print(rig.path, flush=True)
+        else:
+            on_ready(rig)
+        return rig.run(duration)
+    except KeyboardInterrupt:
+        return "interrupted"
+    finally:
+        rig.stop()
+        restore()
+
+
+def _stop_on_signals() -> Callable[[], None]:
+    """In the main thread, make SIGINT and SIGTERM stop the device cleanly (KeyboardInterrupt).
+    SIGINT needs it too: a non-interactive shell starts a background job (``cmd &``) with
+    SIGINT ignored, so ``kill -INT`` would otherwise do nothing. Returns the undo."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    return restore

@@ -17,7 +17,7 @@ Who does what (docs/firmware.md has the picture):
 * this module is the rest of the rig, in simulated time: the pseudo-terminal and the USB
   bridge's DTR reset (opening the port resets the Nano; RESET is then held for the
   bootloader's ``boot_delay``), the motor board (duty -> motor value), and the physics and
-  sensor -- the project's one rig model, :func:`airsled.hardware.virtual_rig.rig_tick` over
+  sensor -- the project's one rig model, :func:`airsled.hardware.plant.rig_tick` over
   the kernels of :mod:`airsled.rig.kernels`, exactly as the Python virtual rig composes them.
   Nothing physical is re-implemented in C.
 
@@ -60,7 +60,9 @@ import typer
 
 from airsled.config import load_profile
 from airsled.hardware.device import NANO, DeviceConfig
-from airsled.hardware.device_pty import DevicePty, EmulatedDevice
+from airsled.hardware.device_options import option
+from airsled.hardware.device_pty import DevicePty, EmulatedDevice, serve
+from airsled.hardware.plant import rig_tick
 from airsled.hardware.protocol import (
     CRC_SIZE,
     HEADER_SIZE,
@@ -85,7 +87,6 @@ from airsled.hardware.simavr import (
     check_avr_elf,
     motor_from_duty,
 )
-from airsled.hardware.virtual_rig import _opt, rig_tick, serve
 from airsled.params import RigProfile
 from airsled.rig import kernels
 
@@ -229,7 +230,7 @@ class _BannerRescaler:
 class FirmwareRig(EmulatedDevice):
     """The Nano's firmware in simavr behind a pseudo-terminal; see the module docstring.
 
-    Same face as :class:`~airsled.hardware.virtual_rig.VirtualRig` (``path``, ``start``,
+    Same face as :class:`~airsled.hardware.virtual_nano.VirtualRig` (``path``, ``start``,
     ``run``, ``stop``, ``true_state``, ``boots``, ``stats``), minus its fault injection.
 
     Parameters
@@ -573,19 +574,19 @@ def firmware_rig_command(
     ],
     speed: Annotated[
         float,
-        _opt(
+        option(
             "Simulated time per wall-clock time (K): the firmware runs K times faster and "
             "its banner advertises the periods divided by K. 0: stepped, one control period "
             "per MOTOR command."
         ),
     ] = 1.0,
-    seed: Annotated[int | None, _opt("Seed of the physics noise.")] = None,
-    start_x: Annotated[float, _opt("Where the sled rests at start (m).")] = 0.0,
-    boot_delay: Annotated[float, _opt("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
-    link: Annotated[str | None, _opt("Also create this symlink to the device path.")] = None,
-    duration: Annotated[float | None, _opt("Stop after this many wall-clock seconds.")] = None,
+    seed: Annotated[int | None, option("Seed of the physics noise.")] = None,
+    start_x: Annotated[float, option("Where the sled rests at start (m).")] = 0.0,
+    boot_delay: Annotated[float, option("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
+    link: Annotated[str | None, option("Also create this symlink to the device path.")] = None,
+    duration: Annotated[float | None, option("Stop after this many wall-clock seconds.")] = None,
     rig_profile: Annotated[
-        Path | None, _opt("Rig profile TOML (airsled calibrate writes one); its realistic model.")
+        Path | None, option("Rig profile TOML (airsled calibrate writes one); its realistic model.")
     ] = None,
 ) -> None:
     """Run the Nano's firmware FILE.elf in simavr on a pseudo-terminal, the model at its pins.

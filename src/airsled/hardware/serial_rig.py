@@ -49,10 +49,28 @@ from airsled.hardware.timing import StepTiming, TimingLog, TimingRecorder, conso
 from airsled.params import RigProfile
 from airsled.rig.base import RigError
 
-__all__ = ["SerialRig", "flag_run_quality", "open_rig", "parse_rig_spec"]
+__all__ = ["RigSpecError", "SerialRig", "flag_run_quality", "open_rig", "parse_rig_spec"]
 
 SAFE_MOTOR = 0
 """The rig's safe motor value: off, the sled slides to the padded bottom end (SPEC §6)."""
+
+
+class RigSpecError(ValueError):
+    """A ``--rig serial:PORT?...`` spec is malformed or one of its options is out of range; the
+    message names it (the command line prints it as one line, exit code 2)."""
+
+
+#: The options a rig spec takes: their type and the range a value must lie in.
+_SPEC_OPTIONS: dict[str, tuple[type, float, float]] = {
+    "baud": (int, 1, 10_000_000),
+    "banner_timeout": (float, 1e-3, 3600.0),
+    "max_missing_steps": (int, 0, 10**9),
+    "spin": (float, 0.0, 1.0),
+    "ready_timeout": (float, 1e-3, 3600.0),
+    "realtime_priority": (int, 1, 99),
+    "step_timeout": (float, 1e-3, 3600.0),
+    "reply_timeout": (float, 1e-3, 3600.0),
+}
 
 
 class SerialRig:
@@ -688,32 +706,35 @@ def parse_rig_spec(spec: str) -> tuple[str, dict[str, Any]]:
     """
     scheme, sep, rest = spec.partition(":")
     if scheme != "serial" or not sep or not rest:
-        raise ValueError(
+        raise RigSpecError(
             f"rig spec must look like serial:PORT (e.g. serial:/dev/ttyUSB0), got {spec!r}"
         )
     port, _, query = rest.partition("?")
     if not port:
-        raise ValueError(f"rig spec {spec!r} names no port")
-    kinds: dict[str, type] = {
-        "baud": int,
-        "banner_timeout": float,
-        "max_missing_steps": int,
-        "spin": float,
-        "ready_timeout": float,
-        "realtime_priority": int,
-        "step_timeout": float,
-        "reply_timeout": float,
-    }
+        raise RigSpecError(f"rig spec {spec!r} names no port")
     options: dict[str, Any] = {}
-    for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)):
-        if key not in kinds:
-            raise ValueError(f"unknown rig option {key!r} in {spec!r}; known: {', '.join(kinds)}")
+    try:
+        pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
+    except ValueError:
+        raise RigSpecError(
+            f"rig spec {spec!r}: options are KEY=VALUE joined by &, e.g. "
+            "serial:/dev/ttyUSB0?max_missing_steps=10&realtime_priority=20"
+        ) from None
+    for key, value in pairs:
+        if key not in _SPEC_OPTIONS:
+            known = ", ".join(_SPEC_OPTIONS)
+            raise RigSpecError(f"unknown rig option {key!r} in {spec!r}; known: {known}")
+        kind, low, high = _SPEC_OPTIONS[key]
         try:
-            options[key] = kinds[key](value)
-        except ValueError as exc:
-            raise ValueError(
-                f"rig option {key}={value!r} in {spec!r} is not a {kinds[key].__name__}"
-            ) from exc
+            options[key] = kind(value)
+        except ValueError:
+            raise RigSpecError(
+                f"rig option {key}={value!r} in {spec!r} is not a {kind.__name__}"
+            ) from None
+        if not low <= options[key] <= high:  # also refuses nan
+            raise RigSpecError(
+                f"rig option {key}={value} in {spec!r} must be in [{low:g}, {high:g}]"
+            )
     return port, options
 
 

@@ -1,6 +1,6 @@
 """``airsled virtual-rig``: the command's options and body, import-light.
 
-The emulation itself (:mod:`airsled.hardware.virtual_rig`: numba, numpy) is imported when the
+The emulation itself (:mod:`airsled.hardware.virtual_nano`: numba, numpy) is imported when the
 command runs, so that ``airsled --help`` and ``airsled virtual-rig --help`` start at once.
 """
 
@@ -8,88 +8,61 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from airsled.hardware.device_options import check_link, check_speed, option
+
 if TYPE_CHECKING:
-    from airsled.hardware.virtual_rig import VirtualRig
+    from airsled.hardware.virtual_nano import VirtualRig
 
 __all__ = ["check_link", "check_speed", "virtual_rig_command"]
-
-
-def check_speed(speed: float) -> None:
-    """Raise ValueError unless ``speed`` is a finite K > 0, or 0 (the stepped mode)."""
-    if not (speed == 0 or 0 < speed < math.inf):
-        raise ValueError(
-            f"speed must be a finite number > 0 (physical time per wall-clock time), or 0 for "
-            f"the stepped mode (one control period per MOTOR command), got {speed}"
-        )
-
-
-def check_link(link: str | os.PathLike[str] | None) -> None:
-    """Raise ValueError unless ``link`` can become a symbolic link to the device: its folder
-    exists and it is free (or a symbolic link already, which is replaced)."""
-    if link is None:
-        return
-    path = Path(link)
-    if not path.parent.is_dir():
-        raise ValueError(f"--link {link}: the folder {path.parent} does not exist; create it")
-    if path.exists() and not path.is_symlink() or path.is_dir():
-        raise ValueError(
-            f"--link {link}: a file is already there; give a new path (an existing symbolic "
-            "link is replaced)"
-        )
-    if not os.access(path.parent, os.W_OK):
-        raise ValueError(f"--link {link}: cannot write in {path.parent}; choose another folder")
-
-
-def _opt(help_text: str) -> Any:
-    return typer.Option(help=help_text)
 
 
 def virtual_rig_command(
     speed: Annotated[
         float,
-        _opt(
+        option(
             "Physical time per wall-clock time (K): the device runs "
             "K times faster and advertises its periods divided by K. 0: stepped, the "
             "device advances one control period per MOTOR command (tests, slow hosts)."
         ),
     ] = 1.0,
-    seed: Annotated[int | None, _opt("Seed of the physics noise and the faults.")] = None,
-    start_x: Annotated[float, _opt("Where the sled rests at start (m).")] = 0.0,
-    boot_delay: Annotated[float, _opt("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
-    byte_drop: Annotated[float, _opt("Probability that a byte on the line is lost.")] = 0.0,
-    byte_corrupt: Annotated[float, _opt("Probability that a byte has a bit flipped.")] = 0.0,
+    seed: Annotated[int | None, option("Seed of the physics noise and the faults.")] = None,
+    start_x: Annotated[float, option("Where the sled rests at start (m).")] = 0.0,
+    boot_delay: Annotated[float, option("Bootloader time after a reset (s; Nano 0.5-1).")] = 0.7,
+    byte_drop: Annotated[float, option("Probability that a byte on the line is lost.")] = 0.0,
+    byte_corrupt: Annotated[float, option("Probability that a byte has a bit flipped.")] = 0.0,
     dropout_prob: Annotated[
-        float, _opt("Chance, per ADC sample, that a sensor dropout begins.")
+        float, option("Chance, per ADC sample, that a sensor dropout begins.")
     ] = 0.0,
     dropout_after: Annotated[
-        float | None, _opt("A sensor dropout begins this long after the host connects (s).")
+        float | None, option("A sensor dropout begins this long after the host connects (s).")
     ] = None,
-    dropout_for: Annotated[float, _opt("Length of each sensor dropout (s).")] = 0.5,
+    dropout_for: Annotated[float, option("Length of each sensor dropout (s).")] = 0.5,
     disconnect_after: Annotated[
-        float | None, _opt("The line goes dead this long after the host connects (s).")
+        float | None, option("The line goes dead this long after the host connects (s).")
     ] = None,
     reboot_after: Annotated[
-        float | None, _opt("The device resets this long after the host connects (s).")
+        float | None, option("The device resets this long after the host connects (s).")
     ] = None,
-    link: Annotated[str | None, _opt("Also create this symlink to the device path.")] = None,
-    duration: Annotated[float | None, _opt("Stop after this many wall-clock seconds.")] = None,
+    link: Annotated[str | None, option("Also create this symlink to the device path.")] = None,
+    duration: Annotated[float | None, option("Stop after this many wall-clock seconds.")] = None,
     rig_profile: Annotated[
-        Path | None, _opt("Rig profile TOML (airsled calibrate writes one); its realistic model.")
+        Path | None, option("Rig profile TOML (airsled calibrate writes one); its realistic model.")
     ] = None,
     firmware: Annotated[
         Path | None,
-        _opt("Run this firmware ELF in simavr instead of the Python emulation (docs/firmware.md)."),
+        option(
+            "Run this firmware ELF in simavr instead of the Python emulation (docs/firmware.md)."
+        ),
     ] = None,
     realtime_priority: Annotated[
         int | None,
-        _opt(
+        option(
             "Run the device under SCHED_FIFO at this priority (1-99; Linux, needs "
             "CAP_SYS_NICE or an rtprio limit): a busy machine then cannot starve it. Pair with "
             "?realtime_priority=N in the host's rig spec."
@@ -121,7 +94,8 @@ def virtual_rig_command(
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc
     from airsled.config import load_profile
-    from airsled.hardware.virtual_rig import Faults, VirtualRig, serve
+    from airsled.hardware.device_pty import serve
+    from airsled.hardware.virtual_nano import Faults, VirtualRig
 
     try:
         faults = Faults(
