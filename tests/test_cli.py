@@ -546,3 +546,67 @@ def test_a_nul_byte_in_a_path_is_one_line(tmp_path, capsys, monkeypatch, args):
     code, _, err = run_cli(capsys, *args)
     assert code == 2 and err.count("\n") == 1 and "NUL byte" in err
     assert list(tmp_path.iterdir()) == []
+
+
+# -- a reader that closes stdout early; arguments that are not UTF-8 --------------------------
+def _with_stdout_closed(*args: str) -> subprocess.CompletedProcess:
+    """Run ``airsled ARGS`` with a stdout whose reader has already gone (``| head -0``)."""
+    from clitools import cli_argv
+
+    read, write = os.pipe()
+    os.close(read)  # before the command writes anything: every write meets a closed pipe
+    try:
+        return subprocess.run(
+            cli_argv(*args), stdout=write, stderr=subprocess.PIPE, text=True, timeout=300
+        )
+    finally:
+        os.close(write)
+
+
+def test_a_closed_stdout_is_not_an_error():
+    """``airsled params | head -1`` exited 1 with no message; a closed pipe is not a failure."""
+    proc = _with_stdout_closed("params")
+    assert proc.returncode == 0 and proc.stderr == ""
+    proc = _with_stdout_closed("params", "--markdown")
+    assert proc.returncode == 0 and proc.stderr == ""
+
+
+def test_a_closed_stdout_lets_the_command_finish_with_its_own_exit_code(tmp_path):
+    out = tmp_path / "run"
+    proc = _with_stdout_closed("train", "--seeds", "0", "--episodes", "3", "--out", str(out))
+    assert proc.returncode == 0 and "Error" not in proc.stderr, proc.stderr
+    assert (out / "metrics.json").exists()  # the run was written to the end
+    proc = _with_stdout_closed("train", "--seeds", "0", "--episodes", "0", "--out", str(out))
+    assert proc.returncode == 2 and "--episodes must be a positive number" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["train", "--seeds", "0", "--episodes", "3", "--out", "DIR/bad\udcff"],
+        ["train", "--seeds", "0", "--episodes", "3", "--out", "DIR/bad\udcff/deep/run"],
+        ["tune", "--trials", "1", "--out", "DIR/bad\udcff"],
+        ["calibrate", "example", "DIR/bad\udcff"],
+        ["report", "DIR/bad\udcff"],
+        ["train", "--config", "DIR/c\udce9.toml", "--out", "DIR/run"],
+    ],
+    ids=["train", "train-deep", "tune", "calibrate", "report", "config"],
+)
+def test_a_path_that_is_not_utf8_is_one_line_exit_2_and_nothing_left(tmp_path, capsys, args):
+    """``train --out $'/tmp/bad\\xff'`` raised UnicodeEncodeError and left the folder behind."""
+    argv = [a.replace("DIR", str(tmp_path)) for a in args]
+    code, stdout, err = run_cli(capsys, *argv)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "is not UTF-8 text" in err and ("\\xff" in err or "\\xe9" in err)
+    assert list(tmp_path.iterdir()) == []  # nothing created
+
+
+def test_a_path_that_is_not_utf8_as_the_shell_passes_it(tmp_path):
+    from clitools import cli_argv
+
+    bad = os.fsencode(tmp_path) + b"/bad\xff"
+    argv = [os.fsencode(a) for a in cli_argv("train", "--seeds", "0", "--out")] + [bad]
+    proc = subprocess.run(argv, capture_output=True, timeout=300)
+    assert proc.returncode == 2 and b"Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and b"bad\\xff" in proc.stderr
+    assert not os.path.exists(bad)

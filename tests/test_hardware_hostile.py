@@ -5,7 +5,11 @@
   or over-run steps says so and exits 3 with its results flagged;
 * ``virtual-rig`` rejects bad speeds, links and firmware files in one line (exit 2), stops on
   SIGINT even as a background job, and exits 3 when the firmware crashes;
-* the stepped virtual rig (``--speed 0``) gives the same readings however busy the machine is.
+* the stepped virtual rig (``--speed 0``) gives the same readings however busy the machine is;
+* the rig line reports what it sees: a lost reply is asked for again and a lost command sent
+  again (counted, and the steps are those of a clean line), a bad line fails the run with the
+  protocol's counts and is told apart from a bad sensor, a second virtual rig on a link keeps
+  it, and a bad rig option is one line.
 
 The rigs run stepped (``--speed 0``), so nothing here depends on the machine being idle.
 """
@@ -30,12 +34,14 @@ import serial
 from airsled.cli import main as airsled_main
 from airsled.config import load_config
 from airsled.hardware import SerialRig
+from airsled.hardware.device_pty import DevicePty
 from airsled.hardware.port_lock import PortInUse, lock_path
-from airsled.hardware.protocol import Hello
+from airsled.hardware.protocol import SYNC0, SYNC1, Hello, MsgType
 from airsled.hardware.simavr import FirmwareRigError, check_avr_elf
 from airsled.hardware.timing import consolidate_parts
 from airsled.hardware.virtual_rig import Faults, VirtualRig
-from clitools import VirtualRigProcess, cli_argv
+from airsled.rig import RigError
+from clitools import VirtualRigProcess, cli_argv, run_cli
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the virtual rig needs a Linux pty")
 
@@ -376,3 +382,193 @@ def test_a_stepped_device_that_missed_a_reopen_still_gives_the_host_its_state(st
         again.step(0)
         assert not again.timing.records[-1].missing
     assert vr.boots == boots
+
+
+# -- the rig line reports what it sees ------------------------------------------------------
+# Found by a hostile pass: a stepped rig that drops 1 % of bytes trained 9 steps in 150 s (each
+# lost PONG cost the whole step timeout, and the step went on as if answered), and a noisy line
+# was reported as "check the IR sensor on A0". The devices below lose chosen frames, so what
+# is lost does not depend on chance or on the machine's load.
+MOTOR_HEAD = bytes([SYNC0, SYNC1, 1, MsgType.MOTOR])
+
+
+class LosesReplies(VirtualRig):
+    """A stepped virtual rig whose PONG number n (0: the host's first PING) is lost on the
+    line for every n in ``lose`` (all from ``lose_from`` on)."""
+
+    def __init__(self, lose=(), lose_from=None, **kw) -> None:
+        super().__init__(speed=0, **kw)
+        self.lose, self.lose_from, self.pongs = set(lose), lose_from, 0
+
+    def _send(self, frame: bytes) -> None:
+        if frame[3] == MsgType.PONG:
+            n, self.pongs = self.pongs, self.pongs + 1
+            if n in self.lose or (self.lose_from is not None and n >= self.lose_from):
+                return
+        super()._send(frame)
+
+
+class LosesCommands(VirtualRig):
+    """A stepped virtual rig that never gets the host's MOTOR command number n, n in ``lose``."""
+
+    def __init__(self, lose=(), **kw) -> None:
+        super().__init__(speed=0, **kw)
+        self.lose, self.motors = set(lose), 0
+
+    def _line_faults(self, data: bytes, direction: str) -> bytes:
+        at = data.find(MOTOR_HEAD) if direction == "in" else -1
+        if at >= 0:
+            n, self.motors = self.motors, self.motors + 1
+            if n in self.lose:
+                data = data[:at] + data[at + len(MOTOR_HEAD) + 3 :]
+        return super()._line_faults(data, direction)
+
+
+class LosesReadings(VirtualRig):
+    """A stepped virtual rig that loses its first ``lose`` READING frames on the line."""
+
+    def __init__(self, lose: int, **kw) -> None:
+        super().__init__(speed=0, **kw)
+        self.lose = lose
+
+    def _send(self, frame: bytes) -> None:
+        if frame[3] == MsgType.READING and self.lose > 0:
+            self.lose -= 1
+            return
+        super()._send(frame)
+
+
+ACTIONS = [10, 10, 0, 5, 10, 3, 0, 7] * 3
+
+
+@pytest.fixture
+def started():
+    rigs: list[VirtualRig] = []
+
+    def start(rig: VirtualRig) -> VirtualRig:
+        rigs.append(rig.start())
+        return rig
+
+    yield start
+    for rig in rigs:
+        rig.stop()
+
+
+def _session(device: VirtualRig, **kw) -> tuple[list[tuple[float, float]], dict]:
+    with SerialRig(device.path, reply_timeout=0.05, **kw) as rig:
+        seen = [rig.step(a) for a in ACTIONS]
+        assert not any(r.missing for r in rig.timing.records)
+        return seen, rig.link.stats()
+
+
+def test_a_lost_reply_is_asked_for_again_and_the_step_is_the_same(started):
+    clean, clean_counts = _session(started(VirtualRig(speed=0, seed=3)))
+    lossy, counts = _session(started(LosesReplies(lose={1, 4, 5, 9}, seed=3)))
+    assert lossy == clean  # a PING asked again never runs a second period
+    assert clean_counts["replies_lost"] == 0
+    assert counts["replies_lost"] >= 4 and counts["commands_resent"] == 0
+
+
+def test_a_lost_command_is_sent_again_and_the_step_is_the_same(started):
+    clean, _ = _session(started(VirtualRig(speed=0, seed=3)))
+    lossy, counts = _session(started(LosesCommands(lose={0, 3, 4}, seed=3)))
+    assert lossy == clean  # the device's clock showed the lost MOTORs: each ran once
+    assert counts["commands_resent"] == 3
+
+
+def test_a_device_that_stops_answering_stops_the_run_with_the_line_counts(started):
+    device = started(LosesReplies(lose_from=1, seed=3))
+    with (
+        SerialRig(device.path, step_timeout=0.5, reply_timeout=0.05) as rig,
+        pytest.raises(RigError) as err,
+    ):
+        rig.step(10)
+    message = str(err.value)
+    assert "did not answer step 0 within 0.5 s" in message and "\n" not in message
+    assert "replies asked for again" in message and "failed the CRC" in message
+
+
+def test_lost_opening_readings_are_made_up_by_one_more_period(started):
+    device = started(LosesReadings(3, seed=3))
+    with SerialRig(device.path) as rig:
+        assert math.isfinite(rig.observe()[0])
+        rig.step(10)
+        assert not rig.timing.records[-1].missing
+
+
+def test_a_noisy_line_is_named_as_the_cause_not_the_sensor(started):
+    device = started(VirtualRig(speed=0, seed=3, faults=Faults(byte_corrupt=0.3)))
+    with pytest.raises(RigError) as err:
+        SerialRig(device.path, banner_timeout=1.0, ready_timeout=1.0)
+    message = str(err.value)
+    assert "serial line damages or loses frames" in message and "failed the CRC" in message
+    assert "IR sensor" not in message
+
+
+def test_a_sensor_out_of_range_is_named_as_the_cause_not_the_line(started):
+    faults = Faults(dropout_after=0.0, dropout_for=1e6)  # the sensor reads 0 V from the start
+    device = started(VirtualRig(speed=0, seed=3, faults=faults))
+    with pytest.raises(RigError) as err:
+        SerialRig(device.path, ready_timeout=0.5)
+    message = str(err.value)
+    assert "out of the sensor's range: check the IR sensor on A0" in message
+    assert "serial line" not in message
+
+
+@pytest.mark.parametrize(
+    "faults", [["--byte-drop", "0.02"], ["--byte-corrupt", "0.02", "--byte-drop", "0.02"]]
+)
+def test_a_bad_line_fails_the_run_with_the_protocols_counts(tmp_path, config, faults):
+    """The run finishes (no step waits out a lost reply) and exits 3 with what the line did."""
+    out = tmp_path / "run"
+    rig = VirtualRigProcess(*faults, duration=300)
+    spec = f"serial:{rig.path}?reply_timeout=0.05&banner_timeout=10&max_missing_steps=50"
+    try:
+        proc = subprocess.run(
+            cli_argv("train", "--config", str(config), "--seeds", "0", "--rig", spec,
+                     "--out", str(out)),
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )  # fmt: skip
+    finally:
+        rig.stop()
+    assert proc.returncode == 3 and "Traceback" not in proc.stderr, proc.stderr
+    closing = proc.stderr.strip().splitlines()[-1]
+    assert "failed the CRC" in closing and "readings lost" in closing, closing
+    assert "IR sensor" not in closing
+    if "degraded" in closing:  # it ran to the end: the results are kept, flagged
+        assert "replies asked for again" in closing
+        assert json.loads((out / "metrics.json").read_text())["rig_quality"]["degraded"]
+
+
+def test_a_second_virtual_rig_on_a_link_keeps_it_when_the_first_stops(tmp_path):
+    link = tmp_path / "rig"
+    first = DevicePty(link)
+    second = DevicePty(link)  # the documented rule: an existing link is replaced
+    assert os.readlink(link) == second.path
+    first.close()  # the first exits: the link is the second's, and stays
+    assert os.readlink(link) == second.path
+    second.close()
+    assert not link.is_symlink()
+
+
+@pytest.mark.parametrize(
+    "option, message",
+    [
+        ("step_timeout=nan", "must be in [0.001, 3600]"),
+        ("reply_timeout=0", "must be in [0.001, 3600]"),
+        ("baud=fast", "is not a int"),
+        ("realtime_priority=100", "must be in [1, 99]"),
+        ("bogus=1", "unknown rig option 'bogus'"),
+        ("novalue", "options are KEY=VALUE"),
+    ],
+)
+def test_a_bad_rig_option_is_one_line_exit_2(tmp_path, capsys, option, message):
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        capsys, "train", "--seeds", "0", "--episodes", "1", "--rig",
+        f"serial:/dev/null?{option}", "--out", str(out),
+    )  # fmt: skip
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any, NamedTuple
@@ -655,15 +656,32 @@ _INT_LIMIT = 2**53
 
 
 def _check_finite(obj: Any) -> None:
-    """Every float field finite, every int field within 64-bit range, and every numeric field
-    inside its physical :class:`Range`: an ``inf`` or ``nan`` that passes ``> 0`` checks would
+    """Every field of its default's type (a float field takes an integer too), every float
+    finite, every int within 64-bit range, and every numeric field inside its physical
+    :class:`Range`: an ``inf`` or ``nan`` that passes ``> 0`` checks would
     otherwise reach the kernels and yield NaNs, and a value outside its range divides by zero
     or makes a step endless (2^63 force samples)."""
     for f in fields(obj):
         value = getattr(obj, f.name)
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = type(f.default)
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f"{f.name} must be true or false, got {value!r}")
             continue
-        if isinstance(value, float) and not math.isfinite(value):
+        if kind is str:
+            if not isinstance(value, str):
+                raise ParameterError(f"{f.name} must be a name (text), got {value!r}")
+            continue
+        # a --set value or a caller's may be of another type: numpy's numbers are numbers too
+        integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        if kind is int and not integral:
+            raise ParameterError(f"{f.name} must be an integer, got {value!r}")
+        real = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        if kind is float and not real:
+            raise ParameterError(f"{f.name} must be a number, got {value!r}")
+        if not real:  # a field of no number type (none today)
+            continue
+        if not integral and not math.isfinite(value):
             raise ParameterError(f"{f.name} must be a finite number, got {value!r}")
         bounds = f.metadata.get("range")
         if bounds is not None and not bounds.contains(value):
@@ -672,7 +690,7 @@ def _check_finite(obj: Any) -> None:
             raise ParameterError(
                 f"{f.name} must be in {bounds.interval()}{unit} ({bounds.why}), got {value!r}"
             )
-        if isinstance(value, int) and abs(value) > _INT_LIMIT:
+        if integral and abs(value) > _INT_LIMIT:
             raise ParameterError(f"{f.name} must be at most {_INT_LIMIT:,} in size, got {value!r}")
 
 

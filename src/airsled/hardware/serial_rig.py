@@ -333,7 +333,7 @@ class SerialRig:
             )
         if self._out_of_range_seen:
             return RigError(
-                f"{where}: all {self._out_of_range_seen} readings were out of the sensor's "
+                f"{where}: {self._out_of_range_seen} readings were out of the sensor's "
                 "range: check the IR sensor on A0"
             )
         return RigError(f"{where} ({line}): check the IR sensor on A0")
