@@ -299,3 +299,54 @@ def test_realtime_priority_is_taken_or_refused_with_a_warning(virtual_rig, recwa
     finally:
         rig.close()
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # restored
+
+
+def _imports(path) -> set[str]:
+    """Every module a source file imports, at load time or inside a function."""
+    import ast
+
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return names
+
+
+def test_no_module_of_hardware_imports_one_that_imports_it_back():
+    """firmware_rig -> virtual_rig -> virtual_rig_cli -> firmware_rig was a circle; what the
+    modules share lives in modules that import none of them (device_options, plant,
+    device_pty)."""
+    from pathlib import Path
+
+    import airsled.hardware
+
+    folder = Path(airsled.hardware.__file__).parent
+    modules = {f"airsled.hardware.{p.stem}": p for p in folder.glob("*.py") if p.stem != "__init__"}
+    graph = {name: _imports(path) & set(modules) - {name} for name, path in modules.items()}
+
+    def reaches(start: str, goal: str) -> list[str] | None:
+        paths, seen = [[start]], {start}
+        while paths:
+            path = paths.pop()
+            for nxt in graph[path[-1]]:
+                if nxt == goal:
+                    return [*path, nxt]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    paths.append([*path, nxt])
+        return None
+
+    circles = [c for name in graph if (c := reaches(name, name))]
+    assert not circles, " -> ".join(circles[0])
+    # the names users import from virtual_rig (README, docs, tests) are still there
+    from airsled.hardware.virtual_rig import (  # noqa: F401
+        Faults,
+        VirtualRig,
+        main,
+        rig_tick,
+        run_virtual_rig,
+        serve,
+        virtual_rig_command,
+    )
