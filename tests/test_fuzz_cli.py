@@ -2,7 +2,10 @@
 
 For every command, hypothesis draws flags and values from valid ones and hostile ones (empty,
 negative, zero, huge, nan and inf, wrong types, paths into /proc and /sys, existing files,
-unreadable files, and damaged run directories, checkpoints, weights, profiles and CSV files),
+unreadable files, paths that are not UTF-8 or too long, and damaged run directories,
+checkpoints, weights, profiles and CSV files), and every parameter key of a config file, a run
+directory's config.toml and ``--set`` at the extremes of its type (0, -1, ±1e308, 1e-300, the
+smallest float, 2^31, 2^63, nan, inf, a long string, the wrong type),
 runs ``airsled`` on them in-process (``airsled.cli.main(argv)``, catching ``SystemExit``) and
 checks that
 
@@ -10,7 +13,11 @@ checks that
 - no ``Traceback`` is printed;
 - after a non-zero exit nothing in the example's workspace changed: no new output, no temporary
   file, and an existing run directory byte for byte as it was. The one exception is a training
-  grid in which some runs diverged: its message says where the other runs' results were kept.
+  grid in which some runs diverged: its message says where the other runs' results were kept;
+- no example runs for ever: one that takes over ``AIRSLED_FUZZ_LIMIT`` s (default 600) stops the
+  process with every thread's stack and the example's command line in the file that
+  :data:`HANG_REPORT` names (a compiled kernel in an endless loop cannot be interrupted);
+- a ``--set`` value a study accepts is a value ``train --config`` runs without a traceback.
 
 Each example works in a fresh folder of copies. The CI run is bounded (about a minute or two on
 the project's 2-core machine); ``make fuzz`` runs a longer campaign with
@@ -20,11 +27,13 @@ blob that reproduces it (``@reproduce_failure``); ``--hypothesis-seed=N`` replay
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -34,8 +43,11 @@ from hypothesis import strategies as st
 
 from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
 from airsled.cli import main
+from airsled.params import AgentParams, RigProfile, SchemeParams
 
 CAMPAIGN = int(os.environ.get("AIRSLED_FUZZ_EXAMPLES", "0"))
+LIMIT = float(os.environ.get("AIRSLED_FUZZ_LIMIT", "600"))
+HANG_REPORT = Path(tempfile.gettempdir()) / "airsled-fuzz-hang.txt"
 
 
 def fuzz_settings(ci_examples: int) -> settings:
@@ -73,6 +85,7 @@ def assets(tmp_path_factory) -> Path:
         "config-seeds.toml": "seeds = '0-100000'\n",
         "config-episodes.toml": "episodes = 1000000000\nseeds = [0]\n",
         "config-steps.toml": "seeds = [0]\nepisodes = 3\n[scheme]\ntrain_steps = 0\n",
+        "config-start.toml": "seeds = [0]\nepisodes = 3\n[scheme]\nstart_x = -1\n",
         "config-empty.toml": "",
         "config-garbage.toml": "\x00\xff\xfe not toml [[[",
         "forces-garbage.csv": "motor,force_n\n10,abc\n",
@@ -163,8 +176,24 @@ def _damage(run: Path, kind: str) -> None:
     elif kind == "unreadable":
         (run / "episodes.parquet").chmod(0)
         ckpts[0].chmod(0)
+    elif kind.startswith("set:"):  # set:SECTION.KEY=VALUE in config.toml (a TOML value)
+        section, _, rest = kind[4:].partition(".")
+        key, _, value = rest.partition("=")
+        _set_in_config(run / "config.toml", section, key, value)
     else:
         raise AssertionError(kind)
+
+
+def _set_in_config(path: Path, section: str, key: str, value: str) -> None:
+    """Replace ``key``'s line of the ``[section]`` table of a config.toml by ``key = value``."""
+    lines, table, done = path.read_text().splitlines(), "", False
+    for i, line in enumerate(lines):
+        if line.startswith("["):
+            table = line.strip("[] ")
+        elif table == section and line.split("=")[0].strip() == key:
+            lines[i], done = f"{key} = {value}", True
+    assert done, (section, key)
+    path.write_text("\n".join(lines) + "\n")
 
 
 DAMAGE = [
@@ -242,6 +271,11 @@ class Workspace:
             return str(p)
         if kind == "literal":
             return arg
+        if kind == "copy":  # copy:ASSET:NAME, an asset under another name
+            asset, _, name = arg.partition(":")
+            target = self.root / name
+            shutil.copyfile(self.assets / asset, target)
+            return str(target)
         raise AssertionError(token)
 
     def close(self) -> None:
@@ -253,11 +287,21 @@ class Workspace:
 
 def invoke(capsys, argv: list[str]) -> tuple[int, str, str]:
     capsys.readouterr()
+    # a hang is a finding too: after LIMIT s the process stops with the stacks (faulthandler's
+    # own thread needs no GIL, which a compiled kernel holds) and this example's command line
+    report = HANG_REPORT.open("w")
+    report.write(f"a fuzz example ran over {LIMIT:g} s: airsled {argv!r}\n")
+    report.flush()
+    faulthandler.dump_traceback_later(LIMIT, exit=True, file=report)
     try:
         main(argv)
         code = 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        report.close()
+        HANG_REPORT.unlink(missing_ok=True)  # it ended: nothing to report
     cap = capsys.readouterr()
     return code, cap.out, cap.err
 
@@ -288,12 +332,19 @@ def check(capsys, ws: Workspace, argv: list[str]) -> tuple[int, str]:
 # ------------------------------------------------------------------------- value pools
 HOSTILE_NUMBERS = [
     "", "-1", "0", "-0", "1e400", "-1e400", "nan", "inf", "-inf", "abc", "1.5", "0x10",
-    "99999999999999999999999", "1e12", " ", "1,2", "--", "\x00",
+    "99999999999999999999999", "1e12", " ", "1,2", "--", "\x00", "1e308", "-1e308", "1e-300",
+    "5e-324", "2147483648", "9223372036854775807", "9223372036854775808",
+    "-9223372036854775809",
 ]  # fmt: skip
+#: a name that is not UTF-8 (as the shell passes $'bad\xff'), too long, and too deep
+NOT_UTF8 = "bad\udcff"
+LONG_NAME = "n" * 300
+DEEP = "/".join(["d" * 200] * 25)
 PATHS = [
     "new:", "new:deep/er/run", "file:", "dir:", "under-file:", "literal:/proc/airsled-fuzz",
     "literal:/sys/kernel/airsled-fuzz", "literal:", "literal:/proc/self/mem",
-    "literal:/nonexistent/airsled/deep",
+    "literal:/nonexistent/airsled/deep", f"new:{NOT_UTF8}", f"new:{NOT_UTF8}/deep/run",
+    f"new:{LONG_NAME}", f"new:{DEEP}", f"copy:profile-good.toml:{NOT_UTF8}.toml",
 ]  # fmt: skip
 RUNS = [f"run:{d}" for d in DAMAGE]
 PROFILES = [
@@ -305,6 +356,7 @@ PROFILES = [
 CONFIGS = [
     "asset:config-good.toml", "asset:config-alpha.toml", "asset:config-seeds.toml",
     "asset:config-episodes.toml", "asset:config-steps.toml", "asset:config-empty.toml",
+    "asset:config-start.toml",
     "asset:config-garbage.toml", "asset:binary.bin", "run:none", "dir:", "literal:/proc/self/mem",
 ]  # fmt: skip
 
@@ -323,8 +375,8 @@ TRAIN_FLAGS: dict[str, st.SearchStrategy[str]] = {
     "--model": one_of(["ideal", "realistic", "exact", ""]),
     "--alpha": one_of(["0.01", "0.1", "1000", "1e300"], HOSTILE_NUMBERS),
     "--loop": one_of(["compiled", "python", "numba", ""]),
-    "--jobs": one_of(["0", "1", "2", "-1", "abc", "1e400"]),
-    "--checkpoint-every": one_of(["1", "2", "0", "-3", "nan"]),
+    "--jobs": one_of(["0", "1", "2", "-1", "abc", "1e400", "9223372036854775808"]),
+    "--checkpoint-every": one_of(["1", "2", "0", "-3", "nan", "9223372036854775808"]),
     "--rig": one_of(["sim", "serial:", "usb", "", "serial:/nonexistent/tty"]),
     "--config": one_of(CONFIGS, PATHS),
     "--rig-profile": one_of(PROFILES, PATHS),
@@ -373,6 +425,138 @@ def test_fuzz_train(assets, capsys, data):
         if data.draw(st.integers(0, 9), label="out") > (8 if resume else 0):
             pairs.append(("--out", data.draw(one_of(PATHS, RUNS), label="--out")))
         check(capsys, ws, ["train", *build(ws, pairs)])
+    finally:
+        ws.close()
+
+
+# ------------------------------------------------------------ parameters at their extremes
+#: TOML values at the extremes of each type (and of the others: a parameter of one type is
+#: given another's too). 2^63 and 9223372036854775808 do not fit an int64; 5e-324 is the
+#: smallest float; a float field takes an integer.
+EXTREMES: dict[type, list[str]] = {
+    float: ["0.0", "-1.0", "1e308", "-1e308", "1e-300", "5e-324", "nan", "inf", "-inf", "0.5",
+            "9223372036854775808"],
+    int: ["0", "-1", "2", "2147483648", "9223372036854775807", "-9223372036854775808"],
+    str: ['""', '"x"', "'" + "x" * 5000 + "'", "'\u00ff'"],
+    bool: ["true", "false"],
+}  # fmt: skip
+PARAMETERS = [
+    (section, f.name, type(f.default))
+    for section, cls in (("rig", RigProfile), ("agent", AgentParams), ("scheme", SchemeParams))
+    for f in fields(cls)
+]
+
+
+def extreme_settings(data: st.DataObject, n: int) -> list[tuple[str, str, str]]:
+    """1..n (section, key, TOML value): each key at an extreme of its type, now and then of
+    another type."""
+    chosen = data.draw(st.lists(st.sampled_from(PARAMETERS), min_size=1, max_size=n,
+                                unique=True), label="keys")  # fmt: skip
+    out = []
+    for section, key, kind in chosen:
+        pool = EXTREMES[kind] if data.draw(st.integers(0, 4), label="own type") else [
+            v for values in EXTREMES.values() for v in values
+        ]  # fmt: skip
+        out.append((section, key, data.draw(st.sampled_from(pool), label=key)))
+    return out
+
+
+def config_text(settings: list[tuple[str, str, str]], realistic: bool) -> str:
+    tables: dict[str, list[str]] = {}
+    for section, key, value in settings:
+        tables.setdefault(section, []).append(f"{key} = {value}")
+    head = 'model = "realistic"\n' if realistic else ""
+    return head + "".join(f"[{t}]\n" + "\n".join(rows) + "\n" for t, rows in tables.items())
+
+
+@fuzz_settings(30)
+@given(data=st.data())
+def test_fuzz_config_keys_at_their_extremes(assets, capsys, data):
+    """Every parameter of a config file (and of a rig profile) at an extreme: a value out of
+    its range is one line and exit 2, one inside runs (start_x = -1 was a traceback, v_max = 0
+    a ZeroDivisionError, thrust_sample_rate = 2^63 a step that never ended)."""
+    ws = Workspace(assets)
+    try:
+        settings = extreme_settings(data, 2)
+        realistic = data.draw(st.booleans(), label="realistic")
+        profile = data.draw(st.integers(0, 3), label="as a profile") == 0
+        if profile:
+            rig = [s for s in settings if s[0] == "rig"] or [("rig", "v_max", "0")]
+            path = ws.root / "profile.toml"
+            path.write_text(config_text(rig, False))
+            argv = ["train", "--rig-profile", str(path)]
+            if realistic:
+                argv += ["--model", "realistic"]
+        else:
+            path = ws.root / "config.toml"
+            path.write_text(config_text(settings, realistic))
+            argv = ["train", "--config", str(path)]
+        argv += ["--seeds", "0", "--episodes", data.draw(st.sampled_from(["1", "3"])), "--out",
+                 ws.path("new:")]  # fmt: skip
+        check(capsys, ws, argv)
+    finally:
+        ws.close()
+
+
+@fuzz_settings(12)
+@given(data=st.data())
+def test_fuzz_run_directories_holding_extremes(assets, capsys, data):
+    """A run directory a user was sent, its config.toml edited to an extreme: control-test,
+    report and --resume refuse it in one line or run it, and never stall (thrust_sample_rate
+    = 2^63 made control-test hang)."""
+    ws = Workspace(assets)
+    try:
+        section, key, value = extreme_settings(data, 1)[0]
+        run = ws.run_dir(f"set:{section}.{key}={value}")
+        command = data.draw(st.sampled_from(["control-test", "report", "resume"]))
+        if command == "resume":
+            argv = ["train", "--resume", str(run)]
+        else:
+            argv = [command, str(run)] + (["--steps", "20"] if command == "control-test" else [])
+        check(capsys, ws, argv)
+    finally:
+        ws.close()
+
+
+@fuzz_settings(20)
+@given(data=st.data())
+def test_fuzz_set_at_the_extremes(assets, capsys, data):
+    """``--set KEY=VALUE`` at an extreme of its type. The study is cut short by an unknown
+    reading (checked after the settings), and a value it accepts must then run in ``train
+    --config`` without a traceback: ``--set scheme.start_x=-1`` was accepted and crashed."""
+    ws = Workspace(assets)
+    try:
+        section, key, value = extreme_settings(data, 1)[0]
+        text = value.strip("'\"") if value.startswith(("'", '"')) else value
+        argv = ["readings", "--set", f"{section}.{key}={text}", "--only", "no-such-reading",
+                "--out", ws.path("new:")]  # fmt: skip
+        code, stderr = check(capsys, ws, argv)
+        assert code == 2, stderr
+        if "no-such-reading" in stderr:  # the setting was accepted: it must run too
+            cfg = ws.root / "set.toml"
+            cfg.write_text(config_text([(section, key, value)], False))
+            check(capsys, ws, ["train", "--config", str(cfg), "--seeds", "0", "--episodes", "1",
+                               "--out", ws.path("new:run")])  # fmt: skip
+    finally:
+        ws.close()
+
+
+@fuzz_settings(15)
+@given(data=st.data())
+def test_fuzz_tune_space_bounds_at_the_extremes(assets, capsys, data):
+    """A tune space whose ends are extremes: refused in one line before any trial, or run
+    (``[alpha] low = 0.5, high = 1e308`` ran diverging trials)."""
+    pytest.importorskip("optuna", reason="the tune extra is not installed")
+    ws = Workspace(assets)
+    try:
+        tunable = [p for p in PARAMETERS if p[0] in ("agent", "scheme") and p[2] in (int, float)]
+        section, key, kind = data.draw(st.sampled_from(tunable), label="key")
+        low, high = (data.draw(st.sampled_from(EXTREMES[kind]), label=end) for end in "lh")
+        space = ws.root / "space.toml"
+        space.write_text(f"[{key}]\nlow = {low}\nhigh = {high}\n")
+        argv = ["tune", "--space", str(space), "--trials", "1", "--seeds", "0", "--episodes",
+                "3", "--algo", "a2c", "--out", ws.path("new:")]  # fmt: skip
+        check(capsys, ws, argv)
     finally:
         ws.close()
 
@@ -494,6 +678,8 @@ def test_fuzz_reproduce_refuses_before_running(assets, capsys, data):
 
 SUBPROCESS_SAMPLE = [
     ["train", "--rig", "serial:", "--out", "new:"],
+    ["train", "--seeds", "0", "--episodes", "1", "--out", f"new:{NOT_UTF8}"],
+    ["train", "--config", "asset:config-start.toml", "--out", "new:"],
     ["train", "--out", "literal:/proc/airsled-fuzz", "--seeds", "0", "--episodes", "1"],
     ["train", "--alpha", "inf", "--out", "new:"],
     ["train", "--rig-profile", "asset:profile-inf.toml", "--out", "new:"],

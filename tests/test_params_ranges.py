@@ -207,3 +207,59 @@ def test_a_run_directory_holding_a_value_out_of_range_is_refused(
     code, _, err = run_cli(capsys, *args, str(run))
     assert code == 2 and "thrust_sample_rate must be in (0, 100000] Hz" in err, err
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+# -- every key at every extreme of every type ------------------------------------------------
+#: Values at the extremes of each type (the command-line fuzzer draws the same, as TOML text).
+EXTREME_VALUES: list = [
+    0.0, -1.0, 1e308, -1e308, 1e-300, 5e-324, math.nan, math.inf, -math.inf, 0.5,
+    0, -1, 2, 2**31, 2**63 - 1, -(2**63), 2**63, 10**30,
+    "", "x" * 5000, True, False,
+]  # fmt: skip
+RUNS = (("ppo", "er", "stochastic"), ("a2c-lambda", "offpac", "deterministic"))
+
+
+def test_every_key_at_every_extreme_is_refused_in_one_line_or_runs(tmp_path):
+    """Each parameter of a config file at each extreme value, with the ideal and the realistic
+    model: the config reader (the one ``train --config``, ``--set``, profiles and run
+    directories use) refuses it in one line naming the key, or two episodes of every learner
+    run on it without an exception. A step that never ends stops the test after 600 s with the
+    stacks in ``hang.txt`` (a compiled kernel cannot be interrupted)."""
+    import faulthandler
+
+    from airsled.config import ConfigError, config_from_dict
+    from airsled.experiments.runner import RunSpec, make_run
+
+    sections = (("rig", RigProfile), ("agent", AgentParams), ("scheme", SchemeParams))
+    refused = accepted = 0
+    with (tmp_path / "hang.txt").open("w") as hang:
+        for section, cls in sections:
+            for f in fields(cls):
+                for value in EXTREME_VALUES:
+                    for model in ("ideal", "realistic"):
+                        data = {"model": model, section: {f.name: value}, "seeds": [0]}
+                        try:
+                            config = config_from_dict(data, "c.toml")
+                        except ConfigError as exc:
+                            message = str(exc)
+                            assert f.name in message and "\n" not in message, message
+                            refused += 1
+                            continue
+                        accepted += 1
+                        hang.write(f"[{section}] {f.name} = {value!r}, {model}\n")
+                        hang.flush()
+                        faulthandler.dump_traceback_later(600, exit=True, file=hang)
+                        try:
+                            for algo, variant, selection in RUNS:
+                                cfg = config.__class__(
+                                    agent=config.agent,
+                                    scheme=config.scheme,
+                                    rig=config.rig,
+                                    selection=selection,
+                                )
+                                run = make_run(cfg, RunSpec(algo, variant, 0))
+                                run.run_episode()  # a test episode
+                                run.run_episode()  # an exploration episode
+                        finally:
+                            faulthandler.cancel_dump_traceback_later()
+    assert refused and accepted  # both kinds were met

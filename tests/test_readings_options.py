@@ -478,7 +478,7 @@ def test_every_new_key_survives_a_config_round_trip(tmp_path):
         (RigProfile, {"speed_limit": -1.0}, "speed_limit must be in (0, 100] m/s"),
         (RigProfile, {"velocity_estimate": "kalman"}, "one of difference, true"),
         (AgentParams, {"critic_step": "slow"}, "critic_step must be one of alpha, fixed"),
-        (AgentParams, {"critic_alpha": 0.0}, "critic_alpha must be in (0, 1]"),
+        (AgentParams, {"critic_alpha": 0.0}, "critic_alpha must be in (0, 1000]"),
         (AgentParams, {"step_scaling": "adam"}, "step_scaling must be one of none, fourier"),
         (AgentParams, {"feature_clip": "wrap"}, "feature_clip must be one of clip, none"),
         (AgentParams, {"ppo_epochs": 0}, "ppo_epochs must be in [1, 1000] passes"),

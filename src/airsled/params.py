@@ -251,7 +251,8 @@ class RigProfile:
         _check_choices(self)  # every field's type, finiteness and range (RIG_RANGES)
         if not 0.0 < self.target < self.track_length:
             raise ParameterError(
-                f"target must lie inside the track (0, {self.track_length}), got {self.target}"
+                f"target must lie inside the track (0, track_length = {self.track_length}) m, "
+                f"got {self.target}"
             )
         if self.pair_average * self.host_average * self.adc_period > self.dt + 1e-12:
             raise ParameterError(
@@ -259,7 +260,10 @@ class RigProfile:
                 f"({self.pair_average}*{self.host_average}*{self.adc_period} > {self.dt})"
             )
         if 2 * self.wire_zone > self.track_length:
-            raise ParameterError("wire_zone must be at most half the track length")
+            raise ParameterError(
+                f"wire_zone must be at most half of track_length = {self.track_length} m, got "
+                f"{self.wire_zone}"
+            )
 
     # ----------------------------------------------------------------------------
     @property
