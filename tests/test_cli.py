@@ -580,6 +580,24 @@ def test_a_closed_stdout_lets_the_command_finish_with_its_own_exit_code(tmp_path
     assert proc.returncode == 2 and "--episodes must be a positive number" in proc.stderr
 
 
+def test_a_closed_stderr_ends_the_command_as_a_unix_tool_cut_off(tmp_path):
+    """Its reader gone, an error cannot be told: exit 141 (128 + SIGPIPE), as the shell shows a
+    tool that SIGPIPE ended, and no traceback tried on the way."""
+    from clitools import cli_argv
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run(
+            cli_argv("train", "--episodes", "0", "--out", str(tmp_path / "run")),
+            stderr=write,
+            timeout=300,
+        )
+    finally:
+        os.close(write)
+    assert proc.returncode == 141
+
+
 @pytest.mark.parametrize(
     "args",
     [

@@ -7,6 +7,7 @@ written.
 
 from __future__ import annotations
 
+import io
 import os
 import shlex
 import sys
@@ -529,6 +530,19 @@ _USER_ERRORS = (
     ("airsled.tensorboard", "TensorBoardError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)
+#: the exit code of a command whose stderr was closed: a Unix tool ended by SIGPIPE gives 141
+_CUT_OFF = 128 + 13
+
+
+def _quiet_stderr() -> None:
+    """Point stderr at /dev/null, so that the interpreter's last flush of it finds no closed
+    pipe either (a test's captured stderr has no descriptor and is left as it is)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stderr.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        pass
 
 
 def _is_one_of(exc: BaseException, names: tuple[tuple[str, str], ...]) -> bool:
@@ -549,6 +563,9 @@ def main(argv: list[str] | None = None) -> None:
     restore_stdout = tolerate_closed_stdout()
     try:
         _main(argv)
+    except BrokenPipeError:  # stderr's reader went away, even while an error was being told
+        _quiet_stderr()
+        sys.exit(_CUT_OFF)
     finally:
         sys.stdout.flush()  # the last of the output, while a closed pipe is still tolerated
         restore_stdout()
@@ -568,7 +585,8 @@ def _main(argv: list[str] | None) -> None:
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except BrokenPipeError:  # stderr's reader went away: cut off, as SIGPIPE ends a Unix tool
-        sys.exit(128 + 13)
+        _quiet_stderr()
+        sys.exit(_CUT_OFF)
     except OSError as exc:  # a file the command could not read or write (disk full, a folder)
         where = f"{exc.filename}: " if exc.filename else ""
         device = type(exc).__module__.split(".")[0] == "serial"  # pyserial's errors are OSErrors

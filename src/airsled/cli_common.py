@@ -9,6 +9,7 @@ Only rich's console is imported here, so that any command's module can use it ch
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -26,8 +27,17 @@ __all__ = [
     "tolerate_closed_stdout",
 ]
 
-err = Console(stderr=True, highlight=False)
-out = Console(highlight=False)
+
+class _Console(Console):
+    def on_broken_pipe(self) -> None:
+        """rich's own answer to a closed pipe is exit code 1 (and stdout to /dev/null, whichever
+        console it was); stdout's closed pipe never gets here (:func:`tolerate_closed_stdout`),
+        and stderr's reaches ``main()`` as the error it is."""
+        raise BrokenPipeError(errno.EPIPE, "the reader of stderr went away")
+
+
+err = _Console(stderr=True, highlight=False)
+out = _Console(highlight=False)
 
 
 class UserError(Exception):
