@@ -393,17 +393,22 @@ MOTOR_HEAD = bytes([SYNC0, SYNC1, 1, MsgType.MOTOR])
 
 
 class LosesReplies(VirtualRig):
-    """A stepped virtual rig whose PONG number n (0: the host's first PING) is lost on the
-    line for every n in ``lose`` (all from ``lose_from`` on)."""
+    """A stepped virtual rig that loses on the line its PONG number n for every n in ``lose``
+    (or every one, ``lose_all``), counted from the first MOTOR command on: the host's opening
+    is left alone, however many PINGs a slow machine makes it send."""
 
-    def __init__(self, lose=(), lose_from=None, **kw) -> None:
+    def __init__(self, lose=(), lose_all=False, **kw) -> None:
         super().__init__(speed=0, **kw)
-        self.lose, self.lose_from, self.pongs = set(lose), lose_from, 0
+        self.lose, self.lose_all, self.pongs, self.commanded = set(lose), lose_all, 0, False
+
+    def _command_motor(self, value: float, wall: float) -> None:
+        self.commanded = True
+        super()._command_motor(value, wall)
 
     def _send(self, frame: bytes) -> None:
-        if frame[3] == MsgType.PONG:
+        if frame[3] == MsgType.PONG and self.commanded:
             n, self.pongs = self.pongs, self.pongs + 1
-            if n in self.lose or (self.lose_from is not None and n >= self.lose_from):
+            if self.lose_all or n in self.lose:
                 return
         super()._send(frame)
 
@@ -463,7 +468,7 @@ def _session(device: VirtualRig, **kw) -> tuple[list[tuple[float, float]], dict]
 
 def test_a_lost_reply_is_asked_for_again_and_the_step_is_the_same(started):
     clean, clean_counts = _session(started(VirtualRig(speed=0, seed=3)))
-    lossy, counts = _session(started(LosesReplies(lose={1, 4, 5, 9}, seed=3)))
+    lossy, counts = _session(started(LosesReplies(lose={0, 3, 4, 8}, seed=3)))
     assert lossy == clean  # a PING asked again never runs a second period
     assert clean_counts["replies_lost"] == 0
     assert counts["replies_lost"] >= 4 and counts["commands_resent"] == 0
@@ -477,7 +482,7 @@ def test_a_lost_command_is_sent_again_and_the_step_is_the_same(started):
 
 
 def test_a_device_that_stops_answering_stops_the_run_with_the_line_counts(started):
-    device = started(LosesReplies(lose_from=1, seed=3))
+    device = started(LosesReplies(lose_all=True, seed=3))
     with (
         SerialRig(device.path, step_timeout=0.5, reply_timeout=0.05) as rig,
         pytest.raises(RigError) as err,
@@ -499,7 +504,7 @@ def test_lost_opening_readings_are_made_up_by_one_more_period(started):
 def test_a_noisy_line_is_named_as_the_cause_not_the_sensor(started):
     device = started(VirtualRig(speed=0, seed=3, faults=Faults(byte_corrupt=0.3)))
     with pytest.raises(RigError) as err:
-        SerialRig(device.path, banner_timeout=1.0, ready_timeout=1.0)
+        SerialRig(device.path)
     message = str(err.value)
     assert "serial line damages or loses frames" in message and "failed the CRC" in message
     assert "IR sensor" not in message
@@ -509,7 +514,7 @@ def test_a_sensor_out_of_range_is_named_as_the_cause_not_the_line(started):
     faults = Faults(dropout_after=0.0, dropout_for=1e6)  # the sensor reads 0 V from the start
     device = started(VirtualRig(speed=0, seed=3, faults=faults))
     with pytest.raises(RigError) as err:
-        SerialRig(device.path, ready_timeout=0.5)
+        SerialRig(device.path)
     message = str(err.value)
     assert "out of the sensor's range: check the IR sensor on A0" in message
     assert "serial line" not in message
