@@ -128,15 +128,15 @@ def test_bad_flags_give_one_line_exit_2_and_write_nothing(tmp_path, capsys, args
         ("[agent]\nalpha = 'fast'\n", "[agent] alpha must be float"),
         ("[agent]\nlearning_rate = 0.1\n", "unknown key 'learning_rate' in [agent]"),
         ("[scheme]\nn_episodes = 10.5\n", "[scheme] n_episodes must be int"),
-        ("[rig]\nmass = -1.0\n", "mass must be > 0"),
+        ("[rig]\nmass = -1.0\n", "mass must be in (0, 100] kg"),
         ("[rig]\nmodel = 'exact'\n", "model must be one of"),
-        ("episodes = 0\n", "n_episodes must be >= 1"),
+        ("episodes = 0\n", "n_episodes must be in [1, 1e9] episodes"),
         ("seeds = [1, 'x']\n", "seeds must be non-negative integers"),
         ("algo = \n", "not valid TOML"),
         ("[agent]\nalpha = 1e400\n", "alpha must be a finite number, got inf"),
         ("alpha = nan\n", "alpha must be a finite number, got nan"),
         ("[rig]\nthrust_a_max = inf\n", "thrust_a_max must be a finite number"),
-        ("[scheme]\ntrain_steps = 100000000000000000\n", "train_steps must be at most"),
+        ("[scheme]\ntrain_steps = 100000000000000000\n", "train_steps must be in [1, 1000000]"),
     ],
 )
 def test_bad_config_files_give_one_line_exit_2(tmp_path, capsys, text, message):
@@ -357,7 +357,7 @@ def test_a_diverged_run_stops_with_seed_and_episode_and_the_others_are_kept(
 def test_a_huge_learning_rate_diverges_for_real_and_nothing_is_kept(tmp_path, capsys):
     out = tmp_path / "run"
     code, _, err = run_cli(
-        capsys, "train", "--alpha", "1e300", "--seeds", "0-1", "--episodes", "3", "--out", str(out)
+        capsys, "train", "--alpha", "1000", "--seeds", "0-1", "--episodes", "3", "--out", str(out)
     )
     assert code == 2 and "diverged" in err and "seed0 at episode 0" in err
     assert "nothing was kept" in err and not out.exists()
@@ -378,7 +378,7 @@ def test_missing_parents_are_created_and_said_so(tmp_path, capsys):
 def test_a_failed_run_removes_the_parents_it_created(tmp_path, capsys):
     out = tmp_path / "deep" / "run"
     code, _, err = run_cli(
-        capsys, "train", "--alpha", "1e300", "--seeds", "0", "--episodes", "3", "--out", str(out)
+        capsys, "train", "--alpha", "1000", "--seeds", "0", "--episodes", "3", "--out", str(out)
     )
     assert code == 2 and not (tmp_path / "deep").exists()
 
@@ -485,7 +485,7 @@ def test_a_failed_overwrite_leaves_the_previous_run_byte_for_byte(small_run, tmp
         capsys,
         "train",
         "--alpha",
-        "1e300",
+        "1000",
         "--seeds",
         "0",
         "--episodes",
@@ -546,3 +546,85 @@ def test_a_nul_byte_in_a_path_is_one_line(tmp_path, capsys, monkeypatch, args):
     code, _, err = run_cli(capsys, *args)
     assert code == 2 and err.count("\n") == 1 and "NUL byte" in err
     assert list(tmp_path.iterdir()) == []
+
+
+# -- a reader that closes stdout early; arguments that are not UTF-8 --------------------------
+def _with_stdout_closed(*args: str) -> subprocess.CompletedProcess:
+    """Run ``airsled ARGS`` with a stdout whose reader has already gone (``| head -0``)."""
+    from clitools import cli_argv
+
+    read, write = os.pipe()
+    os.close(read)  # before the command writes anything: every write meets a closed pipe
+    try:
+        return subprocess.run(
+            cli_argv(*args), stdout=write, stderr=subprocess.PIPE, text=True, timeout=300
+        )
+    finally:
+        os.close(write)
+
+
+def test_a_closed_stdout_is_not_an_error():
+    """``airsled params | head -1`` exited 1 with no message; a closed pipe is not a failure."""
+    proc = _with_stdout_closed("params")
+    assert proc.returncode == 0 and proc.stderr == ""
+    proc = _with_stdout_closed("params", "--markdown")
+    assert proc.returncode == 0 and proc.stderr == ""
+
+
+def test_a_closed_stdout_lets_the_command_finish_with_its_own_exit_code(tmp_path):
+    out = tmp_path / "run"
+    proc = _with_stdout_closed("train", "--seeds", "0", "--episodes", "3", "--out", str(out))
+    assert proc.returncode == 0 and "Error" not in proc.stderr, proc.stderr
+    assert (out / "metrics.json").exists()  # the run was written to the end
+    proc = _with_stdout_closed("train", "--seeds", "0", "--episodes", "0", "--out", str(out))
+    assert proc.returncode == 2 and "--episodes must be a positive number" in proc.stderr
+
+
+def test_a_closed_stderr_ends_the_command_as_a_unix_tool_cut_off(tmp_path):
+    """Its reader gone, an error cannot be told: exit 141 (128 + SIGPIPE), as the shell shows a
+    tool that SIGPIPE ended, and no traceback tried on the way."""
+    from clitools import cli_argv
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run(
+            cli_argv("train", "--episodes", "0", "--out", str(tmp_path / "run")),
+            stderr=write,
+            timeout=300,
+        )
+    finally:
+        os.close(write)
+    assert proc.returncode == 141
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["train", "--seeds", "0", "--episodes", "3", "--out", "DIR/bad\udcff"],
+        ["train", "--seeds", "0", "--episodes", "3", "--out", "DIR/bad\udcff/deep/run"],
+        ["tune", "--trials", "1", "--out", "DIR/bad\udcff"],
+        ["calibrate", "example", "DIR/bad\udcff"],
+        ["report", "DIR/bad\udcff"],
+        ["train", "--config", "DIR/c\udce9.toml", "--out", "DIR/run"],
+    ],
+    ids=["train", "train-deep", "tune", "calibrate", "report", "config"],
+)
+def test_a_path_that_is_not_utf8_is_one_line_exit_2_and_nothing_left(tmp_path, capsys, args):
+    """``train --out $'/tmp/bad\\xff'`` raised UnicodeEncodeError and left the folder behind."""
+    argv = [a.replace("DIR", str(tmp_path)) for a in args]
+    code, stdout, err = run_cli(capsys, *argv)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "is not UTF-8 text" in err and ("\\xff" in err or "\\xe9" in err)
+    assert list(tmp_path.iterdir()) == []  # nothing created
+
+
+def test_a_path_that_is_not_utf8_as_the_shell_passes_it(tmp_path):
+    from clitools import cli_argv
+
+    bad = os.fsencode(tmp_path) + b"/bad\xff"
+    argv = [os.fsencode(a) for a in cli_argv("train", "--seeds", "0", "--out")] + [bad]
+    proc = subprocess.run(argv, capture_output=True, timeout=300)
+    assert proc.returncode == 2 and b"Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and b"bad\\xff" in proc.stderr
+    assert not os.path.exists(bad)

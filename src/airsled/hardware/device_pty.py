@@ -4,6 +4,9 @@ Both emulated devices (the Python virtual rig and the firmware in simavr) presen
 A host opens :attr:`DevicePty.path` like any serial port; the device sees the opening as the
 hang-up clearing (which on a real Nano pulses DTR and resets it), and what it writes while no
 host reads is lost, as a USB bridge loses it.
+
+Both serve the same way too: :func:`serve` announces a device and runs it until Ctrl-C, SIGTERM,
+its own stop or a duration.
 """
 
 from __future__ import annotations
@@ -14,8 +17,9 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable
 from pathlib import Path
-from typing import Self
+from typing import Any, Self
 
 
 class DevicePty:
@@ -40,9 +44,13 @@ class DevicePty:
         self.symlink = Path(symlink) if symlink is not None else None
         if self.symlink is not None:
             try:
-                if self.symlink.is_symlink():
-                    self.symlink.unlink()
-                self.symlink.symlink_to(self.path)
+                if self.symlink.exists() and not self.symlink.is_symlink():
+                    raise FileExistsError(17, "a file that is not a link is there")
+                # a new link, renamed over the old one: the path always names a device
+                temp = self.symlink.with_name(f".{self.symlink.name}.{os.getpid()}.{master}")
+                temp.unlink(missing_ok=True)
+                temp.symlink_to(self.path)
+                os.replace(temp, self.symlink)
             except OSError as exc:
                 os.close(master)
                 self.fd = None
@@ -108,12 +116,19 @@ class DevicePty:
         self._poller.poll(max(0.0, timeout) * 1e3)
 
     def close(self) -> None:
-        """Close the master (the host sees a hang-up) and remove the symlink (idempotent)."""
+        """Close the master (the host sees a hang-up) and remove the symlink if it is still
+        this device's (idempotent): a second device started with the same link has replaced
+        it, and its link must stay while it runs."""
         fd, self.fd = self.fd, None
         if fd is not None:
             os.close(fd)
-        if self.symlink is not None and self.symlink.is_symlink():
-            self.symlink.unlink()
+        link, self.symlink = self.symlink, None
+        if link is not None:
+            try:
+                if os.readlink(link) == self.path:
+                    link.unlink()
+            except OSError:  # gone already, or not a link any more: not ours to remove
+                pass
 
 
 class EmulatedDevice:
@@ -155,3 +170,42 @@ class EmulatedDevice:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def serve(rig: Any, duration: float | None, on_ready: Callable[[Any], None] | None) -> str:
+    """Announce a device rig (``on_ready``, default: its path on stdout) and run it until
+    Ctrl-C, its own stop or ``duration`` wall seconds; always stop it. Returns why it stopped.
+    Serves the Python emulation and the firmware in simavr alike."""
+    restore = _stop_on_signals()
+    try:
+        if on_ready is None:
+            print(rig.path, flush=True)
+        else:
+            on_ready(rig)
+        return rig.run(duration)
+    except KeyboardInterrupt:
+        return "interrupted"
+    finally:
+        rig.stop()
+        restore()
+
+
+def _stop_on_signals() -> Callable[[], None]:
+    """In the main thread, make SIGINT and SIGTERM stop the device cleanly (KeyboardInterrupt).
+    SIGINT needs it too: a non-interactive shell starts a background job (``cmd &``) with
+    SIGINT ignored, so ``kill -INT`` would otherwise do nothing. Returns the undo."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    return restore
