@@ -54,6 +54,7 @@ _SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("airsled.tune.cli", "tune_command"),
     "readings": ("airsled.experiments.readings_command", "readings_command"),
     "calibrate": ("airsled.calibration.cli", "app"),
+    "generalize": ("airsled.studies.generalize.command", "generalize_command"),
 }
 
 
@@ -515,6 +516,8 @@ _USER_ERRORS = (
     ("airsled.params", "ParameterError"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.tensorboard", "TensorBoardError"),
+    ("airsled.pseudo_episodic.errors", "PseudoEpisodicError"),
+    ("airsled.studies.generalize.study", "GeneralizeError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)
 

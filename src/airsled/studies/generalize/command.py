@@ -1,0 +1,173 @@
+"""The ``airsled generalize`` command (mounted on the CLI by ``cli._mount_subcommands``).
+
+Imports only typer at module level, so ``airsled --help`` stays instant; the study is
+:mod:`airsled.studies.generalize.study`, its report :mod:`airsled.studies.generalize.report`.
+"""
+
+from __future__ import annotations
+
+import shlex
+import shutil
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+__all__ = ["generalize_command"]
+
+
+def generalize_command(
+    out_dir: Annotated[
+        Path, typer.Option("--out", help="New directory for STUDY.md, figures, tables, runs.")
+    ] = Path("generalize"),
+    quick: Annotated[
+        bool,
+        typer.Option(help="Two seeds and tiny budgets: checks the machinery (CI); says so."),
+    ] = False,
+    env: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--env",
+            help="A Gymnasium env id, or MODULE:ID (repeatable; default: AirSled-v0, "
+            "Pendulum-v1, MountainCar-v0, Acrobot-v1).",
+        ),
+    ] = None,
+    learner: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="ppo, sac, dqn, linear-a2c, linear-a2c-lambda, linear-ppo (repeatable; "
+            "default: each task's learners that fit and are installed)."
+        ),
+    ] = None,
+    seeds: Annotated[
+        str | None, typer.Option(help="Seeds per cell, e.g. 0-9 (default 0-9; --quick 0-1).")
+    ] = None,
+    budget: Annotated[
+        int | None,
+        typer.Option(help="Steps on the env per run, training and exploration (default: per env)."),
+    ] = None,
+    eval_every: Annotated[
+        int | None,
+        typer.Option(help="Evaluate the deployed policy every K steps (default: per env)."),
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
+    ray: Annotated[
+        str | None,
+        typer.Option(
+            "--ray",
+            help="Run on the existing Ray cluster at ADDRESS (HOST:PORT or auto) instead of "
+            "local processes (needs the ray extra).",
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option(help="Replace an existing --out written by airsled generalize.")
+    ] = False,
+) -> None:
+    """Does the pseudo-episodic scheme generalise? Oracle resets, reset-free training and the
+    scheme without and with exploration updates on other tasks; writes DIR/STUDY.md."""
+    from airsled.cli_common import err, fail, out
+    from airsled.config import ConfigError, parse_seeds
+    from airsled.experiments.outdir import check_out_dir
+
+    t0 = time.perf_counter()
+    try:
+        seed_list = parse_seeds(seeds) if seeds is not None else ()
+    except ConfigError as exc:
+        fail(f"--seeds: {exc}")
+    if jobs < 0:
+        fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+    from airsled.studies.generalize.study import MARKER, GeneralizeError
+
+    try:
+        check_out_dir(out_dir, overwrite, MARKER, "airsled generalize", GeneralizeError)
+    except GeneralizeError as exc:
+        fail(str(exc))
+    from airsled.studies.generalize.executors import ClusterError, RayMissing, check_ray
+
+    if ray is not None:
+        try:
+            check_ray(ray)
+        except RayMissing as exc:
+            fail(str(exc))
+        except ClusterError as exc:
+            err.print(f"airsled: cluster error: {exc}", soft_wrap=True, markup=False)
+            raise typer.Exit(3) from None
+
+    from airsled.studies.generalize import report
+    from airsled.studies.generalize.study import (
+        GeneralizeOptions,
+        plan_study,
+        run_study,
+        staging_dir,
+        study_doc,
+        write_results,
+    )
+
+    options = GeneralizeOptions(
+        envs=tuple(env or ()),
+        learners=tuple(learner or ()),
+        seeds=tuple(seed_list),
+        quick=quick,
+        budget=budget,
+        eval_every=eval_every,
+        jobs=jobs,
+        ray=ray,
+    )
+    try:
+        plan = plan_study(options)
+    except GeneralizeError as exc:
+        fail(str(exc))
+
+    from airsled.progress import progress_bar
+
+    with progress_bar(err) as bar:
+        task = bar.add_task("generalize", total=len(plan.specs))
+
+        def on_result(result: dict, done: int, total: int) -> None:
+            label = f"{result['env_id']} {result['learner']} {result['condition']}"
+            bar.update(task, completed=done, description=label)
+
+        try:
+            results = run_study(plan, on_result=on_result)
+        except ClusterError as exc:
+            err.print(
+                f"airsled: cluster error: {exc}; {out_dir} was not written",
+                soft_wrap=True,
+                markup=False,
+            )
+            raise typer.Exit(3) from None
+        except KeyboardInterrupt:
+            err.print(f"airsled: stopped; {out_dir} was not written", markup=False)
+            raise typer.Exit(130) from None
+    wall = time.perf_counter() - t0
+    from airsled import cli
+
+    doc = study_doc(plan, results, wall, shlex.join(["airsled", *cli._ARGV]))
+    staging = staging_dir(out_dir)
+    if staging.exists():
+        shutil.rmtree(staging)
+    try:
+        write_results(staging, doc, results)
+        report.write_report(staging, doc)
+        from airsled.experiments.studies import swap_into_place
+
+        swap_into_place(staging, out_dir)
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        fail(f"{exc.filename or out_dir}: cannot write ({exc.strerror or exc}); nothing was kept")
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    for env_id, learners in doc["summary"]["envs"].items():
+        for name, ldoc in learners.items():
+            line = report.verdict_line(env_id, name, ldoc["verdict"]).replace("**", "")
+            out.print(f"{env_id} {line}", soft_wrap=True, markup=False)
+    out.print(f"wrote {out_dir / 'STUDY.md'} in {time.perf_counter() - t0:.1f} s")
+    if doc["diverged"]:
+        err.print(
+            f"airsled: {len(doc['diverged'])} run(s) diverged (non-finite returns); STUDY.md "
+            "lists them",
+            soft_wrap=True,
+            markup=False,
+        )
+        raise typer.Exit(1)
