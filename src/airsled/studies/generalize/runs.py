@@ -22,6 +22,7 @@ process pool or a Ray cluster runs it alike and gets the same numbers.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -183,7 +184,7 @@ def _sb3_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, Any]:
 
     entry = LEARNERS[spec.learner]
     cls = getattr(sb3, entry.algorithm)
-    hyper = dict(spec.hyper)
+    hyper = copy.deepcopy(dict(spec.hyper))  # SB3 writes into policy_kwargs
     model = cls("MlpPolicy", env, seed=spec.seed, device="cpu", verbose=0, **hyper)
 
     def act(obs: np.ndarray) -> Any:
