@@ -20,7 +20,7 @@ venv: $(BIN)/activate
 
 venv-test: $(BIN)/activate
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[test,sb3,tensorboard,tune]'
+	$(BIN)/pip install --quiet -e '.[test,sb3,tensorboard,tune,ray]'
 
 lint: venv-test
 	$(BIN)/ruff check .

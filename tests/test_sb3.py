@@ -212,3 +212,31 @@ def test_the_same_seed_trains_the_same_sac_under_the_scheme() -> None:
         return torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach().numpy()
 
     np.testing.assert_array_equal(train(), train())
+
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_the_readmes_ten_line_example_runs_as_written(capsys: pytest.CaptureFixture[str]) -> None:
+    """The README's example, with a tenth of its steps: the counts it prints are the scheme's."""
+    text = README.read_text()
+    start = text.index("## The scheme on any system nobody resets")
+    block = text[
+        text.index("```python\n", start) + len("```python\n") : text.index("```\n", start + 50)
+    ]
+    assert len(block.strip().splitlines()) <= 10
+    assert "total_timesteps=6_000" in block
+    exec(compile(block.replace("6_000", "600"), "README.md", "exec"), {})  # noqa: S102
+    assert capsys.readouterr().out.split() == ["0", "200"]
+
+
+def test_the_pseudo_episodic_example_runs() -> None:
+    spec = importlib.util.spec_from_file_location(
+        "pseudo_episodic_example", EXAMPLE.parent / "pseudo_episodic_sb3.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    results = module.main(["--algo", "ppo", "--env", ENV_ID, "--steps", "600", "--train-steps",
+                           "200", "--explore-steps", "100", "--eval-episodes", "1"])  # fmt: skip
+    assert results["interventions"] == 0 and results["exploration_steps"] >= 200
+    assert -0.36 * 400 <= results["return"] <= 0.0

@@ -120,6 +120,12 @@ def verdict_line(env_id: str, learner: str, verdict: dict[str, Any]) -> str:
     v = verdict["verdict"]
     if v == "not judged":
         return f"{learner}: not judged ({verdict.get('why', '')})"
+    if v == "not learned":
+        gain = _fmt(verdict.get("oracle_gain"))
+        return (
+            f"{learner}: **not learned** — with oracle resets the deployed return rose by "
+            f"{gain} over the budget (CI reaches 0): too few steps to judge the scheme"
+        )
     gap = _fmt(verdict.get("gap"))
     if v == "no gap":
         parts = []
@@ -182,10 +188,14 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
         "(AUC(scheme) − AUC(reset-free)) / gap, 95 % bootstrap CI over seeds; **closes most** "
         "when the CI's lower end is ≥ 50 %, **closes part** when it is > 0, **none shown** "
         "when the CI holds 0, **widens** when it lies below 0; **no gap** when the gap's own "
-        "CI reaches 0 or below.",
+        "CI reaches 0 or below; **not learned** when even the oracle's deployed return is "
+        "not shown to rise over the budget.",
         "",
     ]
     envs = doc["summary"]["envs"]
+    for env_id, why in doc.get("skipped_tasks", {}).items():
+        reasons = "; ".join(f"{k}: {v}" for k, v in why.items())
+        lines.append(f"- **{env_id}**: not run, no learner of it is installed ({reasons})")
     for env_id, learners in envs.items():
         lines.append(f"- **{env_id}**")
         for learner, ldoc in learners.items():

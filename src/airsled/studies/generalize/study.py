@@ -9,6 +9,9 @@ scheme closes, by the rule below (fixed before the runs; docs/generalize.md, "Th
 The rule, on the deployed-policy AUC with 95 % bootstrap CIs over seeds (seed sets resampled
 together, :func:`airsled.metrics.bootstrap_statistic`):
 
+0. The oracle must learn: its deployed return at the end of the budget minus at the start,
+   CI over seeds. If that CI's lower end is ≤ 0, the verdict is **not learned**: the budget is
+   too small for this learner on this task to say anything about resets.
 1. gap = AUC(oracle) − AUC(reset-free). If its CI's lower end is ≤ 0, the verdict is
    **no gap**: reset-free training is not shown worse than oracle resets, so there is nothing
    for the scheme to close.
@@ -91,6 +94,8 @@ class Plan:
     options: GeneralizeOptions
     tasks: list[PlannedTask]
     specs: list[RunSpec]
+    #: default tasks left out because none of their learners is installed: env -> reasons
+    skipped_tasks: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
 def _env_spaces(env_id: str) -> tuple[Any, Any, int | None]:
@@ -139,12 +144,9 @@ def plan_study(options: GeneralizeOptions) -> Plan:
         raise GeneralizeError(f"--budget must be >= 1 step, got {options.budget}")
     if options.eval_every is not None and options.eval_every < 1:
         raise GeneralizeError(f"--eval-every must be >= 1 step, got {options.eval_every}")
-    for name in options.learners:
-        missing = LEARNERS[name].missing()
-        if missing:
-            raise GeneralizeError(f"--learner {name}: {missing}")
     tasks: list[PlannedTask] = []
     specs: list[RunSpec] = []
+    skipped_tasks: dict[str, dict[str, str]] = {}
     for env_id in options.envs or DEFAULT_ENVS:
         obs_space, act_space, steps = _env_spaces(env_id)
         task = task_for(env_id, steps)
@@ -164,12 +166,16 @@ def plan_study(options: GeneralizeOptions) -> Plan:
                     planned.skipped[name] = reason
                 else:
                     planned.learners.append(name)
-            if not planned.learners:
+            if not planned.learners and options.envs:
                 raise GeneralizeError(
                     f"--env {env_id}: no learner of the study can take it "
                     f"({next(iter(planned.skipped.values()))})"
                 )
-        tasks.append(planned)
+        if planned.learners:
+            tasks.append(planned)
+        else:  # a default task none of whose learners is installed: said in STUDY.md
+            skipped_tasks[env_id] = planned.skipped
+            continue
         budget = options.budget or (task.quick_budget if options.quick else task.budget)
         every = options.eval_every or (task.quick_eval_every if options.quick else task.eval_every)
         every = min(every, budget)
@@ -185,7 +191,7 @@ def plan_study(options: GeneralizeOptions) -> Plan:
                             seed,
                             budget,
                             every,
-                            task.eval_episodes,
+                            1 if options.quick else task.eval_episodes,
                             task.train_steps,
                             task.explore_steps,
                             task.test_every,
@@ -193,9 +199,15 @@ def plan_study(options: GeneralizeOptions) -> Plan:
                             tuple(sorted(hyper.items())),
                         )
                     )
+    for name in options.learners:  # after the spaces: a space no learner takes is said first
+        missing = LEARNERS[name].missing()
+        if missing:
+            raise GeneralizeError(f"--learner {name}: {missing}")
     if options.jobs < 0:
         raise GeneralizeError(f"--jobs must be >= 0 (0 = all cores), got {options.jobs}")
-    return Plan(options, tasks, specs)
+    if not specs:
+        raise GeneralizeError("no run to do: no task has a learner that is installed")
+    return Plan(options, tasks, specs, skipped_tasks)
 
 
 def conditions_of(learner: str, wanted: Sequence[str] = CONDITIONS) -> list[str]:
@@ -264,8 +276,11 @@ def _gap_batched(samples: np.ndarray) -> np.ndarray:
         return (means[:, 2] - means[:, 1]) / gap
 
 
-def judge(aucs: dict[str, dict[int, float]], learner: str) -> dict[str, Any]:
-    """The rule (module docstring) on one env × learner: ``aucs[condition][seed]``."""
+def judge(
+    aucs: dict[str, dict[int, float]], learner: str, oracle_gain: dict[int, float] | None = None
+) -> dict[str, Any]:
+    """The rule (module docstring) on one env × learner: ``aucs[condition][seed]``, and the
+    oracle's final minus initial deployed return per seed (``oracle_gain``)."""
     from airsled.metrics import bootstrap_statistic
 
     out: dict[str, Any] = {"learner": learner, "headline": None}
@@ -273,6 +288,13 @@ def judge(aucs: dict[str, dict[int, float]], learner: str) -> dict[str, Any]:
         out["verdict"] = "not judged"
         out["why"] = "needs both the oracle and the reset-free condition"
         return out
+    if oracle_gain is not None:
+        gain = _ci(np.array([oracle_gain[s] for s in sorted(oracle_gain)]))
+        out["oracle_gain"] = gain
+        if not (gain["low"] is not None and gain["low"] > 0):
+            out["verdict"] = "not learned"
+            out["why"] = "the oracle's deployed return did not rise within the budget"
+            return out
     seeds = sorted(set(aucs["oracle"]) & set(aucs["reset-free"]))
     pair = np.array([[aucs["oracle"][s], aucs["reset-free"][s]] for s in seeds])
     gap, g_lo, g_hi = bootstrap_statistic(
@@ -330,7 +352,9 @@ def summarise(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 c: {r["seed"]: float(r["auc"]) for r in cells[(env_id, learner, c)]}
                 for c in doc["cells"]
             }
-            doc["verdict"] = judge(aucs, learner)
+            oracle = cells.get((env_id, learner, "oracle"), [])
+            gain = {r["seed"]: r["final_eval"] - r["eval_returns"][0] for r in oracle}
+            doc["verdict"] = judge(aucs, learner, gain if oracle else None)
     return {"envs": envs}
 
 
@@ -375,13 +399,16 @@ def study_doc(plan: Plan, results: Sequence[dict[str, Any]], wall_s: float, comm
                 "explore_steps": p.task.explore_steps,
                 "budget": _budget(plan, p.task.env_id),
                 "eval_every": _every(plan, p.task.env_id),
-                "eval_episodes": p.task.eval_episodes,
+                "eval_episodes": next(
+                    (s.eval_episodes for s in plan.specs if s.env_id == p.task.env_id), None
+                ),
                 "test_every": p.task.test_every,
                 "safety": p.task.safety,
                 "note": p.task.note,
             }
             for p in plan.tasks
         ],
+        "skipped_tasks": plan.skipped_tasks,
         "runs": len(results),
         "diverged": [list(map(str, _key(r))) for r in results if diverged(r)],
         "wall_s": wall_s,

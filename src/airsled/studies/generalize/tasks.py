@@ -55,11 +55,11 @@ TASKS: dict[str, Task] = {
         AIRSLED_ID,
         train_steps=400,  # paper §3.3
         explore_steps=200,  # paper §3.1
-        budget=12_000,
-        eval_every=1_200,
+        budget=10_000,
+        eval_every=1_000,
         eval_episodes=2,  # one fixed start (rest at x = 0); thrust noise only
-        quick_budget=1_200,
-        quick_eval_every=600,
+        quick_budget=800,
+        quick_eval_every=400,
         safety="end-zone",
         learners=("ppo", "dqn", "linear-a2c"),
         sb3={
@@ -84,11 +84,11 @@ TASKS: dict[str, Task] = {
         "Pendulum-v1",
         train_steps=200,
         explore_steps=100,
-        budget=6_000,
-        eval_every=600,
-        eval_episodes=5,
-        quick_budget=600,
-        quick_eval_every=300,
+        budget=5_000,
+        eval_every=500,
+        eval_episodes=4,
+        quick_budget=400,
+        quick_eval_every=200,
         learners=("sac",),
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
@@ -105,11 +105,11 @@ TASKS: dict[str, Task] = {
         "MountainCar-v0",
         train_steps=200,
         explore_steps=100,
-        budget=30_000,
-        eval_every=3_000,
-        eval_episodes=5,
-        quick_budget=1_200,
-        quick_eval_every=600,
+        budget=15_000,
+        eval_every=1_500,
+        eval_episodes=3,
+        quick_budget=800,
+        quick_eval_every=400,
         learners=("dqn", "linear-a2c"),
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
@@ -133,11 +133,11 @@ TASKS: dict[str, Task] = {
         "Acrobot-v1",
         train_steps=500,
         explore_steps=250,
-        budget=30_000,
-        eval_every=3_000,
+        budget=15_000,
+        eval_every=1_500,
         eval_episodes=3,
-        quick_budget=1_500,
-        quick_eval_every=750,
+        quick_budget=1_000,
+        quick_eval_every=500,
         learners=("dqn", "linear-a2c"),
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
@@ -149,7 +149,7 @@ TASKS: dict[str, Task] = {
                 "gamma": 0.99,
                 "target_update_interval": 250,
                 "train_freq": 4,
-                "gradient_steps": -1,
+                "gradient_steps": 2,  # zoo: -1 (4 per 4 steps); half, to fit the hour
                 "exploration_fraction": 0.12,
                 "exploration_final_eps": 0.1,
                 "policy_kwargs": _SMALL,
