@@ -89,11 +89,12 @@ class BoxRange:
             raise ValueError("BoxRange needs low <= high of the same shape")
         if not (np.all(np.isfinite(self.low)) and np.all(np.isfinite(self.high))):
             raise ValueError("BoxRange needs finite bounds")
-        width = self.high - self.low
+        width = self._width = self.high - self.low
         self.density = float(1.0 / np.prod(np.where(width > 0, width, 1.0)))
 
     def __call__(self, obs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
-        return rng.uniform(self.low, self.high).astype(self.dtype), self.density
+        draw = self.low + rng.random(self.low.shape) * self._width
+        return draw.astype(self.dtype), self.density
 
     def __str__(self) -> str:
         label = f"{self.name} " if self.name else ""
@@ -110,14 +111,15 @@ def default_exploration_policies(action_space: spaces.Space) -> list[Exploration
     Any other space (unbounded ``Box``, ``MultiDiscrete``, ``Dict``, ...) has no ordered halves:
     :class:`UnsupportedSpaceError` says to pass ``explore_policies``.
     """
+    policies: list[Any]
     if isinstance(action_space, spaces.Discrete):
         n, start = int(action_space.n), int(action_space.start)
         size = discrete_half_size(n)
-        return [
+        policies = [
             DiscreteRange(start, size, "lower half"),
             DiscreteRange(start + n - size, size, "upper half"),
         ]
-    if isinstance(action_space, spaces.Box):
+    elif isinstance(action_space, spaces.Box):
         low = np.asarray(action_space.low, dtype=np.float64)
         high = np.asarray(action_space.high, dtype=np.float64)
         if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
@@ -128,12 +130,19 @@ def default_exploration_policies(action_space: spaces.Space) -> list[Exploration
             )
         mid = (low + high) / 2.0
         dtype = action_space.dtype
-        return [BoxRange(low, mid, dtype, "lower half"), BoxRange(mid, high, dtype, "upper half")]
-    raise UnsupportedSpaceError(
-        f"the action space {action_space} has no default exploration policies (only Discrete "
-        "and bounded Box spaces are split into halves); pass explore_policies=[...] "
-        "(callables obs, rng -> (action, b))"
-    )
+        policies = [
+            BoxRange(low, mid, dtype, "lower half"),
+            BoxRange(mid, high, dtype, "upper half"),
+        ]
+    else:
+        raise UnsupportedSpaceError(
+            f"the action space {action_space} has no default exploration policies (only "
+            "Discrete and bounded Box spaces are split into halves); pass "
+            "explore_policies=[...] (callables obs, rng -> (action, b))"
+        )
+    for policy in policies:  # inside the space by construction: the wrapper need not check
+        object.__setattr__(policy, "in_space_of", action_space)
+    return policies
 
 
 @dataclass(frozen=True)

@@ -119,6 +119,8 @@ def _space_action(space: spaces.Space, action: Any) -> Any:
     """``action`` as an element of ``space`` (an int for Discrete, an array of the space's dtype
     for Box), or raise ValueError."""
     if isinstance(space, spaces.Discrete):
+        if type(action) is int and space.start <= action < space.start + space.n:
+            return action  # the common case, without numpy
         if isinstance(action, bool | np.bool_):
             raise ValueError("a bool is not a discrete action")
         value = np.asarray(action)
@@ -402,6 +404,11 @@ class PseudoEpisodic(gymnasium.Wrapper):
                 f"space {self.action_space} ({exc}); make it return actions of that space"
             ) from None
 
+    def _in_space_by_construction(self, policy: Any) -> bool:
+        """The default halves draw inside the action space by construction: their actions
+        need no check (a user's policy is checked at every step)."""
+        return bool(getattr(policy, "in_space_of", None) is self.action_space)
+
     def _explore(self) -> tuple[Any, dict[str, Any]]:
         """One exploration episode from the state as it stands (paper §3.1, Algorithm 1)."""
         c = self._counters
@@ -426,6 +433,7 @@ class PseudoEpisodic(gymnasium.Wrapper):
         rewards = np.zeros(n)
         terminated_at = np.zeros(n, dtype=bool)
         overridden = np.zeros(n, dtype=bool)
+        trusted = self._in_space_by_construction(policy)
         ret, overrides, steps = 0.0, 0, 0
         info: dict[str, Any] = {}
         intervention: str | None = None
@@ -455,8 +463,12 @@ class PseudoEpisodic(gymnasium.Wrapper):
                         f"the exploration policy {policy} failed ({type(exc).__name__}: {exc}); "
                         "it must be policy(obs, rng) -> (action, b)"
                     ) from exc
-                action = self._checked_action(
-                    proposed, "the exploration policy", str(policy), ExplorationPolicyError
+                action = (
+                    proposed
+                    if trusted
+                    else self._checked_action(
+                        proposed, "the exploration policy", policy, ExplorationPolicyError
+                    )
                 )
                 b = float(b)
                 if not (b > 0.0 and math.isfinite(b)):
