@@ -297,3 +297,57 @@ def test_an_unreachable_ray_cluster_is_a_cluster_error(capsys, tmp_path: Path) -
         port = s.getsockname()[1]
     err = refused(capsys, tmp_path, "--quick", "--ray", f"127.0.0.1:{port}", code=3)
     assert "cannot reach the Ray cluster" in err and "ray start --head" in err
+
+
+# ----------------------------------------------------------------------------- linear learners
+class FakeLinear:
+    """Stands in for airsled.learners' linear learner: records what the study asks of it."""
+
+    def __init__(self, algo: str, variant: str) -> None:
+        self.algo, self.variant = algo, variant
+        self.calls = {"learn": 0, "learn_explore": 0, "terminal": 0}
+
+    def start_episode(self, kind: str) -> None:
+        pass
+
+    def act(self, obs):
+        return 10, 1.0
+
+    def learn(self, obs, action, weight, reward, next_obs, terminal) -> None:
+        self.calls["learn"] += 1
+        self.calls["terminal"] += bool(terminal)
+
+    def learn_explore(self, obs, action, behaviour_prob, reward, next_obs, terminal) -> None:
+        self.calls["learn_explore"] += 1
+
+    def greedy(self, obs) -> int:
+        return 5
+
+
+def test_the_linear_learners_path_runs_the_contracts_learner(monkeypatch) -> None:
+    """The study's linear learners come from airsled.learners.make_linear_learner: the base
+    variant without exploration updates, ER with them."""
+    import types
+
+    made: list[FakeLinear] = []
+
+    def make_linear_learner(observation_space, action_space, algo, variant, **kwargs):
+        assert "rng" in kwargs
+        made.append(FakeLinear(algo, variant))
+        return made[-1]
+
+    fake = types.ModuleType("airsled.learners")
+    fake.make_linear_learner = make_linear_learner
+    monkeypatch.setitem(sys.modules, "airsled.learners", fake)
+    for condition in ("scheme", "scheme-updates"):
+        spec = RunSpec("airsled/AirSled-v0", "linear-a2c", condition, 0, 600, 300, 1, 100, 50,
+                       2, "end-zone")  # fmt: skip
+        result = train_one(spec)
+        learner = made[-1]
+        assert (learner.algo, learner.variant) == ("a2c", "er" if condition != "scheme" else
+                                                   "base")  # fmt: skip
+        assert learner.calls["learn"] == result["training_steps"]
+        expected = result["exploration_steps"] if condition == "scheme-updates" else 0
+        assert learner.calls["learn_explore"] == expected
+        assert learner.calls["terminal"] == result["training_episodes"], "the paper's reading"
+        assert len(result["eval_returns"]) == 3

@@ -93,6 +93,14 @@ def _fits_linear(name: str) -> Callable[[Any, Any], str | None]:
             )
         if not _is_discrete(act):
             return f"{name} takes a Discrete action space, not {act}; choose sac or ppo"
+        if _linear_missing() is None:  # the learners' own check has the last word
+            import numpy as np
+
+            make = importlib.import_module("airsled.learners").make_linear_learner
+            try:
+                make(obs, act, name.removeprefix("linear-"), "base", rng=np.random.default_rng(0))
+            except ValueError as exc:  # airsled.learners.UnsupportedSpace
+                return f"{name}: {str(exc).splitlines()[0]}"
         return None
 
     return fits

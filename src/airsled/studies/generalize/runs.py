@@ -212,6 +212,7 @@ def _sb3_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, Any]:
 def _linear_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, Any]:
     import importlib
 
+    from airsled.params import AgentParams
     from airsled.pseudo_episodic.loop import train_learner
     from airsled.studies.generalize.learners import LEARNERS
 
@@ -238,6 +239,7 @@ def _linear_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, An
         spec.budget,
         seed=spec.seed,
         learn_from_exploration=spec.condition == "scheme-updates",
+        episode_end=AgentParams().episode_end,  # the paper's reading, as its built-in runs
         on_step=on_step,
     )
     evaluator.finish(learner.greedy, env.total_steps)
