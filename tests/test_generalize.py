@@ -268,6 +268,7 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
         (["--seeds", "9-0"], "--seeds"),
         (["--jobs", "-1"], "--jobs"),
         (["--budget", "0"], "--budget"),
+        (["--out", "/proc/airsled/study"], "cannot write"),
     ],
 )
 def test_bad_options_are_refused(capsys, tmp_path: Path, args: list[str], words: str) -> None:

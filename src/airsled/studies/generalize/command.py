@@ -81,6 +81,7 @@ def generalize_command(
 
     try:
         check_out_dir(out_dir, overwrite, MARKER, "airsled generalize", GeneralizeError)
+        _probe_writable(out_dir)
     except GeneralizeError as exc:
         fail(str(exc))
     from airsled.studies.generalize.executors import ClusterError, RayMissing, check_ray
@@ -171,3 +172,21 @@ def generalize_command(
             markup=False,
         )
         raise typer.Exit(1)
+
+
+def _probe_writable(out: Path) -> None:
+    """Refuse an --out that cannot be written now, not after an hour of runs: a folder made and
+    removed in its nearest existing parent (os.access says yes to root in /proc)."""
+    import tempfile
+
+    from airsled.studies.generalize.study import GeneralizeError
+
+    parent = out.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    try:
+        Path(tempfile.mkdtemp(prefix=".airsled-probe-", dir=parent)).rmdir()
+    except OSError as exc:
+        raise GeneralizeError(
+            f"cannot write into {parent} ({exc.strerror or exc}); choose a writable --out"
+        ) from None
