@@ -10,28 +10,28 @@ CUDA one::
 
     pip install torch==2.13.0
     pip install -e '.[sb3]'
-    python examples/sb3_ppo.py            # 10 000 steps, 10-11 s of training on one CPU core
+    python examples/sb3_ppo.py            # 10 000 steps: 10-11 s on an idle core (2026-12-16)
 
 The return is the sum of the 400 rewards of one episode, r = -(x' - 0.6)^2, as the paper counts
 it (§3.3); higher is better and 0 would mean sitting on the target throughout. What it does,
 measured with ``python examples/sb3_ppo.py --seed S`` (defaults: 10 000 steps, ideal model,
-uniform starts, mean of 5 evaluation episodes) on the project's 2-core machine, 2026-12-16:
+uniform starts, the track's ends bouncing as by default since the readings study, mean of 5
+evaluation episodes) on the project's 2-core machine, 2026-12-18, while other jobs shared the
+two cores (load average 12-15, so the training times are several times the idle machine's):
 
 =====  ===============  ==============  ==============
 seed   before training  after 10 000    training time
 =====  ===============  ==============  ==============
-0      -138.3 ± 4.0     -21.9 ± 5.0     9.7 s
-1      -130.4 ± 8.3     -4.1 ± 2.6      11.2 s
-2      -125.9 ± 6.0     -1.5 ± 2.0      10.0 s
+0      -68.7 ± 28.4     -4.5 ± 3.2      201.6 s
+1      -31.9 ± 6.5      -3.8 ± 2.4      255.5 s
+2      -49.8 ± 3.9      -2.6 ± 1.7      295.2 s
 =====  ===============  ==============  ==============
 
-So 10 000 steps take every seed from about -130 to well above it, but not every seed to the
-target: seed 0 needs more steps (``--seed 0 --timesteps 30000`` reached -3.4 ± 2.2; its 81 s
-were measured while other jobs shared the two cores). The hyper-parameters that differ from
-SB3's defaults (rollout 512, γ 0.98, learning rate 2e-3) were picked for short runs of a few
-thousand steps. For comparison, SB3's γ 0.99 and learning rate 3e-4
-(``--seed 0 --gamma 0.99 --learning-rate 3e-4 --timesteps 20000``) took seed 0 from -138.3 to
--6.5 ± 7.3 in 20 000 steps.
+So 10 000 steps take every seed from between -69 and -32 to within 5 of the best return, 0. The
+hyper-parameters that differ from SB3's defaults (rollout 512, γ 0.98, learning rate 2e-3)
+were picked for short runs of a few thousand steps. This is ordinary episodic training (a reset
+before every episode); ``examples/pseudo_episodic_sb3.py`` trains SB3 under the paper's scheme
+instead, where nobody resets the sled.
 """
 
 from __future__ import annotations
