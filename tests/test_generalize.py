@@ -25,6 +25,8 @@ from airsled.studies.generalize.study import judge  # noqa: E402
 from clitools import exit_code, run_cli  # noqa: E402
 
 RAY_ADDRESS = os.environ.get("AIRSLED_TEST_RAY_ADDRESS")
+#: envs whose every training episode ends by time, so that every reset explores
+NO_TERMINAL_STATE = ("airsled/AirSled-v0", "Pendulum-v1")
 REQUIRE_RAY = os.environ.get("AIRSLED_REQUIRE_RAY") == "1"
 
 
@@ -85,13 +87,13 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
         assert len(r["eval_returns"]) == len(r["eval_steps"]) and r["eval_steps"][0] == 0
         assert all(math.isfinite(v) for v in r["eval_returns"])
         assert r["auc"] == pytest.approx(area_under_curve(r["eval_steps"], r["eval_returns"]))
-        if r["condition"] == "oracle":
-            assert r["interventions"] == r["training_episodes"] - 1, "every reset is one"
+        if r["condition"] == "oracle":  # every reset is one; the last may start a cut episode
+            assert r["interventions"] in (r["training_episodes"] - 1, r["training_episodes"])
             assert r["exploration_steps"] == 0
         if r["condition"] == "reset-free":
             assert r["exploration_steps"] == 0
-        if r["condition"].startswith("scheme"):
-            assert r["exploration_steps"] > 0
+        if r["condition"].startswith("scheme") and r["env_id"] in NO_TERMINAL_STATE:
+            assert r["exploration_steps"] > 0 and r["interventions"] == 0
     assert all(sorted(seeds) == [0, 1] for seeds in cells.values())
     learners = {(r["env_id"], r["learner"]) for r in runs}
     assert ("Pendulum-v1", "sac") in learners and ("airsled/AirSled-v0", "ppo") in learners

@@ -335,8 +335,7 @@ class PseudoEpisodic(gymnasium.Wrapper):
         self._ret += r
         self._obs = obs
         truncated = self._t >= self.train_steps and not terminated
-        info = dict(info)
-        info["episode_kind"] = self._kind
+        info["episode_kind"] = self._kind  # the env's own dict: no copy on the hot path
         info["interventions"] = c.interventions
         if env_truncated:
             info["env_truncated"] = True
