@@ -354,3 +354,60 @@ def test_the_linear_learners_path_runs_the_contracts_learner(monkeypatch) -> Non
         assert learner.calls["learn_explore"] == expected
         assert learner.calls["terminal"] == result["training_episodes"], "the paper's reading"
         assert len(result["eval_returns"]) == 3
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text()
+    except OSError:
+        return ""
+
+
+def running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_killed_command_leaves_no_worker_running(tmp_path: Path) -> None:
+    """Kill the command mid-study: its worker processes exit too, within seconds."""
+    import signal
+    import subprocess
+    import time
+
+    from clitools import cli_argv
+
+    proc = subprocess.Popen(
+        cli_argv(
+            "generalize",
+            "--out",
+            str(tmp_path / "killed"),
+            "--env",
+            "Pendulum-v1",
+            "--learner",
+            "sac",
+            "--seeds",
+            "0-1",
+            "--jobs",
+            "2",
+        ),  # fmt: skip
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        workers: list[int] = []
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(1)
+            out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+            workers = [int(p) for p in out.stdout.split() if "spawn_main" in cmdline(int(p))]
+        assert len(workers) == 2, "the study did not start its two workers"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and any(running(p) for p in workers):
+        time.sleep(0.5)
+    assert [p for p in workers if running(p)] == [], "orphaned workers kept running"
+    assert not (tmp_path / "killed").exists()

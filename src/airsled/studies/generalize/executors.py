@@ -28,10 +28,24 @@ class RayMissing(ValueError):
     """``--ray`` without Ray installed: exit 2."""
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int | None = None) -> None:
     # One thread per process for every numerical library: the runs are the parallelism.
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[name] = "1"
+    if parent is not None:
+        import threading
+
+        threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
+
+
+def _exit_with(parent: int) -> None:
+    """A worker whose command was killed exits within a second or two instead of finishing
+    its run alone (a run can take minutes)."""
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)
 
 
 def run_local(
@@ -54,7 +68,9 @@ def run_local(
     # spawn: a fresh interpreter per worker, so that no thread state of this process (numba,
     # torch) is inherited across fork
     context = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(n, mp_context=context, initializer=_worker_init) as pool:
+    with cf.ProcessPoolExecutor(
+        n, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+    ) as pool:
         futures = {pool.submit(train_one, spec): i for i, spec in enumerate(specs)}
         try:
             for done, future in enumerate(cf.as_completed(futures), start=1):
