@@ -1,4 +1,6 @@
-"""Stable-Baselines3 trains on the env: examples/sb3_ppo.py runs end to end, briefly.
+"""Stable-Baselines3 trains on the env (examples/sb3_ppo.py runs end to end, briefly), and under
+the pseudo-episodic scheme: PPO, SAC and DQN through airsled.pseudo_episodic, the README's
+example and examples/pseudo_episodic_sb3.py.
 
 Skipped where the optional ``sb3`` extra is not installed (it pulls torch).
 """
