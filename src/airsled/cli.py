@@ -62,6 +62,7 @@ _SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("airsled.tune.cli", "tune_command"),
     "readings": ("airsled.experiments.readings_command", "readings_command"),
     "calibrate": ("airsled.calibration.cli", "app"),
+    "generalize": ("airsled.studies.generalize.command", "generalize_command"),
 }
 
 
@@ -528,6 +529,8 @@ _USER_ERRORS = (
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.hardware.serial_rig", "RigSpecError"),
     ("airsled.tensorboard", "TensorBoardError"),
+    ("airsled.pseudo_episodic.errors", "PseudoEpisodicError"),
+    ("airsled.studies.generalize.study", "GeneralizeError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)
 #: the exit code of a command whose stderr was closed: a Unix tool ended by SIGPIPE gives 141
