@@ -268,7 +268,7 @@ def test_a_journal_line_beyond_repair_is_one_line(tmp_path, capsys):
 # ----------------------------------------------------------------------------- divergence
 def test_diverged_trials_are_pruned_never_complete_and_nothing_is_reported(tmp_path, capsys):
     space = tmp_path / "space.toml"
-    space.write_text("[alpha]\nlow = 0.5\nhigh = 1e308\n")  # the weights overflow at once
+    space.write_text("[alpha]\nlow = 500\nhigh = 1000\n")  # the largest alphas: weights overflow
     out = tmp_path / "tune"
     code, stdout, stderr = run_cli(
         capsys, "tune", *SMALL, "--space", str(space), "--trials", "4", "--jobs", "1",
@@ -287,7 +287,7 @@ def test_diverged_trials_are_pruned_never_complete_and_nothing_is_reported(tmp_p
 
 def test_a_diverged_trial_is_never_chosen(tmp_path, capsys):
     space = tmp_path / "space.toml"
-    space.write_text("[alpha]\nlow = 0.01\nhigh = 1e308\nlog = true\n")  # the paper's 0.01 first
+    space.write_text("[alpha]\nlow = 0.01\nhigh = 1000\nlog = true\n")  # the paper's 0.01 first
     out = tmp_path / "tune"
     code, stdout, stderr = run_cli(
         capsys, "tune", *SMALL, "--space", str(space), "--trials", "4", "--jobs", "1",
