@@ -92,11 +92,11 @@ def test_top_level_help_imports_nothing_heavy(tmp_path: Path) -> None:
 
 #: The modules of the commands mounted on demand (cli._SUBCOMMANDS), by command.
 OWN_MODULES = {
-    "reproduce": "airsled.experiments.reproduce_command",
+    "reproduce": "airsled.studies.reproduce.command",
     "virtual-rig": "airsled.hardware.virtual_rig_cli",
-    "rig-fit": "airsled.experiments.rigfit_command",
+    "rig-fit": "airsled.studies.rigfit.command",
     "tune": "airsled.tune.cli",
-    "readings": "airsled.experiments.readings_command",
+    "readings": "airsled.studies.readings.command",
     "calibrate": "airsled.calibration.cli",
 }
 

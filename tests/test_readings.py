@@ -20,11 +20,11 @@ import pytest
 
 from airsled.experiments import claims as C
 from airsled.experiments import judge as J
-from airsled.experiments import readings as RD
-from airsled.experiments import readings_registry as REG
-from airsled.experiments import studies as S
-from airsled.experiments.readings_report import READINGS_SECTIONS
 from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies import plan as S
+from airsled.studies import registry as REG
+from airsled.studies.readings import study as RD
+from airsled.studies.readings.report import READINGS_SECTIONS
 from clitools import exit_code, run_cli
 
 GOLDEN = Path(__file__).parent / "data" / "golden_quick_stop.json"
@@ -161,7 +161,7 @@ def test_a_bad_setting_names_the_key_and_the_allowed_values() -> None:
 def test_todays_readings_give_the_golden_verdicts_and_margins(tmp_path) -> None:
     """``reproduce --quick`` under TODAY's readings (the 'stop' track ends and the rest as
     before issue #9) reproduces the numbers recorded before the split, part by part."""
-    from airsled.experiments.reproduce import reproduce
+    from airsled.studies.reproduce.study import reproduce
 
     golden = json.loads(GOLDEN.read_text())["claims"]
     options = S.Options(quick=True, powered_seeds=0, settings=REG.today_settings())

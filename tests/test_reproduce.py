@@ -20,8 +20,8 @@ import pytest
 
 from airsled import metrics
 from airsled.experiments import claims as C
-from airsled.experiments import reproduce as R
 from airsled.params import AgentParams
+from airsled.studies.reproduce import study as R
 from clitools import exit_code, run_cli
 
 ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from airsled.config import ConfigError, load_profile
-from airsled.experiments import rigfit as rf
+from airsled.studies.rigfit import study as rf
 from clitools import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,7 +176,7 @@ def test_rig_fit_quick_end_to_end(tmp_path, capsys):
     )
     assert code == 0, err
     assert f"wire_accel = {profile.wire_accel}" in (run / "config.toml").read_text()
-    from airsled.experiments import reproduce as rp
+    from airsled.studies.reproduce import study as rp
 
     studies = rp.plan_studies(rp.Options(quick=True, rig_profile=out / "paper-rig-fitted.toml"))
     rig = next(s for s in studies if s.name == "rig")
@@ -190,7 +190,7 @@ def test_checked_in_profile_is_accepted():
     path = ROOT / "configs" / "paper-rig-fitted.toml"
     profile = load_profile(path)
     assert "NOT MEASURED" in path.read_text() and "airsled rig-fit" in path.read_text()
-    from airsled.experiments import reproduce as rp
+    from airsled.studies.reproduce import study as rp
 
     rig = rp.plan_studies(rp.Options(quick=True, rig_profile=path))[-1]
     assert rig.config.rig.model == "realistic"

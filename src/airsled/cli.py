@@ -48,11 +48,11 @@ app = typer.Typer(
 # or run does not need: main() mounts only the command named on its command line, and every one
 # of them for the top-level help (or a name it does not know).
 _SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "reproduce": ("airsled.experiments.reproduce_command", "reproduce"),
+    "reproduce": ("airsled.studies.reproduce.command", "reproduce"),
     "virtual-rig": ("airsled.hardware.virtual_rig_cli", "virtual_rig_command"),
-    "rig-fit": ("airsled.experiments.rigfit_command", "rig_fit_command"),
+    "rig-fit": ("airsled.studies.rigfit.command", "rig_fit_command"),
     "tune": ("airsled.tune.cli", "tune_command"),
-    "readings": ("airsled.experiments.readings_command", "readings_command"),
+    "readings": ("airsled.studies.readings.command", "readings_command"),
     "calibrate": ("airsled.calibration.cli", "app"),
 }
 

@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from airsled.config import ConfigError
-from airsled.experiments.rigfit_fit import (
+from airsled.studies.rigfit.fit import (
     PAPER_SEEDS,
     FitResult,
     Progress,
@@ -485,7 +485,7 @@ def rig_fit(out: Path, options: Options, progress: Progress | None = None) -> St
     staging.mkdir(parents=True)
     try:
         t = time.perf_counter()
-        from airsled.experiments import rigfit_report
+        from airsled.studies.rigfit import report as rigfit_report
 
         rigfit_report.write_outputs(study, staging)
         timings["report"] = time.perf_counter() - t

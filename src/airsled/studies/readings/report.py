@@ -1,7 +1,7 @@
 """Rendering ``airsled readings``: READINGS.md, its tables (csv + json) and figures.
 
 The helpers (Markdown tables, csv writing, PNG shrinking, Fig. 3's layout) are those of
-:mod:`airsled.experiments.report` and :mod:`airsled.experiments.figures`.
+:mod:`airsled.studies.reproduce.report` and :mod:`airsled.experiments.figures`.
 """
 
 from __future__ import annotations
@@ -21,18 +21,18 @@ from airsled.config import atomic_write_text
 from airsled.experiments import claims as claims_mod
 from airsled.experiments import judge as judge_mod
 from airsled.experiments.claims import DOES_NOT_HOLD, HOLDS, INCONCLUSIVE, ClaimResult, Key
-from airsled.experiments.readings import (
+from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
+from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies.plan import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
+from airsled.studies.readings.study import (
     BEST_RULE,
     MARKER,
     ReadingsStudy,
     VariantResult,
     machine_line,
 )
-from airsled.experiments.report import md_table
-from airsled.experiments.report_files import shrink_png, write_csv
-from airsled.experiments.studies import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
-from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
-from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies.reproduce.report import md_table
+from airsled.studies.reproduce.report_files import shrink_png, write_csv
 
 __all__ = ["READINGS_SECTIONS", "write_all", "render"]
 
@@ -241,7 +241,7 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
         ]
     counts = judge_mod.verdict_counts(default.powered)
     L += [
-        "The paper's studies (airsled.experiments.studies) run under the default readings and "
+        "The paper's studies (airsled.studies.plan) run under the default readings and "
         "under each reading changed one at a time, then under the best combination found by a "
         "rule fixed before the runs. Every claim is judged by the fixed rules of "
         "`airsled.experiments.claims` at the powered count of seeds and at the paper's count "

@@ -20,9 +20,9 @@ gets two verdicts from the same runs: at the paper's seed count (the first 10 / 
 the powered count, each part with the smallest margin its CI can resolve
 (:mod:`airsled.experiments.judge`).
 
-The work is split: :mod:`~airsled.experiments.studies` plans and runs the studies,
-:mod:`~airsled.experiments.judge` judges the claims, :mod:`~airsled.experiments.report` renders
-the report; this module runs them in order.
+The work is split: :mod:`~airsled.studies.plan` plans and runs the studies,
+:mod:`~airsled.experiments.judge` judges the claims, :mod:`~airsled.studies.reproduce.report`
+renders the report; this module runs them in order.
 
 Output (``DIR``)::
 
@@ -51,16 +51,9 @@ import numpy as np
 
 from airsled.config import atomic_write_text
 from airsled.experiments import judge as judge_mod
-from airsled.experiments import studies as studies_mod
 from airsled.experiments.judge import ClaimData
-from airsled.experiments.report import (
-    REPORT_SECTIONS,
-    Reproduction,
-    render_report,
-    settings_line,
-)
-from airsled.experiments.report_files import write_figures, write_marker, write_tables
-from airsled.experiments.studies import (
+from airsled.studies import plan as studies_mod
+from airsled.studies.plan import (
     MARKER,
     POWERED_SEEDS,
     QUICK_EPISODES,
@@ -75,6 +68,13 @@ from airsled.experiments.studies import (
     check_out_dir,
     plan_studies,
 )
+from airsled.studies.reproduce.report import (
+    REPORT_SECTIONS,
+    Reproduction,
+    render_report,
+    settings_line,
+)
+from airsled.studies.reproduce.report_files import write_figures, write_marker, write_tables
 
 __all__ = [
     "DEFAULT_OUT",

@@ -1,6 +1,6 @@
 """A reproduction's files beside REPORT.md: its figures (png) and tables (csv, json) and the
-marker ``reproduce.toml``. :mod:`airsled.experiments.report` renders REPORT.md itself; both read
-finished results (:class:`~airsled.experiments.report.Reproduction`).
+marker ``reproduce.toml``. :mod:`airsled.studies.reproduce.report` renders REPORT.md itself;
+both read finished results (:class:`~airsled.studies.reproduce.report.Reproduction`).
 """
 
 from __future__ import annotations
@@ -23,15 +23,15 @@ from airsled.experiments.claims import (
     Key,
     key_label,
 )
-from airsled.experiments.report import FIGURE_DPI, Reproduction, early_of, variant_summaries
-from airsled.experiments.studies import (
-    MARKER,
-    Ceiling,
-)
 from airsled.metrics import (
     PAPER_TABLE2,
     variant_label,
 )
+from airsled.studies.plan import (
+    MARKER,
+    Ceiling,
+)
+from airsled.studies.reproduce.report import FIGURE_DPI, Reproduction, early_of, variant_summaries
 
 __all__ = ["shrink_png", "write_csv", "write_figures", "write_marker", "write_tables"]
 

@@ -1,4 +1,4 @@
-"""The statistics and the fit of ``airsled rig-fit`` (:mod:`airsled.experiments.rigfit`): Table 2
+"""The statistics and the fit of ``airsled rig-fit`` (:mod:`airsled.studies.rigfit.study`): Table 2
 as the paper computed it (a statistic of 5 seeds, over many 5-seed subsets of the model's seeds),
 the RMSE to the paper's, paired CIs, and the simulation-based least-squares fit on a quadratic
 response surface. Everything here works on returns that an evaluator produced.
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 from airsled.config import ConfigError
 
 if TYPE_CHECKING:
-    from airsled.experiments.rigfit import Evaluator
+    from airsled.studies.rigfit.study import Evaluator
 
 __all__ = [
     "BOOTSTRAP",

@@ -1,5 +1,5 @@
 """The outputs of ``airsled rig-fit``: tables, ``fit.json``, figures, the fitted profile and
-``RIGFIT.md`` (the study itself is :mod:`airsled.experiments.rigfit`)."""
+``RIGFIT.md`` (the study itself is :mod:`airsled.studies.rigfit.study`)."""
 
 from __future__ import annotations
 
@@ -16,10 +16,10 @@ import tomli_w
 
 from airsled import __version__
 from airsled.config import atomic_write_text, save_profile
-from airsled.experiments.rigfit import LABEL, MARKER, PROFILE_NAME, Study
-from airsled.experiments.rigfit_fit import PAPER_SEEDS, Point, rmse
 from airsled.metrics import variant_label
 from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies.rigfit.fit import PAPER_SEEDS, Point, rmse
+from airsled.studies.rigfit.study import LABEL, MARKER, PROFILE_NAME, Study
 
 KEYS = [(a, v) for a in ALGORITHMS for v in VARIANTS]
 LABELS = [variant_label(a, v) for a, v in KEYS]

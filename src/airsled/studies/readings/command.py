@@ -1,7 +1,7 @@
 """The ``airsled readings`` command (mounted on the CLI by ``cli._mount_subcommands``).
 
 Imports only typer at module level, so ``airsled --help`` stays instant; the study itself is
-:mod:`airsled.experiments.readings`.
+:mod:`airsled.studies.readings.study`.
 """
 
 from __future__ import annotations
@@ -61,8 +61,8 @@ def readings_command(
 
     from airsled.cli_common import err, fail, out
     from airsled.config import ConfigError, load_profile
-    from airsled.experiments import readings as rd
     from airsled.experiments.runner import Interrupted
+    from airsled.studies.readings import study as rd
 
     t0 = time.perf_counter()
     try:

@@ -1,5 +1,5 @@
 """Rendering a reproduction's REPORT.md (its figures, tables and marker are written by
-:mod:`airsled.experiments.report_files`).
+:mod:`airsled.studies.reproduce.report_files`).
 
 Shared by ``airsled reproduce`` and ``airsled readings`` (which reuses the table helpers).
 Everything here reads finished results (:class:`Reproduction`); nothing trains.
@@ -29,7 +29,15 @@ from airsled.experiments.claims import (
     key_label,
 )
 from airsled.experiments.judge import Judgement
-from airsled.experiments.studies import (
+from airsled.metrics import (
+    CONFIDENCE,
+    FINAL_K,
+    N_RESAMPLES,
+    PAPER_TABLE2,
+    SIGMA_THRESHOLD,
+    variant_label,
+)
+from airsled.studies.plan import (
     MARKER,
     PIN_V_TOL,
     PIN_X_TOL,
@@ -39,14 +47,6 @@ from airsled.experiments.studies import (
     Options,
     Study,
     StudyResult,
-)
-from airsled.metrics import (
-    CONFIDENCE,
-    FINAL_K,
-    N_RESAMPLES,
-    PAPER_TABLE2,
-    SIGMA_THRESHOLD,
-    variant_label,
 )
 
 __all__ = [
@@ -287,7 +287,7 @@ def _control_section(rep: Reproduction, name: str) -> list[str]:
 def _named_readings(study: Study) -> str:
     """Each reading of the registry with its value in ``study``'s config (the rig study's:
     every reading applies to the realistic model)."""
-    from airsled.experiments.readings_registry import REGISTRY
+    from airsled.studies.registry import REGISTRY
 
     c = study.config
     sections = {"rig": c.rig, "agent": c.agent, "scheme": c.scheme}

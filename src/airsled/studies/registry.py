@@ -10,9 +10,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from airsled.config import RunConfig
-from airsled.experiments import studies as studies_mod
-from airsled.experiments.studies import ReproduceError
 from airsled.params import ALGORITHMS, MODELS
+from airsled.studies import plan as studies_mod
+from airsled.studies.plan import ReproduceError
 
 __all__ = [
     "REGISTRY",

@@ -1,7 +1,7 @@
 """Running the paper's studies: the options, the plan of studies, training, the ceiling.
 
-Shared by ``airsled reproduce`` (:mod:`airsled.experiments.reproduce`) and ``airsled readings``
-(:mod:`airsled.experiments.readings`). A study is one grid of runs (algorithms × variants ×
+Shared by ``airsled reproduce`` (:mod:`airsled.studies.reproduce.study`) and ``airsled readings``
+(:mod:`airsled.studies.readings.study`). A study is one grid of runs (algorithms × variants ×
 seeds) with the paper's settings for one of its figures (:func:`plan_studies`); it runs with as
 many seeds as the larger of the paper's count and the *powered* count, so that the verdicts at
 the paper's count come from the first seeds of the same runs (:mod:`airsled.experiments.judge`).

@@ -1,9 +1,9 @@
 """``airsled readings``: which readings of the paper its results depend on (issue #9).
 
 Where the paper is ambiguous, airsled makes the reading a named option (docs/algorithms.md).
-:data:`~airsled.experiments.readings_registry.REGISTRY` lists those readings: each is a name,
+:data:`~airsled.studies.registry.REGISTRY` lists those readings: each is a name,
 the config key(s) it sets, its alternatives and the rig models it applies to. The study runs
-the paper's studies (:mod:`airsled.experiments.studies`: the simulation study, the rig study
+the paper's studies (:mod:`airsled.studies.plan`: the simulation study, the rig study
 and the selection study's stochastic arm) under the default and under each reading changed one
 at a time, judges every claim on each (:mod:`airsled.experiments.judge`, the fixed rules of
 :mod:`airsled.experiments.claims`), measures each variant's distance to the paper's Table 2,
@@ -50,10 +50,19 @@ from airsled import __version__
 from airsled.config import RunConfig
 from airsled.experiments import claims as claims_mod
 from airsled.experiments import judge as judge_mod
-from airsled.experiments import studies as studies_mod
 from airsled.experiments.claims import DOES_NOT_HOLD, HOLDS, INCONCLUSIVE, Key
 from airsled.experiments.judge import ClaimData, Judgement
-from airsled.experiments.readings_registry import (
+from airsled.metrics import PAPER_TABLE2, variant_label
+from airsled.params import ALGORITHMS
+from airsled.studies import plan as studies_mod
+from airsled.studies.plan import (
+    RIG_SEEDS,
+    SIM_SEEDS,
+    Options,
+    ReproduceError,
+    Study,
+)
+from airsled.studies.registry import (
     REGISTRY,
     TODAY,
     Alternative,
@@ -62,15 +71,6 @@ from airsled.experiments.readings_registry import (
     registry,
     supported,
 )
-from airsled.experiments.studies import (
-    RIG_SEEDS,
-    SIM_SEEDS,
-    Options,
-    ReproduceError,
-    Study,
-)
-from airsled.metrics import PAPER_TABLE2, variant_label
-from airsled.params import ALGORITHMS
 
 __all__ = [
     "MARKER",
@@ -662,7 +662,7 @@ def readings_study(
     started: float | None = None,
 ) -> ReadingsStudy:
     """Run the readings study and write DIR (see the module docstring)."""
-    from airsled.experiments import readings_report
+    from airsled.studies.readings import report as readings_report
 
     t0 = time.perf_counter() if started is None else started
     progress = progress or (lambda d, u: None)

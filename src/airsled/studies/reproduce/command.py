@@ -1,7 +1,7 @@
 """The ``airsled reproduce`` command (mounted on the CLI by ``cli._mount_subcommands``).
 
 Imports only typer at module level, so ``airsled --help`` stays instant; the studies are
-:mod:`airsled.experiments.reproduce`.
+:mod:`airsled.studies.reproduce.study`.
 """
 
 from __future__ import annotations
@@ -78,8 +78,8 @@ def reproduce(
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.cli_common import err, fail, out
-    from airsled.experiments import reproduce as rp
-    from airsled.experiments.readings import parse_value
+    from airsled.studies.readings.study import parse_value
+    from airsled.studies.reproduce import study as rp
 
     t0 = time.perf_counter()
     settings = []

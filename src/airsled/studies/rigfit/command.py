@@ -1,7 +1,7 @@
 """The ``airsled rig-fit`` command (mounted on the CLI by ``cli._mount_subcommands``).
 
 Imports only typer at module level, so ``airsled --help`` stays instant; the study itself is
-:mod:`airsled.experiments.rigfit`.
+:mod:`airsled.studies.rigfit.study`.
 """
 
 from __future__ import annotations
@@ -63,7 +63,9 @@ def rig_fit_command(
     Writes DIR/RIGFIT.md and DIR/paper-rig-fitted.toml (FITTED TO THE PAPER'S PUBLISHED
     RESULTS, NOT MEASURED), which --rig-profile accepts.
     """
-    from airsled.experiments.rigfit import (
+    from airsled.experiments.runner import Interrupted
+    from airsled.studies.rigfit.fit import fmt_values, rmse
+    from airsled.studies.rigfit.study import (
         LABEL,
         PROFILE_NAME,
         Options,
@@ -71,8 +73,6 @@ def rig_fit_command(
         prepare,
         rig_fit,
     )
-    from airsled.experiments.rigfit_fit import fmt_values, rmse
-    from airsled.experiments.runner import Interrupted
 
     options = Options(
         quick=quick,

@@ -1,0 +1,1 @@
+"""``airsled readings``: which readings of the paper its results depend on."""

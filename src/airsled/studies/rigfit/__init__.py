@@ -1,0 +1,1 @@
+"""``airsled rig-fit``: the realistic model's assumed values measured against Table 2."""
