@@ -22,6 +22,7 @@ from airsled import metrics
 from airsled.experiments import claims as C
 from airsled.params import AgentParams
 from airsled.studies.reproduce import study as R
+from airsled.studies.reproduce.report import REPORT_SECTIONS
 from clitools import exit_code, run_cli
 
 ALL_CLAIMS = C.simulation_claims() + C.selection_claims() + C.rig_claims()
@@ -39,8 +40,8 @@ def quick_run(tmp_path_factory) -> tuple[Path, str]:
 
 def test_quick_report_has_every_section_in_order_and_says_it_is_reduced(quick_run) -> None:
     _, report = quick_run
-    positions = [report.find(f"\n{s}\n") for s in R.REPORT_SECTIONS]
-    missing = [s for s in R.REPORT_SECTIONS if f"\n{s}\n" not in report]
+    positions = [report.find(f"\n{s}\n") for s in REPORT_SECTIONS]
+    missing = [s for s in REPORT_SECTIONS if f"\n{s}\n" not in report]
     assert not missing, missing
     assert positions == sorted(positions)
     assert "This is a reduced run" in report and "--quick" in report

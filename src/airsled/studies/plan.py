@@ -49,6 +49,7 @@ __all__ = [
     "StudyResult",
     "Ceiling",
     "plan_studies",
+    "settings_line",
     "apply_settings",
     "check_out_dir",
     "staging_dir",
@@ -278,6 +279,16 @@ class Study:
             args += ["--rig-profile", str(rig_profile)]
         args += ["--out", f"studies/{self.name}"]
         return shlex.join(args)
+
+
+def settings_line(study: Study) -> str:
+    """A study's settings in one line (its figures' titles and the report's tables)."""
+    c = study.config
+    return (
+        f"{c.rig.model} model, {c.selection} selection, α = {c.agent.alpha:g}, "
+        f"{len(c.seeds)} seeds ({c.seeds[0]}–{c.seeds[-1]}), {c.scheme.n_episodes} episodes, "
+        f"{study.n_runs} runs"
+    )
 
 
 def _rig_profile(options: Options) -> RigProfile:

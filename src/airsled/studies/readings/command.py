@@ -1,18 +1,55 @@
 """The ``airsled readings`` command (mounted on the CLI by ``cli._mount_subcommands``).
 
-Imports only typer at module level, so ``airsled --help`` stays instant; the study itself is
-:mod:`airsled.studies.readings.study`.
+Imports only typer at module level, so ``airsled --help`` stays instant. The command runs the
+study (:mod:`airsled.studies.readings.study`) and then its report
+(:mod:`~airsled.studies.readings.report`): :func:`write_readings`.
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-__all__ = ["readings_command"]
+__all__ = ["readings_command", "write_readings"]
+
+
+def write_readings(
+    out: Path,
+    options: Any,
+    *,
+    progress: Any = None,
+    set_total: Any = None,
+    started: float | None = None,
+) -> Any:
+    """Run the readings study of ``options`` (a
+    :class:`~airsled.studies.readings.study.ReadingsOptions`) and write its report: in a staging
+    folder beside ``out``, renamed into place at the end. Returns the
+    :class:`~airsled.studies.readings.study.ReadingsStudy`."""
+    import shutil
+
+    from airsled.studies import plan
+    from airsled.studies.readings import report
+    from airsled.studies.readings import study as rd
+
+    t0 = time.perf_counter() if started is None else started
+    plan.check_out_dir(out, options.overwrite, rd.MARKER, "airsled readings")
+    result = rd.readings_study(out, options, progress=progress, set_total=set_total)
+    if progress is not None:
+        progress("figures and tables", 0.0)
+    staging = plan.staging_dir(out)
+    if staging.exists():
+        shutil.rmtree(staging)
+    try:
+        staging.mkdir(parents=True)
+        report.write_all(result, staging, t0)
+        plan.swap_into_place(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return result
 
 
 def readings_command(
@@ -62,6 +99,7 @@ def readings_command(
     from airsled.cli_common import err, fail, out
     from airsled.config import ConfigError, load_profile
     from airsled.experiments.runner import Interrupted
+    from airsled.studies.options import parse_value
     from airsled.studies.readings import study as rd
 
     t0 = time.perf_counter()
@@ -71,7 +109,7 @@ def readings_command(
             key, eq, value = item.partition("=")
             if not eq or not key:
                 fail(f"--set takes KEY=VALUE (e.g. rig.track_ends=bounce), got {item!r}")
-            settings.append((key.strip(), rd.parse_value(value.strip())))
+            settings.append((key.strip(), parse_value(value.strip())))
         if rig_profile is not None:
             load_profile(rig_profile)  # a bad profile fails before anything runs
         options = rd.ReadingsOptions(
@@ -110,7 +148,7 @@ def readings_command(
             progress.update(task, total=total)
 
         try:
-            study = rd.readings_study(
+            study = write_readings(
                 out_dir, options, progress=advance, set_total=set_total, started=t0
             )
         except rd.ReproduceError as exc:

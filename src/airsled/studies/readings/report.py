@@ -31,8 +31,7 @@ from airsled.studies.readings.study import (
     VariantResult,
     machine_line,
 )
-from airsled.studies.reproduce.report import md_table
-from airsled.studies.reproduce.report_files import shrink_png, write_csv
+from airsled.studies.tables import md_table, shrink_png, write_csv
 
 __all__ = ["READINGS_SECTIONS", "write_all", "render"]
 

@@ -35,9 +35,7 @@ import math
 import os
 import platform
 import shlex
-import shutil
 import time
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -117,14 +115,6 @@ TIE = 0.005  # RMSE difference (reward units) below which the default is kept
 # --------------------------------------------------------------------------------------
 # Options and variants
 # --------------------------------------------------------------------------------------
-def parse_value(text: str) -> Any:
-    """A --set value: a TOML scalar (true, 0.5, 4, "x") or else the bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
 @dataclass(frozen=True)
 class ReadingsOptions:
     """The flags of ``airsled readings``."""
@@ -659,54 +649,40 @@ def readings_study(
     *,
     progress: Progress | None = None,
     set_total: Callable[[float], None] | None = None,
-    started: float | None = None,
 ) -> ReadingsStudy:
-    """Run the readings study and write DIR (see the module docstring)."""
-    from airsled.studies.readings import report as readings_report
+    """Run the readings study; its report (:mod:`airsled.studies.readings.report`) writes DIR.
 
-    t0 = time.perf_counter() if started is None else started
+    ``out``: the folder the report goes to (the study's command line names it)."""
     progress = progress or (lambda d, u: None)
     set_total = set_total or (lambda total: None)
-    studies_mod.check_out_dir(out, options.overwrite, MARKER, "airsled readings")
     plan = plan_variants(options)
     study = ReadingsStudy(
         options, out, options.command(out), plan,
         started=datetime.now(UTC).isoformat(timespec="seconds"),
     )  # fmt: skip
-    staging = studies_mod.staging_dir(out)
-    if staging.exists():
-        shutil.rmtree(staging)
-    try:
-        study.timings["compiling kernels, first run only"] = warm_up(progress)
-        runner = _Runner(options, progress)
-        claims_units = CLAIMS_UNITS * options.n_seeds
-        set_total(sum(runner.units(v) for v in plan.variants) + claims_units * len(plan.variants))
-        for variant in plan.variants:
-            data = runner.run(variant)
-            t = time.perf_counter()
-            progress(f"claims: {variant.label}", 0.0)
-            study.results[variant.label] = evaluate_variant(variant, data, options)
-            study.timings[f"claims: {variant.label}"] = time.perf_counter() - t
-            progress(f"claims: {variant.label}", claims_units)
-        if "rig" in options.studies:
-            study.chosen = best_choice(plan, study.results)
-            study.best = best_variant(plan, study.chosen)
-        if study.best is not None:
-            units = runner.units(study.best) + claims_units
-            set_total(sum(runner.units(v) for v in plan.variants) + units)
-            data = runner.run(study.best)
-            progress("claims: best", 0.0)
-            study.results["best"] = evaluate_variant(study.best, data, options)
-            progress("claims: best", claims_units)
-        study.timings.update(runner.timings)
-        study.consequential = consequential(study.results)
-        progress("figures and tables", 0.0)
-        staging.mkdir(parents=True)
-        readings_report.write_all(study, staging, t0)
-        studies_mod.swap_into_place(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+    study.timings["compiling kernels, first run only"] = warm_up(progress)
+    runner = _Runner(options, progress)
+    claims_units = CLAIMS_UNITS * options.n_seeds
+    set_total(sum(runner.units(v) for v in plan.variants) + claims_units * len(plan.variants))
+    for variant in plan.variants:
+        data = runner.run(variant)
+        t = time.perf_counter()
+        progress(f"claims: {variant.label}", 0.0)
+        study.results[variant.label] = evaluate_variant(variant, data, options)
+        study.timings[f"claims: {variant.label}"] = time.perf_counter() - t
+        progress(f"claims: {variant.label}", claims_units)
+    if "rig" in options.studies:
+        study.chosen = best_choice(plan, study.results)
+        study.best = best_variant(plan, study.chosen)
+    if study.best is not None:
+        units = runner.units(study.best) + claims_units
+        set_total(sum(runner.units(v) for v in plan.variants) + units)
+        data = runner.run(study.best)
+        progress("claims: best", 0.0)
+        study.results["best"] = evaluate_variant(study.best, data, options)
+        progress("claims: best", claims_units)
+    study.timings.update(runner.timings)
+    study.consequential = consequential(study.results)
     return study
 
 

@@ -1,7 +1,9 @@
 """The ``airsled reproduce`` command (mounted on the CLI by ``cli._mount_subcommands``).
 
-Imports only typer at module level, so ``airsled --help`` stays instant; the studies are
-:mod:`airsled.studies.reproduce.study`.
+Imports only typer at module level, so ``airsled --help`` stays instant. The command runs the
+studies (:mod:`airsled.studies.reproduce.study`) and then their report
+(:mod:`~airsled.studies.reproduce.report`, :mod:`~airsled.studies.reproduce.report_files`):
+:func:`write_reproduction`.
 """
 
 from __future__ import annotations
@@ -12,10 +14,52 @@ from typing import Annotated, Any
 
 import typer
 
-__all__ = ["reproduce"]
+__all__ = ["reproduce", "write_reproduction"]
 
 #: seeds × episodes per study above which reproduce asks for --yes (10 × the paper's 10 × 101)
 REPRODUCE_MAX_SEED_EPISODES = 10 * 10 * 101
+
+
+def write_reproduction(
+    out: Path,
+    options: Any,
+    *,
+    progress: Any = None,
+    started: float | None = None,
+    on_episode: Any = None,
+) -> Any:
+    """Run the studies of ``options`` (a :class:`~airsled.studies.plan.Options`) and write their
+    report: everything in a staging folder beside ``out``, renamed into place at the end.
+    Returns the :class:`~airsled.studies.reproduce.study.Reproduction`."""
+    import shutil
+
+    from airsled.config import atomic_write_text
+    from airsled.studies import plan
+    from airsled.studies.reproduce import report, report_files
+    from airsled.studies.reproduce import study as rp
+
+    t0 = time.perf_counter() if started is None else started
+    progress = progress or (lambda description, units: None)
+    rp.check_out_dir(out, options.overwrite)
+    staging = plan.staging_dir(out)
+    if staging.exists():
+        shutil.rmtree(staging)  # a leftover of an interrupted reproduce into the same DIR
+    staging.mkdir(parents=True)
+    try:
+        rep = rp.reproduce(staging, options, out=out, progress=progress, on_episode=on_episode)
+        with rp.stage(rep, progress, "figures and tables", rp.report_units(rep)):
+            report_files.write_figures(rep, staging)
+            report_files.write_tables(rep, staging)
+        rep.wall_s = time.perf_counter() - t0
+        atomic_write_text(staging / "REPORT.md", report.render_report(rep))
+        report_files.write_marker(rep, staging)
+        plan.swap_into_place(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    for res in rep.studies.values():
+        res.path = out / "studies" / res.study.name
+    return rep
 
 
 def reproduce(
@@ -78,7 +122,7 @@ def reproduce(
 ) -> None:
     """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
     from airsled.cli_common import err, fail, out
-    from airsled.studies.readings.study import parse_value
+    from airsled.studies.options import parse_value
     from airsled.studies.reproduce import study as rp
 
     t0 = time.perf_counter()
@@ -154,7 +198,7 @@ def reproduce(
             progress.update(task, advance=units, description=description)
 
         try:
-            result = rp.reproduce(
+            result = write_reproduction(
                 out_dir,
                 options,
                 progress=advance,

@@ -11,8 +11,6 @@ import math
 import os
 import platform
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,10 +23,8 @@ from airsled.experiments.claims import (
     HOLDS,
     INCONCLUSIVE,
     PAPER_CONTROL_TEST,
-    ClaimResult,
     key_label,
 )
-from airsled.experiments.judge import Judgement
 from airsled.metrics import (
     CONFIDENCE,
     FINAL_K,
@@ -43,22 +39,19 @@ from airsled.studies.plan import (
     PIN_X_TOL,
     RIG_SEEDS,
     SIM_SEEDS,
-    Ceiling,
-    Options,
     Study,
     StudyResult,
+    settings_line,
 )
+from airsled.studies.reproduce.study import Reproduction
+from airsled.studies.tables import md_table
 
 __all__ = [
     "REPORT_SECTIONS",
-    "Reproduction",
     "render_report",
-    "md_table",
-    "settings_line",
 ]
 
 SETTLE_NEVER = "–"
-FIGURE_DPI = 100  # the report's figures (checked into docs/reproduction/)
 
 #: The report's sections, in order (``tests/test_reproduce.py`` checks each is present).
 REPORT_SECTIONS = (
@@ -73,32 +66,6 @@ REPORT_SECTIONS = (
     "## Files",
     "## Timing",
 )
-
-
-@dataclass
-class Reproduction:
-    """Everything the report is made of."""
-
-    options: Options
-    out: Path
-    command: str
-    studies: dict[str, StudyResult] = field(default_factory=dict)
-    ceilings: dict[str, Ceiling] = field(default_factory=dict)  # study name -> its ceiling
-    claims: list[ClaimResult] = field(default_factory=list)  # at the paper's seed count
-    #: the verdicts at the paper's count (``claims``) and at the powered count
-    paper: Judgement | None = None
-    powered: Judgement | None = None
-    timings: dict[str, float] = field(default_factory=dict)
-    figures: dict[str, str] = field(default_factory=dict)  # key -> path relative to DIR
-    tables: dict[str, str] = field(default_factory=dict)
-    started: str = ""
-    wall_s: float = math.nan
-    selection_matches_rig: bool = False
-
-    def judgements(self) -> tuple[Judgement, Judgement]:
-        """(paper count, powered count); a reproduction without a powered count has both equal."""
-        paper = self.paper or Judgement("paper", {}, self.claims)
-        return paper, self.powered or Judgement("powered", paper.seeds, paper.claims)
 
 
 # --------------------------------------------------------------------------------------
@@ -139,14 +106,6 @@ def _signed(x: float, digits: int = 2) -> str:
 
 def _settle(t: float | None) -> str:
     return SETTLE_NEVER if t is None or not math.isfinite(t) else f"{t:.2f} s"
-
-
-def md_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str = "") -> list[str]:
-    align = align or "l" + "r" * (len(header) - 1)
-    rule = ["---:" if a == "r" else "---" for a in align]
-    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(rule) + " |"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return lines
 
 
 def _resolvable(part: Any) -> str:
@@ -202,15 +161,6 @@ def _study_header(paper: bool) -> list[str]:
     if paper:
         h.append("paper")
     return [*h, "Early return (tests 1–5)", "Final return [95 % CI]", "Pinned"]
-
-
-def settings_line(study: Study) -> str:
-    c = study.config
-    return (
-        f"{c.rig.model} model, {c.selection} selection, α = {c.agent.alpha:g}, "
-        f"{len(c.seeds)} seeds ({c.seeds[0]}–{c.seeds[-1]}), {c.scheme.n_episodes} episodes, "
-        f"{study.n_runs} runs"
-    )
 
 
 def _control_section(rep: Reproduction, name: str) -> list[str]:

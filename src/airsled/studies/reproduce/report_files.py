@@ -5,19 +5,17 @@ both read finished results (:class:`~airsled.studies.reproduce.report.Reproducti
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
 from airsled import __version__
-from airsled.config import atomic_write_bytes, atomic_write_text
+from airsled.config import atomic_write_text
 from airsled.experiments import judge as judge_mod
 from airsled.experiments.claims import (
     Key,
@@ -31,9 +29,11 @@ from airsled.studies.plan import (
     MARKER,
     Ceiling,
 )
-from airsled.studies.reproduce.report import FIGURE_DPI, Reproduction, early_of, variant_summaries
+from airsled.studies.reproduce.report import early_of, variant_summaries
+from airsled.studies.reproduce.study import Reproduction
+from airsled.studies.tables import shrink_png, write_csv
 
-__all__ = ["shrink_png", "write_csv", "write_figures", "write_marker", "write_tables"]
+__all__ = ["write_figures", "write_marker", "write_tables"]
 
 
 def _control_panels(
@@ -97,33 +97,6 @@ def write_figures(rep: Reproduction, root: Path) -> None:
         rep.figures[f"control-{name}"] = f"figures/{path.name}"
     for png in sorted(figs.glob("*.png")):
         shrink_png(png)
-
-
-def shrink_png(path: Path, dpi: float = FIGURE_DPI) -> None:
-    """Resample a figure to ``dpi`` and store it with a 256-colour palette (about 3x smaller):
-    the report's figures are checked into docs/, so they are kept small."""
-    from PIL import Image
-
-    with Image.open(path) as im:
-        src_dpi = float(im.info.get("dpi", (dpi, dpi))[0]) or dpi
-        rgb = im.convert("RGB")
-    if src_dpi > dpi:
-        w, h = rgb.size
-        rgb = rgb.resize((round(w * dpi / src_dpi), round(h * dpi / src_dpi)), Image.LANCZOS)
-    small = rgb.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-    buf = io.BytesIO()
-    small.save(buf, format="PNG", optimize=True, dpi=(dpi, dpi))
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    for row in rows:
-        writer.writerow(["" if v is None or (isinstance(v, float) and not math.isfinite(v))
-                         else v for v in row])  # fmt: skip
-    atomic_write_text(path, buf.getvalue())
 
 
 def write_tables(rep: Reproduction, root: Path) -> None:

@@ -21,8 +21,8 @@ the powered count, each part with the smallest margin its CI can resolve
 (:mod:`airsled.experiments.judge`).
 
 The work is split: :mod:`~airsled.studies.plan` plans and runs the studies,
-:mod:`~airsled.experiments.judge` judges the claims, :mod:`~airsled.studies.reproduce.report`
-renders the report; this module runs them in order.
+:mod:`~airsled.experiments.judge` judges the claims, this module runs them in order, and
+:mod:`~airsled.studies.reproduce.report` renders the report.
 
 Output (``DIR``)::
 
@@ -33,25 +33,29 @@ Output (``DIR``)::
     studies/<name>/           each study in the ``airsled train`` format (``airsled report``
                               and ``airsled control-test`` work on it)
 
-Everything is written into a staging folder beside ``DIR`` and renamed into place at the end,
-so an interrupted run never leaves a half-written ``DIR`` and never touches an old one.
+:func:`reproduce` writes the studies' run directories; the command
+(:mod:`airsled.studies.reproduce.command`) runs it in a staging folder beside ``DIR``, then the
+report (:mod:`~airsled.studies.reproduce.report` and its files), and renames the folder into
+place at the end, so an interrupted run never leaves a half-written ``DIR`` and never touches an
+old one.
 """
 
 from __future__ import annotations
 
-import shutil
+import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from airsled.config import atomic_write_text
 from airsled.experiments import judge as judge_mod
-from airsled.experiments.judge import ClaimData
+from airsled.experiments.claims import ClaimResult
+from airsled.experiments.judge import ClaimData, Judgement
 from airsled.studies import plan as studies_mod
 from airsled.studies.plan import (
     MARKER,
@@ -60,6 +64,7 @@ from airsled.studies.plan import (
     QUICK_SEEDS,
     RIG_SEEDS,
     SIM_SEEDS,
+    Ceiling,
     Options,
     Progress,
     ReproduceError,
@@ -67,14 +72,8 @@ from airsled.studies.plan import (
     StudyResult,
     check_out_dir,
     plan_studies,
-)
-from airsled.studies.reproduce.report import (
-    REPORT_SECTIONS,
-    Reproduction,
-    render_report,
     settings_line,
 )
-from airsled.studies.reproduce.report_files import write_figures, write_marker, write_tables
 
 __all__ = [
     "DEFAULT_OUT",
@@ -83,7 +82,6 @@ __all__ = [
     "POWERED_SEEDS",
     "QUICK_SEEDS",
     "QUICK_EPISODES",
-    "REPORT_SECTIONS",
     "MARKER",
     "ReproduceError",
     "Options",
@@ -91,10 +89,39 @@ __all__ = [
     "plan_studies",
     "check_out_dir",
     "total_units",
+    "stage",
+    "report_units",
     "reproduce",
 ]
 
 DEFAULT_OUT = Path("reproduction")
+
+
+@dataclass
+class Reproduction:
+    """Everything the report is made of."""
+
+    options: Options
+    out: Path
+    command: str
+    studies: dict[str, StudyResult] = field(default_factory=dict)
+    ceilings: dict[str, Ceiling] = field(default_factory=dict)  # study name -> its ceiling
+    claims: list[ClaimResult] = field(default_factory=list)  # at the paper's seed count
+    #: the verdicts at the paper's count (``claims``) and at the powered count
+    paper: Judgement | None = None
+    powered: Judgement | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    figures: dict[str, str] = field(default_factory=dict)  # key -> path relative to DIR
+    tables: dict[str, str] = field(default_factory=dict)
+    started: str = ""
+    wall_s: float = math.nan
+    selection_matches_rig: bool = False
+
+    def judgements(self) -> tuple[Judgement, Judgement]:
+        """(paper count, powered count); a reproduction without a powered count has both equal."""
+        paper = self.paper or Judgement("paper", {}, self.claims)
+        return paper, self.powered or Judgement("powered", paper.seeds, paper.claims)
+
 
 # --------------------------------------------------------------------------------------
 # Progress: training episodes plus weighted post-processing stages
@@ -141,105 +168,97 @@ def claim_data(results: Mapping[str, StudyResult], never_settles_s: float) -> Cl
     )
 
 
+@contextmanager
+def stage(rep: Reproduction, progress: Progress, label: str, units: float) -> Iterator[None]:
+    """Announce a stage on the bar, time it into ``rep.timings``, then advance the bar by its
+    weight (:data:`STAGE_WEIGHTS`)."""
+    progress(label, 0.0)
+    t = time.perf_counter()
+    yield
+    rep.timings[label] = time.perf_counter() - t
+    progress(label, units)
+
+
+def report_units(rep: Reproduction) -> float:
+    """The progress units of the report's stage (figures and tables)."""
+    return sum(r.study.n_episodes for r in rep.studies.values()) * STAGE_WEIGHTS["report"]
+
+
 def reproduce(
-    out: Path,
+    root: Path,
     options: Options,
     *,
+    out: Path | None = None,
     progress: Progress | None = None,
-    started: float | None = None,
     on_episode: Callable[[Study, Any, Any], None] | None = None,
 ) -> Reproduction:
-    """Run every study, the control tests, the ceiling and the claims; write DIR (see module).
+    """Run every study into ``root/studies/<name>`` (``airsled train`` run directories), then
+    the control tests, the ceiling and the claims; the report is written by
+    :mod:`airsled.studies.reproduce.report` and its files.
 
+    ``out``: the folder ``root`` becomes (the report's command names it; default ``root``).
     ``on_episode(study, spec, record)`` is called after every training episode (TensorBoard).
     """
     from airsled.experiments import rundir
     from airsled.experiments.control import CONTROL_STEPS, control_test_dir
 
-    t_start = time.perf_counter() if started is None else started
     progress = progress or (lambda description, units: None)
-    check_out_dir(out, options.overwrite)
+    out = root if out is None else out
     studies = plan_studies(options)
     rep = Reproduction(
         options, out, options.command(out), started=datetime.now(UTC).isoformat(timespec="seconds")
     )
-    staging = studies_mod.staging_dir(out)
-    if staging.exists():
-        shutil.rmtree(staging)  # a leftover of an interrupted reproduce into the same DIR
-    staging.mkdir(parents=True)
     n_episodes = sum(s.n_episodes for s in studies)
-
-    @contextmanager
-    def stage(label: str, units: float) -> Iterator[None]:
-        """Announce a stage on the bar, time it, then advance the bar by its weight."""
-        progress(label, 0.0)
+    runs_by_study = {}
+    for study in studies:
         t = time.perf_counter()
-        yield
-        rep.timings[label] = time.perf_counter() - t
-        progress(label, units)
+        runs_by_study[study.name] = studies_mod.run_study(
+            study,
+            options.n_jobs,
+            progress,
+            root=root,
+            rig_profile=options.rig_profile,
+            on_episode=on_episode,
+        )
+        rep.timings[f"training: {study.name}"] = time.perf_counter() - t
 
-    try:
-        runs_by_study = {}
-        for study in studies:
-            t = time.perf_counter()
-            runs_by_study[study.name] = studies_mod.run_study(
-                study,
-                options.n_jobs,
-                progress,
-                root=staging,
-                rig_profile=options.rig_profile,
-                on_episode=on_episode,
+    for study in studies:
+        with stage(rep, progress, f"results: {study.name}",
+                   study.n_episodes * STAGE_WEIGHTS["results"]):  # fmt: skip
+            path = root / "studies" / study.name
+            runs = runs_by_study.pop(study.name)
+            title = f"{study.figure}: {study.name} study ({settings_line(study)})"
+            doc = rundir.write_results(path, study.config, runs, title=title)
+            returns = rundir.test_returns_by_variant(rundir.read_episodes(path))
+            rep.studies[study.name] = StudyResult(
+                study, path, doc, returns, pinned=studies_mod.pinned_share(runs)
             )
-            rep.timings[f"training: {study.name}"] = time.perf_counter() - t
 
-        for study in studies:
-            with stage(f"results: {study.name}", study.n_episodes * STAGE_WEIGHTS["results"]):
-                path = staging / "studies" / study.name
-                runs = runs_by_study.pop(study.name)
-                title = f"{study.figure}: {study.name} study ({settings_line(study)})"
-                doc = rundir.write_results(path, study.config, runs, title=title)
-                returns = rundir.test_returns_by_variant(rundir.read_episodes(path))
-                rep.studies[study.name] = StudyResult(
-                    study, path, doc, returns, pinned=studies_mod.pinned_share(runs)
-                )
+    tested = ("rig", "simulation")
+    tested_runs = sum(rep.studies[name].study.n_runs for name in tested)
+    for name in tested:
+        res = rep.studies[name]
+        share = res.study.n_runs / tested_runs
+        with stage(rep, progress, f"control tests: {name}",
+                   n_episodes * STAGE_WEIGHTS["control"] * share):  # fmt: skip
+            res.control = control_test_dir(res.path)["results"]
 
-        tested = ("rig", "simulation")
-        tested_runs = sum(rep.studies[name].study.n_runs for name in tested)
-        for name in tested:
-            res = rep.studies[name]
-            share = res.study.n_runs / tested_runs
-            with stage(f"control tests: {name}", n_episodes * STAGE_WEIGHTS["control"] * share):
-                res.control = control_test_dir(res.path)["results"]
+    with stage(rep, progress, "optimal controller (DP)", n_episodes * STAGE_WEIGHTS["ceiling"]):
+        sim_profile = rep.studies["simulation"].study.config.rig
+        rig_profile = rep.studies["rig"].study.config.rig
+        rep.ceilings["simulation"] = studies_mod.solve_ceiling(sim_profile, options.dp_grid)
+        if rig_profile.replace(model="ideal") == sim_profile.replace(model="ideal"):
+            rep.ceilings["rig"] = rep.ceilings["simulation"]
+        else:
+            rep.ceilings["rig"] = studies_mod.solve_ceiling(rig_profile, options.dp_grid)
 
-        with stage("optimal controller (DP)", n_episodes * STAGE_WEIGHTS["ceiling"]):
-            sim_profile = rep.studies["simulation"].study.config.rig
-            rig_profile = rep.studies["rig"].study.config.rig
-            rep.ceilings["simulation"] = studies_mod.solve_ceiling(sim_profile, options.dp_grid)
-            if rig_profile.replace(model="ideal") == sim_profile.replace(model="ideal"):
-                rep.ceilings["rig"] = rep.ceilings["simulation"]
-            else:
-                rep.ceilings["rig"] = studies_mod.solve_ceiling(rig_profile, options.dp_grid)
-
-        with stage("claims (bootstrap CIs)", n_episodes * STAGE_WEIGHTS["claims"]):
-            data = claim_data(rep.studies, CONTROL_STEPS * rig_profile.dt)
-            rep.selection_matches_rig = np.array_equal(
-                data.selection[("ppo", "deterministic")], data.rig[("ppo", "base")]
-            )
-            rep.paper, rep.powered = judge_mod.judge_counts(
-                data, paper_counts(rep.studies), data.n_seeds(), jobs=options.n_jobs
-            )
-            rep.claims = rep.paper.claims
-
-        with stage("figures and tables", n_episodes * STAGE_WEIGHTS["report"]):
-            write_figures(rep, staging)
-            write_tables(rep, staging)
-        rep.wall_s = time.perf_counter() - t_start
-        atomic_write_text(staging / "REPORT.md", render_report(rep))
-        write_marker(rep, staging)
-        studies_mod.swap_into_place(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    for res in rep.studies.values():
-        res.path = out / "studies" / res.study.name
+    with stage(rep, progress, "claims (bootstrap CIs)", n_episodes * STAGE_WEIGHTS["claims"]):
+        data = claim_data(rep.studies, CONTROL_STEPS * rig_profile.dt)
+        rep.selection_matches_rig = np.array_equal(
+            data.selection[("ppo", "deterministic")], data.rig[("ppo", "base")]
+        )
+        rep.paper, rep.powered = judge_mod.judge_counts(
+            data, paper_counts(rep.studies), data.n_seeds(), jobs=options.n_jobs
+        )
+        rep.claims = rep.paper.claims
     return rep

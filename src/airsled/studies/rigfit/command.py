@@ -1,7 +1,8 @@
 """The ``airsled rig-fit`` command (mounted on the CLI by ``cli._mount_subcommands``).
 
-Imports only typer at module level, so ``airsled --help`` stays instant; the study itself is
-:mod:`airsled.studies.rigfit.study`.
+Imports only typer at module level, so ``airsled --help`` stays instant. The command runs the
+study (:mod:`airsled.studies.rigfit.study`) and then its report
+(:mod:`~airsled.studies.rigfit.report`): :func:`write_rig_fit`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,38 @@ from typing import Annotated, Any
 
 import typer
 
-__all__ = ["rig_fit_command"]
+__all__ = ["rig_fit_command", "write_rig_fit"]
+
+
+def write_rig_fit(out: Path, options: Any, progress: Any = None) -> Any:
+    """Run the rig-fit study of ``options`` (a :class:`~airsled.studies.rigfit.study.Options`)
+    and write its report: in a staging folder beside ``out``, renamed into place at the end.
+    Returns the :class:`~airsled.studies.rigfit.study.Study`."""
+    import shutil
+    import time
+
+    from airsled.studies import plan
+    from airsled.studies.rigfit import report
+    from airsled.studies.rigfit import study as rf
+
+    t0 = time.perf_counter()
+    rf.check_out_dir(out, options.overwrite)
+    result = rf.rig_fit(out, options, progress=progress)
+    staging = plan.staging_dir(out)
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
+    try:
+        t = time.perf_counter()
+        report.write_outputs(result, staging)
+        result.timings["report"] = time.perf_counter() - t
+        result.wall_s = time.perf_counter() - t0
+        report.write_report(result, staging)
+        plan.swap_into_place(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return result
 
 
 def _opt(help_text: str, *names: str) -> Any:
@@ -71,7 +103,6 @@ def rig_fit_command(
         Options,
         check_out_dir,
         prepare,
-        rig_fit,
     )
 
     options = Options(
@@ -93,7 +124,7 @@ def rig_fit_command(
         print(f"rig-fit: {message}", file=sys.stderr, flush=True)
 
     try:
-        study = rig_fit(out_dir, options, progress=progress)
+        study = write_rig_fit(out_dir, options, progress=progress)
     except Interrupted as exc:
         print(f"airsled: stopped: {exc}; {out_dir} was not written", file=sys.stderr)
         raise typer.Exit(3) from None

@@ -29,7 +29,8 @@ Output (``DIR``)::
     tables/*.csv              sensitivity, grid, Table 2 (paper, default, fitted)
     figures/*.png             sensitivity bars; fitted vs paper with residuals; grid objective
 
-Written into a staging folder beside ``DIR`` and renamed into place at the end.
+The command (:mod:`airsled.studies.rigfit.command`) runs the study, then its report, in a
+staging folder beside ``DIR``, renamed into place at the end.
 """
 
 from __future__ import annotations
@@ -37,7 +38,6 @@ from __future__ import annotations
 import math
 import os
 import shlex
-import shutil
 import time
 import tomllib
 from collections.abc import Sequence
@@ -424,10 +424,10 @@ def prepare(options: Options) -> tuple[Setting, dict[str, tuple[float, ...]]]:
 
 
 def rig_fit(out: Path, options: Options, progress: Progress | None = None) -> Study:
-    """Run the three stages (module docstring) and write ``out``."""
-    t0 = time.perf_counter()
+    """Run the three stages (module docstring); the report
+    (:mod:`airsled.studies.rigfit.report`) writes DIR. ``out``: the folder the report goes to
+    (the study's command line names it)."""
     progress = progress or (lambda message: None)
-    check_out_dir(out, options.overwrite)
     setting, grid = prepare(options)
     evaluator = Evaluator(setting, options.n_jobs, progress)
     seeds = tuple(range(options.n_seeds))
@@ -479,27 +479,4 @@ def rig_fit(out: Path, options: Options, progress: Progress | None = None) -> St
         eval_seconds=eval_seconds,
         runs=evaluator.runs,
     )
-    staging = out.absolute().parent / f".{out.name}.partial"
-    if staging.exists():
-        shutil.rmtree(staging)
-    staging.mkdir(parents=True)
-    try:
-        t = time.perf_counter()
-        from airsled.studies.rigfit import report as rigfit_report
-
-        rigfit_report.write_outputs(study, staging)
-        timings["report"] = time.perf_counter() - t
-        study.wall_s = time.perf_counter() - t0
-        rigfit_report.write_report(study, staging)
-        old = out.absolute().parent / f".{out.name}.old"
-        if old.exists():
-            shutil.rmtree(old)
-        if out.exists():
-            out.rename(old)
-        staging.rename(out)
-        if old.exists():
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return study
