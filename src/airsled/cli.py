@@ -23,6 +23,7 @@ from airsled.cli_options import (
     ModelOption,
     RigProfileOption,
     VariantOption,
+    build_config,
 )
 from airsled.train_run import (
     check_new_dir,
@@ -92,61 +93,6 @@ _ARGV: list[str] = sys.argv[1:]  # the arguments of this invocation (main(argv) 
 
 
 # ----------------------------------------------------------------------------- helpers
-def _build_config(
-    config_file: Path | None,
-    algo: list[str] | None,
-    variant: list[str] | None,
-    selection: str | None,
-    seeds: str | None,
-    episodes: int | None,
-    model: str | None,
-    alpha: float | None,
-    loop: str | None,
-    rig_profile: Path | None,
-) -> Any:
-    import dataclasses
-    import math
-
-    from airsled.config import (
-        RunConfig,
-        load_config,
-        load_profile,
-        parse_choices,
-        parse_seeds,
-    )
-    from airsled.params import ALGORITHMS, MODELS, VARIANTS
-
-    cfg = load_config(config_file) if config_file is not None else RunConfig()
-    rig = cfg.rig
-    if rig_profile is not None:
-        rig = dataclasses.replace(load_profile(rig_profile), model=rig.model)
-    changes: dict[str, Any] = {}
-    if algo:
-        changes["algos"] = parse_choices(algo, ALGORITHMS, "algorithm")
-    if variant:
-        changes["variants"] = parse_choices(variant, VARIANTS, "variant")
-    if selection is not None:
-        changes["selection"] = selection
-    if seeds is not None:
-        changes["seeds"] = parse_seeds(seeds)
-    if loop is not None:
-        changes["loop"] = loop
-    if episodes is not None:
-        if episodes <= 0:
-            fail(f"--episodes must be a positive number of episodes, got {episodes}")
-        changes["scheme"] = cfg.scheme.replace(n_episodes=episodes)
-    if alpha is not None:
-        if not alpha > 0 or not math.isfinite(alpha):
-            fail(f"--alpha must be a finite number > 0, got {alpha}")
-        changes["agent"] = cfg.agent.replace(alpha=alpha)
-    if model is not None:
-        if model not in MODELS:
-            fail(f"unknown --model {model!r}; choose from {', '.join(MODELS)}")
-        rig = rig.replace(model=model)
-    changes["rig"] = rig
-    return dataclasses.replace(cfg, **changes)
-
-
 def _check_rig_spec(spec: str | None) -> None:
     if spec is None or spec == "sim":
         return
@@ -266,7 +212,7 @@ def train(
     else:
         if out_dir is None:
             fail("--out DIR is required (a new directory for the run's results)")
-        config = _build_config(
+        config = build_config(
             config_file, algo, variant, selection, seeds, episodes, model, alpha, loop, rig_profile
         )
         check_new_dir(out_dir, overwrite)

@@ -1,4 +1,5 @@
-"""Command-line options that several commands declare alike (``train`` and ``tune``).
+"""Command-line options that several commands declare alike (``train`` and ``tune``), and the
+run configuration they build (:func:`build_config`).
 
 Only typer is imported here, so that each command's module can use these without importing
 another command's module.
@@ -7,11 +8,18 @@ another command's module.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-__all__ = ["AlgoOption", "EpisodesOption", "ModelOption", "RigProfileOption", "VariantOption"]
+__all__ = [
+    "AlgoOption",
+    "EpisodesOption",
+    "ModelOption",
+    "RigProfileOption",
+    "VariantOption",
+    "build_config",
+]
 
 AlgoOption = Annotated[
     list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
@@ -25,3 +33,61 @@ RigProfileOption = Annotated[
     Path | None,
     typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
 ]
+
+
+def build_config(
+    config_file: Path | None,
+    algo: list[str] | None,
+    variant: list[str] | None,
+    selection: str | None,
+    seeds: str | None,
+    episodes: int | None,
+    model: str | None,
+    alpha: float | None,
+    loop: str | None,
+    rig_profile: Path | None,
+) -> Any:
+    """The run configuration the shared flags give (``train`` and ``tune``): ``--config`` (or
+    the defaults), then ``--rig-profile``, then each flag; a bad value stops with one line."""
+    import dataclasses
+    import math
+
+    from airsled.cli_common import fail
+    from airsled.config import (
+        RunConfig,
+        load_config,
+        load_profile,
+        parse_choices,
+        parse_seeds,
+    )
+    from airsled.params import ALGORITHMS, MODELS, VARIANTS
+
+    cfg = load_config(config_file) if config_file is not None else RunConfig()
+    rig = cfg.rig
+    if rig_profile is not None:
+        rig = dataclasses.replace(load_profile(rig_profile), model=rig.model)
+    changes: dict[str, Any] = {}
+    if algo:
+        changes["algos"] = parse_choices(algo, ALGORITHMS, "algorithm")
+    if variant:
+        changes["variants"] = parse_choices(variant, VARIANTS, "variant")
+    if selection is not None:
+        changes["selection"] = selection
+    if seeds is not None:
+        changes["seeds"] = parse_seeds(seeds)
+    if loop is not None:
+        changes["loop"] = loop
+    if episodes is not None:
+        if episodes <= 0:
+            fail(f"--episodes must be a positive number of episodes, got {episodes}")
+        changes["scheme"] = cfg.scheme.replace(n_episodes=episodes)
+    if alpha is not None:
+        if not alpha > 0 or not math.isfinite(alpha):
+            fail(f"--alpha must be a finite number > 0, got {alpha}")
+        changes["agent"] = cfg.agent.replace(alpha=alpha)
+    if model is not None:
+        if model not in MODELS:
+            fail(f"unknown --model {model!r}; choose from {', '.join(MODELS)}")
+        rig = rig.replace(model=model)
+    changes["rig"] = rig
+    return dataclasses.replace(cfg, **changes)

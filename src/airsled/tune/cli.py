@@ -22,6 +22,7 @@ from airsled.cli_options import (
     ModelOption,
     RigProfileOption,
     VariantOption,
+    build_config,
 )
 
 MARKER = "tune.toml"  # marks a directory written by airsled tune
@@ -199,7 +200,6 @@ def tune_command(
     first trial of a new study and the comparison of the held-out evaluation; --space sets what
     varies.
     """
-    from airsled.cli import _build_config
     from airsled.cli_common import err, fail, out
     from airsled.config import ConfigError, atomic_write_text, parse_seeds
 
@@ -238,7 +238,7 @@ def tune_command(
             "--out DIR is required (the study file and the report go there; with --storage and "
             "--no-report a worker needs none)"
         )
-    base = _build_config(
+    base = build_config(
         config_file, algo, variant, selection, seeds, episodes, model, alpha, None, rig_profile
     )
     if base.loop != "compiled":

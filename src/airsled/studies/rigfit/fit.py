@@ -9,12 +9,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from airsled.config import ConfigError
-
-if TYPE_CHECKING:
-    from airsled.studies.rigfit.study import Evaluator
 
 __all__ = [
     "BOOTSTRAP",
@@ -38,6 +35,13 @@ MAX_SUBSETS = 1000  # 5-seed subsets drawn when there are more than this many
 BOOTSTRAP = 400  # seed resamples for the CIs and the grid's bootstrap argmin
 
 Progress = Callable[[str], None]
+
+
+class Evaluator(Protocol):
+    """What the fit needs of an evaluator (:class:`airsled.studies.rigfit.study.Evaluator`):
+    the rig study's test returns on a profile, shape (9 variants, seeds, test episodes)."""
+
+    def returns(self, profile: Any, seeds: Sequence[int]) -> Any: ...
 
 
 class RigFitError(ConfigError):
