@@ -159,7 +159,7 @@ def test_existing_output_directory_is_never_overwritten_silently(tmp_path, capsy
     code, _, err = run_cli(
         capsys, "train", "--episodes", "3", "--seeds", "0", "--out", str(out), "--overwrite"
     )
-    assert code == 2 and "not an airsled run directory" in err
+    assert code == 2 and "was not written by airsled train" in err and "precious.txt" in err
     assert (out / "precious.txt").read_text() == "keep"
 
 
@@ -546,3 +546,67 @@ def test_a_nul_byte_in_a_path_is_one_line(tmp_path, capsys, monkeypatch, args):
     code, _, err = run_cli(capsys, *args)
     assert code == 2 and err.count("\n") == 1 and "NUL byte" in err
     assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------ one grammar (README)
+def test_h_is_help_and_version_prints_the_version(capsys):
+    from airsled import __version__
+
+    code, stdout, _ = run_cli(capsys, "--version")
+    assert code == 0 and stdout.strip() == f"airsled {__version__}"
+    for argv in (["-h"], ["train", "-h"], ["calibrate", "thrust", "-h"], ["reproduce", "-h"]):
+        code, stdout, _ = run_cli(capsys, *argv)
+        assert code == 0 and "Usage: airsled" in stdout, argv
+
+
+@pytest.mark.parametrize("command", ["reproduce", "readings", "rig-fit"])
+def test_every_study_takes_the_same_seeds_set_quick_and_out_flags(command, capsys):
+    code, stdout, _ = run_cli(capsys, command, "--help")
+    assert code == 0
+    for flag in ("--quick", "--seeds", "--n-seeds", "--episodes", "--jobs", "--rig-profile",
+                 "--set", "--out", "--overwrite"):  # fmt: skip
+        assert flag in stdout, (command, flag)
+    import importlib
+    import inspect
+
+    from airsled.cli import _SUBCOMMANDS
+
+    module, name = _SUBCOMMANDS[command]
+    params = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+    # one definition of each shared flag (airsled.cli_options), so one meaning and one help
+    assert params["quick"].annotation == "QuickOption"
+    assert params["n_seeds"].annotation == "NSeedsOption" or command == "reproduce"
+    assert params["overwrite"].annotation == "OverwriteOption"
+
+
+def test_a_seed_list_means_the_same_on_every_command():
+    from airsled.config import parse_seeds
+    from airsled.studies.options import parse_seed_list
+
+    for text in ("0-9", "0,3,7", "2-4,8"):
+        assert parse_seed_list(text) == (parse_seeds(text), None)
+
+
+def test_old_spellings_work_for_one_release_with_one_line_each(tmp_path, capsys):
+    from airsled.calibration.data import EXAMPLE_FORCES, example_path
+    from airsled.studies import options as so
+
+    profile = tmp_path / "p.toml"
+    code, _, err = run_cli(capsys, "calibrate", "thrust", str(example_path(EXAMPLE_FORCES)), "-o",
+                           str(profile))  # fmt: skip
+    assert code == 0 and profile.exists()
+    assert err.count("\n") == 1 and "-o is deprecated" in err and "--out" in err
+    assert so.parse_seed_list("5") == (None, 5)  # a bare number was a count
+    assert "--n-seeds 5" in capsys.readouterr().err
+    assert so.parse_settings(["track_ends=bounce"]) == (("rig.track_ends", "bounce"),)
+    assert "--set rig.track_ends" in capsys.readouterr().err
+    code, _, err = run_cli(capsys, "reproduce", "--powered-seeds", "1", "--quick", "--out",
+                           str(tmp_path / "r"))  # fmt: skip
+    assert code == 2 and "--powered-seeds is deprecated" in err and "--n-powered-seeds" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_bare_set_key_that_is_no_rig_parameter_is_one_line(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "reproduce", "--quick", "--set", "nope=1", "--out",
+                           str(tmp_path / "r"))  # fmt: skip
+    assert code == 2 and "with its section" in err and err.count("\n") == 1

@@ -167,7 +167,7 @@ def test_bad_input_imports_nothing_heavy(tmp_path: Path, args: list[str]) -> Non
 
 def test_reproduce_bad_input_imports_no_compiled_or_plotting_library(tmp_path: Path) -> None:
     """reproduce checks its options in its own module (numpy, for its tables, is allowed)."""
-    code, modules, err = imported(tmp_path, "reproduce", "--seeds", "0")
+    code, modules, err = imported(tmp_path, "reproduce", "--n-seeds", "0")
     assert code == 2, err
     assert heavy_in(modules, allowed=("numpy",)) == []
 

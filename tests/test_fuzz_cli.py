@@ -462,7 +462,7 @@ def test_fuzz_params_and_unknown_flags(assets, capsys, data):
 
 
 REPRODUCE_INVALID = {
-    "--seeds": one_of(["0", "-1", "abc", "", "1e400"]),
+    "--seeds": one_of(["3-1", "-1", "abc", "", "1e400"]),  # "0" is the seed 0 now
     "--episodes": one_of(["0", "1", "4", "-5", "nan"]),
     "--jobs": one_of(["-1", "x"]),
     "--sim-selection": one_of(["greedy", ""]),
@@ -472,7 +472,7 @@ REPRODUCE_ANY = {
     "--quick": st.just(""),
     "--overwrite": st.just(""),
     "--out": one_of(PATHS, ["run:none"]),
-    "--seeds": one_of(["1", "2"]),
+    "--n-seeds": one_of(["1", "2"]),
     "--episodes": one_of(["5", "9"]),
 }
 

@@ -55,8 +55,10 @@ MAY_IMPORT: dict[str, set[str]] = {
     "cli": CORE | FILES | TOOLS | {"airsled", "experiments", "hardware", "cli"},
 }
 #: Where a part's command modules are: they may also import the command line's helpers
-#: (``cli_common``, ``cli_options``), but never ``airsled.cli`` itself (the app).
+#: (``cli_common``, ``cli_options``), but never ``airsled.cli`` itself (the app), and the output
+#: rule that every command follows (:data:`FOR_COMMANDS`).
 COMMAND_NAMES = ("command", "cli", "virtual_rig_cli")
+FOR_COMMANDS = {"airsled.experiments.outdir"}
 
 #: The one known cycle that another branch removes (``hardware/firmware_rig.py`` ->
 #: ``virtual_rig.py`` -> ``virtual_rig_cli.py`` -> ``firmware_rig.py``); delete this entry once
@@ -192,8 +194,10 @@ def test_no_upward_arrows():
         allowed = MAY_IMPORT[part] | {part}
         for dep in deps:
             target = part_of(dep)
-            if target == "cli" and dep != "airsled.cli" and is_command(module):
-                continue  # a command may use cli_common and cli_options
+            if is_command(module) and (
+                (target == "cli" and dep != "airsled.cli") or dep in FOR_COMMANDS
+            ):
+                continue  # a command may use cli_common, cli_options and the output rule
             if target not in allowed:
                 wrong.append(f"{module} -> {dep}")
     assert not wrong, "imports against the layout:\n" + "\n".join(sorted(wrong))
@@ -224,7 +228,11 @@ def test_a_study_never_imports_another_study():
             d = dep.split(".")
             if d[:2] == ["airsled", "studies"] and len(d) > 3 and d[2] != own:
                 wrong.append(f"{module} -> {dep}")
-            if d[:2] == ["airsled", "studies"] and len(d) == 3 and MODULES[dep].name == "__init__.py":
+            if (
+                d[:2] == ["airsled", "studies"]
+                and len(d) == 3
+                and MODULES[dep].name == "__init__.py"
+            ):
                 wrong.append(f"{module} -> {dep} (a study package's __init__)")
     assert not wrong, "\n".join(wrong)
 

@@ -136,7 +136,7 @@ def test_an_existing_out_is_never_replaced_silently(quick_study, tmp_path, capsy
         (["--set", "rig.speed_limit=-1"], "rig.speed_limit: speed_limit must be > 0"),
         (["--set", "rig.track_ends=wall"], "track_ends must be one of stop, bounce, clip"),
         (["--studies", "table2"], "choose from simulation, rig"),
-        (["--seeds", "1"], "--seeds"),
+        (["--n-seeds", "1"], "--n-seeds"),
         (["--episodes", "3"], "--episodes"),
     ],
 )
@@ -164,7 +164,7 @@ def test_todays_readings_give_the_golden_verdicts_and_margins(tmp_path) -> None:
     from airsled.studies.reproduce.study import reproduce
 
     golden = json.loads(GOLDEN.read_text())["claims"]
-    options = S.Options(quick=True, powered_seeds=0, settings=REG.today_settings())
+    options = S.Options(quick=True, n_powered_seeds=0, settings=REG.today_settings())
     rep = reproduce(tmp_path / "r", options)
     got = {c.spec.id: c for c in rep.claims}
     assert [c["id"] for c in golden] == list(got)
@@ -357,7 +357,7 @@ def test_a_ppo_only_reading_reuses_the_defaults_other_runs() -> None:
 
 @pytest.mark.parametrize("n", [2, 3, 7, 30])
 def test_every_study_runs_the_asked_number_of_seeds(n) -> None:
-    runner = RD._Runner(RD.ReadingsOptions(seeds=n), lambda d, u: None)
+    runner = RD._Runner(RD.ReadingsOptions(n_seeds=n), lambda d, u: None)
     assert {name: len(s.config.seeds) for name, s in runner.baseline.items()} == {
         "simulation": n, "selection-stochastic": n, "rig": n}  # fmt: skip
 
@@ -439,7 +439,7 @@ def test_one_side_only_judges_its_own_claims(tmp_path, capsys) -> None:
     out = tmp_path / "r"
     code, stdout, err = run_cli(
         capsys, "readings", "--studies", "rig", "--only", "rig.velocity_estimate=true",
-        "--seeds", "2", "--episodes", "5", "--out", str(out),
+        "--n-seeds", "2", "--episodes", "5", "--out", str(out),
     )  # fmt: skip
     assert code == 0, err
     rows = list(csv.DictReader((out / "tables" / "matrix.csv").open()))

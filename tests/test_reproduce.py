@@ -124,10 +124,11 @@ def test_an_existing_out_is_never_replaced_silently(quick_run, tmp_path, capsys)
 @pytest.mark.parametrize(
     ("flags", "message"),
     [
-        (["--seeds", "0"], "--seeds"),
+        (["--n-seeds", "0"], "--n-seeds"),
+        (["--seeds", "3-1"], "--seeds"),
         (["--episodes", "3"], "--episodes"),
         (["--jobs", "-1"], "--jobs"),
-        (["--powered-seeds", "1"], "--powered-seeds"),
+        (["--n-powered-seeds", "1"], "--n-powered-seeds"),
         (["--set", "rig.track_ends=wall"], "track_ends must be one of stop, bounce, clip"),
         (["--set", "agent.nope=1"], "unknown setting 'agent.nope'"),
         (["--sim-selection", "greedy"], "--sim-selection"),
@@ -168,11 +169,11 @@ def test_quick_and_overrides_shrink_every_study_and_are_in_the_command() -> None
     assert all(s.n_paper == 3 and s.config.scheme.n_episodes == 21 for s in quick.values())
     assert all(s.config.seeds == tuple(range(5)) for s in quick.values())  # powered: 5
     opts = R.Options(
-        seeds=4,
+        n_seeds=4,
         episodes=41,
         jobs=2,
         sim_selection="deterministic",
-        powered_seeds=0,
+        n_powered_seeds=0,
         settings=(("agent.episode_end", "bootstrap"), ("agent.replay_critic", True)),
     )
     plan = {s.name: s.config for s in R.plan_studies(opts)}
@@ -181,14 +182,18 @@ def test_quick_and_overrides_shrink_every_study_and_are_in_the_command() -> None
     assert all(c.agent.episode_end == "bootstrap" and c.agent.replay_critic for c in plan.values())
     assert opts.reduced and R.Options(quick=True).reduced
     assert opts.command(Path("out")) == (
-        "airsled reproduce --out out --seeds 4 --powered-seeds 0 --episodes 41 --jobs 2 "
-        "--sim-selection deterministic --set agent.episode_end=bootstrap "
-        "--set agent.replay_critic=true"
+        "airsled reproduce --out out --n-seeds 4 --episodes 41 --jobs 2 "
+        "--set agent.episode_end=bootstrap --set agent.replay_critic=true "
+        "--n-powered-seeds 0 --sim-selection deterministic"
     )
+    listed = R.Options(seeds=(0, 3, 7), n_seeds=2)  # the seeds, the first 2 for the paper
+    plan = {s.name: s for s in R.plan_studies(listed)}
+    assert all(s.config.seeds == (0, 3, 7) and s.n_paper == 2 for s in plan.values())
+    assert listed.command(Path("o")) == "airsled reproduce --out o --seeds 0,3,7 --n-seeds 2"
 
 
 def test_each_study_names_the_train_command_that_reruns_it() -> None:
-    rig = next(s for s in R.plan_studies(R.Options(powered_seeds=0)) if s.name == "rig")
+    rig = next(s for s in R.plan_studies(R.Options(n_powered_seeds=0)) if s.name == "rig")
     assert rig.train_command(Path("lab.toml")) == (
         "airsled train --algo all --variant all --selection deterministic --seeds 0-4 "
         "--episodes 101 --model realistic --alpha 0.001 --rig-profile lab.toml --out studies/rig"

@@ -86,7 +86,8 @@ def test_fit_recovers_a_known_wire_accel_from_a_synthetic_table2():
 
 # ------------------------------------------------------------------ options
 def test_parse_set_and_fit():
-    assert rf.parse_set("track_ends=bounce") == ("rig", "track_ends", "bounce")
+    assert rf.parse_set("rig.track_ends=bounce") == ("rig", "track_ends", "bounce")
+    assert rf.parse_set("track_ends=bounce") == ("rig", "track_ends", "bounce")  # deprecated
     assert rf.parse_set("rig.restitution=0.5") == ("rig", "restitution", 0.5)
     assert rf.parse_set("agent.replay_critic=true") == ("agent", "replay_critic", True)
     assert rf.parse_fit("wire_accel=0,0.2,0.4") == ("wire_accel", (0, 0.2, 0.4))
@@ -100,7 +101,13 @@ def test_parse_set_and_fit():
 
 def test_readings_reach_the_setting():
     setting = rf.build_setting(
-        rf.Options(sets=("sensor_noise_std=0.01", "agent.replay_critic=true", "scheme.start_x=0.3"))
+        rf.Options(
+            settings=(
+                ("rig.sensor_noise_std", 0.01),
+                ("agent.replay_critic", True),
+                ("scheme.start_x", 0.3),
+            )
+        )
     )
     assert setting.profile.sensor_noise_std == 0.01 and setting.profile.model == "realistic"
     assert setting.agent.replay_critic is True
@@ -200,15 +207,16 @@ def test_checked_in_profile_is_accepted():
 @pytest.mark.parametrize(
     "args, needle",
     [
+        (["--set", "rig.nosuch=1"], "nosuch"),
         (["--set", "nosuch=1"], "nosuch"),
-        (["--set", "wire_zone=0.9"], "wire_zone"),
-        (["--set", "sensor_noise_std=loud"], "sensor_noise_std"),
-        (["--set", "model=ideal"], "realistic"),
+        (["--set", "rig.wire_zone=0.9"], "wire_zone"),
+        (["--set", "rig.sensor_noise_std=loud"], "sensor_noise_std"),
+        (["--set", "rig.model=ideal"], "realistic"),
         (["--fit", "wire_accel=a,b"], "--fit"),
         (["--fit", "thrust_noise=1,2"], "thrust_noise"),
         (["--fit", "latency_steps=0,2"], "latency_steps"),
         (["--fit", "latency_steps=0,0.5"], "integers"),
-        (["--seeds", "1"], "--seeds"),
+        (["--n-seeds", "1"], "--n-seeds"),
         (["--episodes", "2"], "--episodes"),
         (["--rig-profile", "/nonexistent/profile.toml"], "no such file"),
     ],

@@ -7,12 +7,10 @@ written.
 
 from __future__ import annotations
 
-import os
 import shlex
 import sys
-import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
@@ -25,23 +23,67 @@ from airsled.cli_options import (
     VariantOption,
     build_config,
 )
-from airsled.train_run import (
-    check_new_dir,
-    diverged_message,
-    make_run_dir,
-    print_interrupted,
-    print_table,
-    run_grid_with_progress,
-    write_rig_timing,
-)
+
+#: -h as well as --help, on every command (click hands it down to each command's context)
+HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    context_settings=HELP_OPTIONS,
     help="Autonomous pseudo-episodic actor-critic learning on an inclined air track "
     "(Haughn et al. 2022).",
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from airsled import __version__
+
+        out.print(f"airsled {__version__}", markup=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _top(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Autonomous pseudo-episodic actor-critic learning on an inclined air track (Haughn et
+    al. 2022)."""
+
+
+#: Spellings of earlier releases that still work for this one: (command, old) -> new. Each
+#: use prints a one-line notice (the others, such as a bare count to --seeds, are read where
+#: their values are: airsled.studies.options).
+OLD_SPELLINGS: dict[tuple[str, str], str] = {
+    ("calibrate", "-o"): "--out",
+}
+
+
+def modernise(argv: list[str]) -> list[str]:
+    """``argv`` with each old spelling of :data:`OLD_SPELLINGS` replaced, and said so."""
+    command = _command_named(argv)
+    new = list(argv)
+    for i, arg in enumerate(argv):
+        for (cmd, old), now in OLD_SPELLINGS.items():
+            if cmd != command:
+                continue
+            if arg == old or (arg.startswith(old) and not old.startswith("--")):
+                rest = arg[len(old) :].lstrip("=")
+                new[i : i + 1] = [now, rest] if rest else [now]
+                err.print(
+                    f"airsled: warning: {old} is deprecated and will stop working in the next "
+                    f"release; write {now}",
+                    soft_wrap=True,
+                    markup=False,
+                )
+    return new
 
 
 # The commands that live in their own modules, by name: (module, attribute). Each module imports
@@ -68,6 +110,8 @@ def _mount_subcommands(argv: list[str] | None = None) -> None:
     """Mount the commands of :data:`_SUBCOMMANDS` that ``argv`` needs (all of them for None)."""
     import importlib
 
+    if argv and argv[0] == "--version":
+        return
     core = {c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands}
     name = _command_named(argv) if argv is not None else None
     if name in core:
@@ -100,15 +144,6 @@ def _check_rig_spec(spec: str | None) -> None:
         fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
     if not spec[len("serial:") :].strip():
         fail("--rig serial: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
-
-
-def _open_rig(spec: str | None, profile: Any) -> Any:
-    _check_rig_spec(spec)
-    if spec is None or spec == "sim":
-        return None
-    from airsled.hardware.serial_rig import open_rig
-
-    return open_rig(spec, profile)
 
 
 # ----------------------------------------------------------------------------- train
@@ -178,12 +213,10 @@ def train(
     ] = False,
 ) -> None:
     """Train agents with the pseudo-episodic scheme and write a run directory."""
-    from airsled.config import profile_warnings
+    from airsled.train_run import TrainRequest, print_table
+    from airsled.train_run import train as run_train
 
-    t0 = time.perf_counter()
     if resume is not None:
-        from airsled.experiments import rundir  # pyarrow: after the flags' checks
-
         if out_dir is not None and out_dir != resume:
             fail("--resume DIR continues DIR; do not give a different --out")
         if overwrite:
@@ -207,18 +240,19 @@ def train(
             fail(f"--resume takes its settings from {resume}/config.toml; drop {given[0]}")
         if not resume.is_dir():
             fail(f"{resume}: no such run directory to resume")
-        config = rundir.read_config(resume)
-        target = resume
+    elif out_dir is None:
+        fail("--out DIR is required (a new directory for the run's results)")
     else:
-        if out_dir is None:
-            fail("--out DIR is required (a new directory for the run's results)")
         config = build_config(
             config_file, algo, variant, selection, seeds, episodes, model, alpha, loop, rig_profile
         )
-        check_new_dir(out_dir, overwrite)
-        target = out_dir
-    if jobs < 0:
-        fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+        from airsled.experiments.outdir import TRAIN, check_new
+
+        check_new(out_dir, TRAIN, overwrite,
+                  hint=f"continue it with 'airsled train --resume {out_dir}'")  # fmt: skip
+    from airsled.config import check_jobs
+
+    check_jobs(jobs)
     if checkpoint_every is not None and checkpoint_every < 0:
         fail(f"--checkpoint-every must be >= 0, got {checkpoint_every}")
     _check_rig_spec(rig)
@@ -235,105 +269,31 @@ def train(
         from airsled.tensorboard import check_logdir
 
         check_logdir(tensorboard)
-    from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
-    from airsled.experiments.runner import Diverged, Interrupted, estimate
+    if resume is not None:
+        from airsled.experiments import rundir  # pyarrow: after the flags' checks
 
-    if rig is not None and rig != "sim":
-        from airsled.progress import warm_kernels
-
-        warm_kernels(config, err, loop="python")  # before the rig opens: its clock runs then
-    n_jobs = jobs or os.cpu_count() or 1
-    size = estimate(
-        config, physical=rig not in (None, "sim"), trajectories=trajectories, jobs=n_jobs
-    )
-    over = size.over_limits()
-    if over and not yes:
-        fail(
-            f"this run would take {size.describe()} ({', '.join(over)}); check --seeds and "
-            "--episodes, or pass --yes to start it anyway"
+        config = rundir.read_config(resume)
+    result = run_train(
+        TrainRequest(
+            config=config,
+            target=resume if resume is not None else out_dir,  # type: ignore[arg-type]
+            command=shlex.join(["airsled", *_ARGV]),
+            resume=resume is not None,
+            overwrite=overwrite,
+            rig=rig,
+            jobs=jobs,
+            checkpoint_every=checkpoint_every,
+            trajectories=trajectories,
+            yes=yes,
+            tensorboard=tensorboard,
+            live=live,
         )
-
-    physical = None
-    created: Path | None = None  # the top folder this command created (removed on failure)
-    replaced: Path | None = None  # an --overwrite'n run, set aside until this one succeeds
-    ok = False
-    try:
-        if resume is None:
-            command = shlex.join(["airsled", *_ARGV])
-            created, replaced = make_run_dir(out_dir, config, command)
-        try:  # a failure removes what make_run_dir made
-            physical = _open_rig(rig, config.rig)
-        except OSError as exc:  # a device error, not a file one
-            from airsled.rig import RigError
-
-            raise RigError(f"{rig}: {exc.strerror or exc}") from None
-        if checkpoint_every is None:
-            checkpoint_every = 1 if physical is not None else 0
-        if created is not None and created != out_dir.absolute():
-            err.print(f"airsled: created the missing folder(s) {created} for --out", soft_wrap=True,
-                      markup=False)  # fmt: skip
-        if over or size.seconds > 60:  # only once all can start: an error stays one line
-            err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
-        for warning in profile_warnings(config.rig):
-            err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
-        if physical is not None:
-            physical.record_to(target)  # timing written per checkpoint: a kill keeps it
-        try:
-            runs = run_grid_with_progress(
-                config,
-                target,
-                jobs=n_jobs,
-                resume=resume is not None,
-                checkpoint_every=checkpoint_every,
-                rig=physical,
-                trajectories=trajectories,
-                tensorboard=tensorboard,
-                live=live,
-            )
-        except Interrupted as exc:
-            ok = True  # what was checkpointed stays: it is what --resume continues
-            print_interrupted(exc, target, physical is not None, rig)
-            raise typer.Exit(3) from None
-        except Diverged as exc:
-            if exc.runs:
-                rundir.write_results(
-                    target, config, exc.runs, trajectories=trajectories, diverged=exc.failures
-                )
-                ok = True
-            fail(diverged_message(exc, config, target))
-        finally:
-            if physical is not None:
-                physical.safe()
-                write_rig_timing(physical, target)
-        doc = rundir.write_results(target, config, runs, trajectories=trajectories)
-        ok = True
-    except OSError as exc:
-        name = exc.filename or target
-        kept = "" if resume is not None else "; nothing was kept"
-        fail(f"{name}: cannot write ({exc.strerror or exc}){kept}")
-    finally:
-        if physical is not None:
-            physical.close()
-        if not ok and created is not None:
-            rundir.remove_tree(created)
-        if replaced is not None:
-            if ok:
-                rundir.remove_tree(replaced)
-            else:  # a failed --overwrite leaves the previous run as it was
-                rundir.remove_tree(out_dir)
-                try:
-                    replaced.rename(out_dir)
-                except OSError:
-                    err.print(f"airsled: the previous run is in {replaced}", markup=False)
-    print_table(doc)
-    out.print(f"wrote {target} in {time.perf_counter() - t0:.1f} s")
-    if rig not in (None, "sim"):
-        from airsled.hardware.serial_rig import flag_run_quality
-
-        degraded = flag_run_quality(physical, target)
-        if degraded:
-            err.print(f"airsled: rig error: {degraded}", soft_wrap=True, markup=False)
-            raise typer.Exit(3)
+    )
+    print_table(result.doc)
+    out.print(f"wrote {result.target} in {result.seconds:.1f} s")
+    if result.degraded:
+        err.print(f"airsled: rig error: {result.degraded}", soft_wrap=True, markup=False)
+        raise typer.Exit(3)
 
 
 # ----------------------------------------------------------------------------- report
@@ -343,39 +303,19 @@ def report(
     paper: Annotated[bool, typer.Option(help="Show the paper's Table 2 beside ours.")] = False,
 ) -> None:
     """Print a Table 2-like summary of a run directory and redraw its figures."""
-    import json
-
-    from airsled.config import atomic_write_text
-
     if not run_dir.is_dir():
         fail(f"{run_dir}: no such run directory")
-    from airsled.experiments import rundir
+    from airsled.experiments import outdir, rundir
+    from airsled.train_run import print_table
 
-    table = rundir.read_episodes(run_dir)
-    doc = rundir.compute_metrics(table)
-    problem = rundir.metrics_problem(run_dir, doc)
-    if problem:  # metrics.json is derived from episodes.parquet: rebuild it, and say so
-        old = run_dir / "metrics.json"
-        if old.exists():
-            try:  # keep what train recorded beside the metrics (the diverged runs)
-                previous = json.loads(old.read_text())
-                if isinstance(previous, dict) and isinstance(previous.get("diverged"), list):
-                    doc["diverged"] = previous["diverged"]
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-                pass
-        try:
-            atomic_write_text(old, json.dumps(doc, indent=1))
-        except OSError as exc:
-            fail(f"{old}: cannot write ({exc.strerror}); metrics.json stays {problem}")
+    with outdir.writing(run_dir, outdir.TRAIN, doing="airsled report", what="run directory"):
+        doc, paths, rebuilt = rundir.redraw(run_dir)
+    if rebuilt:
         err.print(
-            f"airsled: {old} was {problem}; rebuilt it from episodes.parquet",
+            f"airsled: {run_dir / 'metrics.json'} was {rebuilt}; rebuilt it from episodes.parquet",
             soft_wrap=True,
             markup=False,
         )
-    try:
-        paths = rundir.draw_figures(run_dir, doc)
-    except OSError as exc:
-        fail(f"{exc.filename or run_dir / 'figures'}: cannot write ({exc.strerror})")
     print_table(doc, paper=paper)
     for p in paths:
         out.print(f"figure: {p}")
@@ -396,14 +336,17 @@ def control_test(
         fail(f"{run_dir}: no such run directory")
     if not 0 < steps <= MAX_CONTROL_STEPS:
         fail(f"--steps must be in 1..{MAX_CONTROL_STEPS:,} (paper: 400 = 20 s), got {steps}")
-    from airsled.experiments import rundir
+    from airsled.experiments import outdir, rundir
     from airsled.experiments.control import control_test_dir
     from airsled.experiments.runner import grid
     from airsled.progress import progress_bar
 
     n_policies = len(grid(rundir.read_config(run_dir)))
     try:
-        with progress_bar(err) as progress:  # a bar over the policies (a large grid takes a while)
+        with (
+            outdir.writing(run_dir, outdir.TRAIN, doing="airsled control-test"),
+            progress_bar(err) as progress,  # a bar over the policies (a large grid takes a while)
+        ):
             task = progress.add_task("control tests", total=n_policies)
             result = control_test_dir(
                 run_dir, steps=steps, on_policy=lambda spec: progress.advance(task)
@@ -458,11 +401,15 @@ _USER_ERRORS = (
     ("airsled.config", "ConfigError"),
     ("airsled.experiments.checkpoint", "CheckpointError"),
     ("airsled.experiments.rundir", "RunDirError"),
+    ("airsled.experiments.outdir", "OutDirError"),
+    ("airsled.studies.options", "StudyError"),
     ("airsled.params", "ParameterError"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.tensorboard", "TensorBoardError"),
 )
 _RIG_ERRORS = (("airsled.rig.base", "RigError"),)
+#: Another process holds what this one would write (exit 3, as a busy rig).
+_BUSY_ERRORS = (("airsled.experiments.outdir", "FolderInUse"),)
 
 
 def _is_one_of(exc: BaseException, names: tuple[tuple[str, str], ...]) -> bool:
@@ -476,8 +423,17 @@ def _is_one_of(exc: BaseException, names: tuple[tuple[str, str], ...]) -> bool:
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: user errors become one line and exit code 2."""
     global _ARGV
-    _ARGV = list(argv) if argv is not None else sys.argv[1:]
+    _ARGV = modernise(list(argv) if argv is not None else sys.argv[1:])
     _mount_subcommands(_ARGV)
+    try:
+        _run(_ARGV)
+    finally:  # an output folder a command left open: kept in place, or its staging discarded
+        outdir = sys.modules.get("airsled.experiments.outdir")
+        if outdir is not None:
+            outdir.settle_all()
+
+
+def _run(argv: list[str] | None) -> None:
     try:
         # without standalone mode, click returns the code of a typer.Exit instead of raising
         code = app(args=argv, prog_name="airsled", standalone_mode=False)
@@ -501,6 +457,9 @@ def main(argv: list[str] | None = None) -> None:
         if _is_one_of(exc, _USER_ERRORS):
             err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
             sys.exit(2)
+        if _is_one_of(exc, _BUSY_ERRORS):
+            err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
+            sys.exit(3)
         if _is_one_of(exc, _RIG_ERRORS):
             err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
             sys.exit(3)

@@ -18,6 +18,15 @@ __all__ = [
     "ModelOption",
     "RigProfileOption",
     "VariantOption",
+    "SeedsOption",
+    "JobsOption",
+    "QuickOption",
+    "StudySeedsOption",
+    "NSeedsOption",
+    "StudyEpisodesOption",
+    "StudyRigProfileOption",
+    "SetOption",
+    "OverwriteOption",
     "build_config",
 ]
 
@@ -32,6 +41,47 @@ ModelOption = Annotated[str | None, typer.Option(help="Rig model: ideal or reali
 RigProfileOption = Annotated[
     Path | None,
     typer.Option("--rig-profile", help="Rig profile TOML (airsled calibrate writes one)."),
+]
+SeedsOption = Annotated[str | None, typer.Option(help="Seeds, e.g. 0-9 or 0,3,7.")]
+JobsOption = Annotated[int, typer.Option(help="Parallel runs (default: all cores).")]
+
+# ------------------------------------------------------------------ the study commands' flags
+# (reproduce, readings, rig-fit: airsled.studies.options.StudyOptions checks them)
+QuickOption = Annotated[
+    bool,
+    typer.Option(
+        help="A reduced run for CI and tests, not for conclusions: 21 episodes per run, 3 seeds, "
+        "the small grids; its report says what ran."
+    ),
+]
+StudySeedsOption = Annotated[
+    str | None, typer.Option("--seeds", help="The seeds of every study, e.g. 0-29 or 0,3,7.")
+]
+NSeedsOption = Annotated[
+    int | None, typer.Option("--n-seeds", help="A number of seeds N: the same as --seeds 0-(N-1).")
+]
+StudyEpisodesOption = Annotated[
+    int | None, typer.Option(help="Episodes per run in every study (paper: 101; --quick: 21).")
+]
+StudyRigProfileOption = Annotated[
+    Path | None,
+    typer.Option("--rig-profile", help="Rig profile TOML for the studies on the realistic model."),
+]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="A parameter or reading with its section, KEY=VALUE, e.g. rig.track_ends=bounce "
+        "(repeatable; airsled params lists the keys).",
+    ),
+]
+
+
+OverwriteOption = Annotated[
+    bool,
+    typer.Option(
+        help="Replace an existing --out that this command wrote, once the new one is complete."
+    ),
 ]
 
 

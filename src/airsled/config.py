@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import tempfile
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -29,6 +28,8 @@ from typing import Any
 
 import tomli_w
 
+# the atomic writes live in airsled.io; they are kept importable from here for earlier callers
+from airsled.io import atomic_write_bytes, atomic_write_text
 from airsled.params import (
     ALGORITHMS,
     MODELS,
@@ -45,12 +46,14 @@ __all__ = [
     "RunConfig",
     "parse_seeds",
     "parse_choices",
+    "check_jobs",
     "load_config",
     "save_config",
     "params_from_dict",
     "params_to_dict",
     "load_profile",
     "save_profile",
+    "atomic_write_bytes",
     "atomic_write_text",
     "profile_warnings",
 ]
@@ -159,6 +162,13 @@ def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds repeat in {text!r}")
     return seeds
+
+
+def check_jobs(jobs: int) -> int:
+    """``--jobs N`` of every command: N parallel runs, 0 for all cores; returns N."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 0:
+        raise ConfigError(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+    return jobs
 
 
 def parse_choices(
@@ -360,31 +370,3 @@ def save_profile(profile: RigProfile, path: str | os.PathLike[str], source: str 
     if source:
         data["source"] = source
     atomic_write_text(path, tomli_w.dumps(data))
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    atomic_write_bytes(path, text.encode())
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], payload: bytes) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename over ``path``."""
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    except OSError as exc:  # name the file the user asked for, never the temporary one
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

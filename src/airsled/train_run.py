@@ -1,14 +1,21 @@
-"""What ``airsled train`` does around the learning itself: the run directory (created, and an
-``--overwrite``'n one set aside until the new run succeeds), the grid run with its progress bars,
-live view or TensorBoard logs, and the lines it prints when a run finishes, is interrupted or
-diverges. ``airsled.cli`` holds the command's options and its order of steps.
+"""What ``airsled train`` does, behind its options (:func:`train`): the run directory (new, or
+replacing an old one only once the new run is complete, or continued with ``--resume`` after its
+configuration, rig kind and checkpoints are checked), the grid run with its progress bars, live
+view or TensorBoard logs, and the lines it prints when a run finishes, is interrupted, diverges
+or cannot write. ``airsled.cli`` holds the command's options.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import typer
 
 from airsled.cli_common import err, fail, out
 
@@ -16,33 +23,299 @@ if TYPE_CHECKING:
     from rich.progress import Progress
 
 __all__ = [
-    "check_new_dir",
+    "TrainRequest",
+    "TrainResult",
+    "config_digest",
     "diverged_message",
     "learning_lines",
-    "make_run_dir",
     "print_interrupted",
     "print_table",
+    "rig_kind",
     "run_grid_with_progress",
+    "train",
     "write_rig_timing",
 ]
 
 
-def check_new_dir(path: Path, overwrite: bool) -> None:
-    """Refuse (one line, exit 2) an ``--out`` that exists without ``--overwrite``, one that is
-    not an airsled run directory, or one whose nearest existing parent cannot be written."""
-    if path.exists():
-        if not overwrite:
+@dataclass(frozen=True)
+class TrainRequest:
+    """One ``airsled train`` as its options give it (checked by the command)."""
+
+    config: Any  # RunConfig (for --resume: read from the run directory)
+    target: Path  # the run directory: --out, or --resume's
+    command: str  # the command line, recorded in config.toml
+    resume: bool = False
+    overwrite: bool = False
+    rig: str | None = None  # None or "sim": simulation; "serial:PORT": a physical rig
+    jobs: int = 0
+    checkpoint_every: int | None = None
+    trajectories: bool = False
+    yes: bool = False
+    tensorboard: Path | None = None
+    live: bool = False
+
+
+@dataclass
+class TrainResult:
+    """A finished ``train``: its metrics, the run directory, and the rig's verdict."""
+
+    doc: dict[str, Any]
+    target: Path
+    seconds: float
+    degraded: str | None = None  # a rig run whose missing or over-run steps passed the limit
+
+
+def config_digest(config: Any) -> str:
+    """The SHA-256 of everything in a run's configuration that its results depend on (the loop
+    is left out: the compiled and the Python loop give the same episodes)."""
+    doc = config.to_dict()
+    doc.pop("loop", None)
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def rig_kind(spec: str | None) -> str:
+    """``sim`` or ``serial``: what a run ran on (``--rig``)."""
+    return "sim" if spec is None or spec == "sim" else "serial"
+
+
+def _started_on(target: Path, owner: dict[str, Any] | None) -> str:
+    """The rig kind a run directory was started on: its marker's, else (an earlier airsled)
+    ``serial`` when it holds a rig's step timing."""
+    if owner is not None and owner.get("rig") in ("sim", "serial"):
+        return str(owner["rig"])
+    return "serial" if any(target.glob("rig-*.json")) or any(target.glob("timing-*")) else "sim"
+
+
+def check_resume(req: TrainRequest) -> dict[str, Any]:
+    """Refuse a ``--resume`` whose configuration, rig kind or marker do not belong to the run;
+    returns what every checkpoint must record (:func:`airsled.experiments.runner.execute`)."""
+    from airsled.experiments import outdir
+
+    target = req.target
+    owner = outdir.read_owner(target)
+    if owner is not None and owner["command"] != outdir.TRAIN.command:
+        fail(f"{target} was written by {owner['command']}, not by airsled train; it has no run "
+             "to resume")  # fmt: skip
+    started = _started_on(target, owner)
+    if started != rig_kind(req.rig):
+        if started == "serial":
             fail(
-                f"{path} already exists; choose another --out, continue it with "
-                f"'airsled train --resume {path}', or pass --overwrite to replace it"
+                f"{target} was started on a physical rig; resume it there: airsled train "
+                f"--resume {target} --rig serial:PORT (or start a new run in simulation)"
             )
-        if not (path / "config.toml").exists():
-            fail(f"{path} exists and is not an airsled run directory; refusing to replace it")
-    probe = path.absolute().parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK):
-        fail(f"cannot write into {probe}; choose a writable --out")
+        fail(
+            f"{target} was trained in simulation; a rig cannot continue it: drop --rig, or start "
+            "a new run on the rig with --out NEW"
+        )
+    digest = config_digest(req.config)
+    if owner is None or "config_sha256" not in owner:
+        err.print(
+            f"airsled: warning: {target} was started by an earlier airsled: its configuration "
+            "and checkpoints cannot be checked against each other",
+            soft_wrap=True,
+            markup=False,
+        )
+        return {}
+    if owner["config_sha256"] != digest:
+        fail(
+            f"{target}/config.toml was changed after the run started (it no longer matches the "
+            "configuration its checkpoints were made with); restore it, or start a new run with "
+            f"airsled train --config {target / 'config.toml'} --out NEW"
+        )
+    return {"config_sha256": digest, "rig": started}
+
+
+def _estimate(req: TrainRequest, n_jobs: int) -> Any:
+    from airsled.experiments.runner import estimate
+
+    size = estimate(req.config, physical=rig_kind(req.rig) == "serial",
+                    trajectories=req.trajectories, jobs=n_jobs)  # fmt: skip
+    if size.over_limits() and not req.yes:
+        fail(
+            f"this run would take {size.describe()} ({', '.join(size.over_limits())}); check "
+            "--seeds and --episodes, or pass --yes to start it anyway"
+        )
+    return size
+
+
+def _open_rig(spec: str | None, profile: Any) -> Any:
+    if rig_kind(spec) == "sim":
+        return None
+    from airsled.hardware.serial_rig import open_rig
+    from airsled.rig import RigError
+
+    try:
+        return open_rig(spec, profile)  # type: ignore[arg-type]
+    except OSError as exc:  # a device error, not a file one
+        raise RigError(f"{spec}: {exc.strerror or exc}") from None
+
+
+def _say(line: str) -> None:
+    err.print(f"airsled: {line}", soft_wrap=True, markup=False)
+
+
+def _kept_message(kept: dict[str, int], n_episodes: int, n_runs: int, target: Path) -> str:
+    """What the checkpoints of a stopped run hold, in words."""
+    finished = sum(1 for n in kept.values() if n >= n_episodes)
+    n = sum(kept.values())
+    return (
+        f"{n} completed episode{'s' * (n != 1)} ({len(kept)} of {n_runs} runs, {finished} of "
+        f"them finished) are checkpointed in {target / 'checkpoints'}"
+    )
+
+
+def train(req: TrainRequest) -> TrainResult:
+    """Run ``airsled train`` (or ``--resume``) as :class:`TrainRequest` says; the run directory
+    follows the output rule of :mod:`airsled.experiments.outdir`."""
+    from airsled.experiments import outdir
+    from airsled.progress import warm_kernels
+
+    t0 = time.perf_counter()
+    config = req.config
+    kind = rig_kind(req.rig)
+    expect = check_resume(req) if req.resume else {}
+    if kind == "serial":
+        warm_kernels(config, err, loop="python")  # before the rig opens: its clock runs then
+    n_jobs = req.jobs or os.cpu_count() or 1
+    size = _estimate(req, n_jobs)
+    digest = {"config_sha256": config_digest(config), "rig": kind}
+    if req.resume:
+        output = outdir.open_output(req.target, outdir.TRAIN, what="run directory to resume")
+    else:
+        output = outdir.new_output(
+            req.target, outdir.TRAIN, overwrite=req.overwrite, meta=digest,
+            hint=f"continue it with 'airsled train --resume {req.target}'",
+        )  # fmt: skip
+    try:
+        result = _train_in(req, output, size, expect if req.resume else digest)
+    finally:
+        output.release()  # idempotent: every way out of _train_in has finished or kept it
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -> TrainResult:
+    """The run itself, into ``output.work``; every way out finishes, keeps or discards it."""
+    from airsled import __version__
+    from airsled.config import profile_warnings, save_config
+    from airsled.experiments import rundir
+    from airsled.experiments.runner import Diverged, Interrupted, WriteFailed
+
+    config, work = req.config, output.work
+    physical = None
+    try:
+        if not req.resume:
+            save_config(config, work / "config.toml", airsled_version=__version__,
+                        command=req.command)  # fmt: skip
+        physical = _open_rig(req.rig, config.rig)
+        checkpoint_every = req.checkpoint_every
+        if checkpoint_every is None:
+            checkpoint_every = 1 if physical is not None else 0
+        if output.created is not None and output.created != req.target.absolute():
+            _say(f"created the missing folder(s) {output.created} for --out")
+        if size.over_limits() or size.seconds > 60:  # only once all can start
+            _say(f"estimate: {size.describe()}")
+        for warning in profile_warnings(config.rig):
+            _say(f"warning: {warning}")
+        if physical is not None:
+            physical.record_to(work)  # timing written per checkpoint: a kill keeps it
+        try:
+            runs = run_grid_with_progress(
+                config, work, jobs=req.jobs or os.cpu_count() or 1, resume=req.resume,
+                checkpoint_every=checkpoint_every, rig=physical, trajectories=req.trajectories,
+                tensorboard=req.tensorboard, live=req.live, checkpoint_meta=meta,
+            )  # fmt: skip
+        finally:
+            if physical is not None:
+                physical.safe()
+                write_rig_timing(physical, work)
+        doc = rundir.write_results(work, config, runs, trajectories=req.trajectories)
+        degraded = None
+        if physical is not None:
+            from airsled.hardware.serial_rig import flag_run_quality
+
+            degraded = flag_run_quality(physical, work)
+    except Interrupted as exc:
+        _stopped(req, output, exc)
+    except Diverged as exc:
+        _diverged(req, output, exc)
+    except WriteFailed as exc:
+        _write_failed(req, output, exc)
+    except OSError as exc:  # results of finished runs: every run is checkpointed by now
+        _write_failed(req, output, exc)
+    except BaseException:  # a bug or a second Ctrl-C: keep what was checkpointed
+        if req.resume or _checkpointed(work):
+            output.keep()
+        else:
+            output.discard()
+        raise
+    finally:
+        if physical is not None:
+            physical.close()
+    output.finish()
+    return TrainResult(doc, req.target, 0.0, degraded)
+
+
+def _checkpointed(work: Path) -> bool:
+    return any((work / "checkpoints").glob("*.ckpt"))
+
+
+def _stopped(req: TrainRequest, output: Any, exc: Any) -> None:
+    """Ctrl-C or a rig fault: what was checkpointed stays (it is what --resume continues); an
+    --overwrite run that stopped leaves the previous run as it was."""
+    on_rig = rig_kind(req.rig) == "serial"
+    motor = "Motor set safe; " if on_rig else ""
+    if output.staged:
+        output.discard()
+        _say(
+            f"stopped: {exc}. {motor}The previous run in {req.target} is as it was (--overwrite "
+            "replaces it only with a finished run); nothing of this run was kept"
+        )
+        raise typer.Exit(3)
+    output.keep()
+    print_interrupted(exc, req.target, on_rig, req.rig)
+    raise typer.Exit(3)
+
+
+def _diverged(req: TrainRequest, output: Any, exc: Any) -> None:
+    from airsled.experiments import rundir
+
+    if exc.runs:
+        rundir.write_results(output.work, req.config, exc.runs, trajectories=req.trajectories,
+                             diverged=exc.failures)  # fmt: skip
+        output.finish()
+    elif req.resume:
+        output.keep()
+    else:
+        output.discard()
+    fail(diverged_message(exc, req.config, req.target))
+
+
+def _write_failed(req: TrainRequest, output: Any, exc: OSError) -> None:
+    """A write failed (a full disk): the checkpoints stay, and the message says what they
+    hold; a run replacing another leaves the old one as it was."""
+    name = exc.filename or req.target
+    why = f"{name}: cannot write ({exc.strerror or exc})"
+    kept = getattr(exc, "kept", None)
+    if output.staged:
+        output.discard()
+        fail(f"{why}; the previous run in {req.target} is as it was, nothing of this run was kept")
+    if kept is None:  # writing the results: every run finished and is checkpointed
+        n_runs = len(list((output.work / "checkpoints").glob("*.ckpt")))
+        kept_text = f"all {n_runs} runs finished and are checkpointed in {req.target}/checkpoints"
+    elif kept:
+        kept_text = _kept_message(kept, exc.n_episodes, exc.n_runs, req.target)  # type: ignore[attr-defined]
+    else:
+        kept_text = ""
+    if not kept_text and not req.resume:
+        output.discard()
+        fail(f"{why}; no checkpoint could be written, so nothing was kept")
+    output.keep()
+    fail(
+        f"{why}; {kept_text or 'the run directory is as it was'}: free some space, then "
+        f"continue with airsled train --resume {req.target}"
+        + (f" --rig {req.rig}" if rig_kind(req.rig) == "serial" else "")
+    )
 
 
 def _progress(disable: bool = False) -> Progress:
@@ -64,6 +337,7 @@ def run_grid_with_progress(
     description: str = "",
     tensorboard: Path | None = None,
     live: bool = False,
+    checkpoint_meta: dict[str, Any] | None = None,
 ) -> dict:
     """Execute a grid with two progress bars (runs, episodes); returns the finished runs.
 
@@ -129,6 +403,7 @@ def run_grid_with_progress(
                 rig=rig,
                 record_trajectories=trajectories,
                 on_episode=on_episode,
+                checkpoint_meta=checkpoint_meta,
             )
         finally:
             if board is not None:
@@ -138,66 +413,15 @@ def run_grid_with_progress(
     return runs
 
 
-def make_run_dir(out_dir: Path, config: Any, command: str) -> tuple[Path | None, Path | None]:
-    """Create ``out_dir`` (and any missing parents, said so) with its config.toml.
-
-    Returns the top folder it created (a failure removes it again; None when ``out_dir`` is
-    replaced) and, for ``--overwrite``, the previous run directory renamed aside: the caller
-    deletes it once the new run succeeds and renames it back when it fails.
-    """
-    from airsled import __version__
-    from airsled.config import save_config
-    from airsled.experiments import rundir
-
-    absolute = out_dir.absolute()
-    top = absolute
-    while not top.parent.exists():
-        top = top.parent
-    replaced = None
-    existed = out_dir.exists()
-    try:
-        if existed:  # --overwrite of an airsled run directory
-            aside = absolute.parent / f".{absolute.name}.replaced-{os.getpid()}"
-            out_dir.rename(aside)
-            replaced = aside  # only once the rename succeeded: the except below restores it
-        out_dir.mkdir(parents=True)
-        save_config(
-            config,
-            out_dir / "config.toml",
-            airsled_version=__version__,
-            command=command,
-        )
-    except OSError as exc:
-        if replaced is not None:
-            rundir.remove_tree(out_dir)
-            if replaced.exists():
-                replaced.rename(out_dir)
-        elif not existed and top.exists():
-            rundir.remove_tree(top)
-        fail(f"cannot create {out_dir} ({exc.strerror or exc}); choose a writable --out")
-    return (None if replaced is not None else top), replaced
-
-
 def print_interrupted(exc: Any, target: Path, on_rig: bool, rig: str | None) -> None:
     """Say truthfully what an interrupted run kept."""
-    kept = exc.kept
-    finished = sum(1 for n in kept.values() if n >= exc.n_episodes)
-    if kept:
-        n = sum(kept.values())
-        what = (
-            f"{n} completed episode{'s' * (n != 1)} ({len(kept)} of {exc.n_runs} runs, "
-            f"{finished} of them finished) are checkpointed in {target / 'checkpoints'}"
-        )
+    if exc.kept:
+        what = _kept_message(exc.kept, exc.n_episodes, exc.n_runs, target)
     else:
         what = f"no episode was completed, so nothing was checkpointed in {target}"
     motor = "Motor set safe; " if on_rig else ""
     resume_rig = f" --rig {rig}" if on_rig else ""
-    err.print(
-        f"airsled: stopped: {exc}. {motor}{what}. Resume with: "
-        f"airsled train --resume {target}{resume_rig}",
-        soft_wrap=True,
-        markup=False,
-    )
+    _say(f"stopped: {exc}. {motor}{what}. Resume with: airsled train --resume {target}{resume_rig}")
 
 
 def diverged_message(exc: Any, config: Any, target: Path) -> str:

@@ -47,6 +47,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 
@@ -109,6 +110,39 @@ def _check_new_profile(out: Path, base_profile: Path | None, overwrite: bool) ->
         )
 
 
+def _check_not_inputs(
+    outputs: dict[str, Path | None], inputs: dict[str, Path], base_profile: Path | None
+) -> None:
+    """An output is never one of the inputs, and two outputs are never one file (the output
+    rule, :func:`airsled.experiments.outdir.check_outputs`). ``--base-profile`` may be
+    ``--out`` itself (the profile is then updated in place) but no other output."""
+    from airsled.config import ConfigError
+    from airsled.experiments.outdir import OutDirError, check_outputs
+
+    others = {k: v for k, v in outputs.items() if k != "--out"}
+    try:
+        check_outputs(outputs, dict(inputs))
+        check_outputs(others, {"--base-profile": base_profile})
+    except OutDirError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _locked(*paths: Path | None, doing: str) -> contextlib.ExitStack:
+    """The locks of the files about to be written (the output rule's lock beside each): a
+    second calibrate writing one of them stops with one line naming this one's PID."""
+    from airsled.experiments.outdir import lock_file
+
+    stack = contextlib.ExitStack()
+    try:
+        for path in paths:
+            if path is not None:
+                stack.enter_context(lock_file(path, doing))
+    except BaseException:
+        stack.close()
+        raise
+    return stack
+
+
 def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
     from airsled.config import ConfigError
 
@@ -119,7 +153,7 @@ def _check_new_file(path: Path, what: str, overwrite: bool) -> None:
 def _write_all(writes: list[tuple[Path, object]]) -> None:
     """Run each (path, write) in turn; when one fails, put every file back as it was (remove the
     new ones, restore the replaced ones), so a failure changes nothing."""
-    from airsled.config import atomic_write_bytes
+    from airsled.io import atomic_write_bytes
 
     done: list[tuple[Path, bytes | None]] = []
     try:
@@ -175,7 +209,7 @@ def thrust_command(
             "samples per motor value",
         ),
     ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="rig profile to write (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="rig profile to write (TOML)")],
     base_profile: Annotated[
         Path | None,
         typer.Option("--base-profile", help="profile whose other fields to keep (default: SPEC's)"),
@@ -209,6 +243,7 @@ def thrust_command(
         if figure is not None:
             _check_output(figure, "figure")
             _check_figure_type(figure)
+        _check_not_inputs({"--out": out, "--figure": figure}, {"FORCES.csv": forces}, base_profile)
         for name, value in (("--motor-scale", motor_scale), ("--mass", mass)):
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {value}")
@@ -253,7 +288,8 @@ def thrust_command(
         writes.append((figure, lambda: plot_thrust(cal, figure, title=title)))
     writes.append((out, lambda: save_profile(cal.profile, out, source=source)))
     try:
-        _write_all(writes)
+        with _locked(out, figure, doing="airsled calibrate thrust"):
+            _write_all(writes)
         _readable(out, *([figure] if figure is not None else []))
     except OSError as exc:
         raise _fail(f"{exc.filename or out}: cannot write ({exc.strerror})") from None
@@ -274,7 +310,7 @@ def sensor_command(
             help=f"sensor readings, header {SENSOR_HEADER}; at least {MIN_DISTANCES} distances",
         ),
     ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="rig profile to write (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="rig profile to write (TOML)")],
     base_profile: Annotated[
         Path | None,
         typer.Option("--base-profile", help="profile whose other fields to keep (default: SPEC's)"),
@@ -296,13 +332,17 @@ def sensor_command(
         read_sensor_readings,
         sensor_table,
     )
-    from airsled.config import ConfigError, atomic_write_text, save_profile
+    from airsled.config import ConfigError, save_profile
+    from airsled.io import atomic_write_text
 
     console = Console(highlight=False)
     header = header if header is not None else out.parent / HEADER_NAME
     try:
         _check_output(out, "profile")
         _check_output(header, "header")
+        _check_not_inputs(
+            {"--out": out, "--header": header}, {"READINGS.csv": readings}, base_profile
+        )
         base = _base(base_profile)
         with _phase(readings, f"reading and fitting {readings.name}"):
             data = read_sensor_readings(readings, base)
@@ -331,12 +371,16 @@ def sensor_command(
     for line in lines + [f"note: {n}" for n in cal.notes]:
         console.print(line, markup=False)
     try:
-        _write_all(
-            [
-                (header, lambda: atomic_write_text(header, firmware_header(cal, source=source))),
-                (out, lambda: save_profile(cal.profile, out, source=source)),
-            ]
-        )
+        with _locked(out, header, doing="airsled calibrate sensor"):
+            _write_all(
+                [
+                    (
+                        header,
+                        lambda: atomic_write_text(header, firmware_header(cal, source=source)),
+                    ),
+                    (out, lambda: save_profile(cal.profile, out, source=source)),
+                ]
+            )
         _readable(header, out)
     except OSError as exc:
         raise _fail(f"{exc.filename or out}: cannot write ({exc.strerror})") from None
@@ -353,7 +397,7 @@ def example_command(
 ) -> None:
     """Copy the shipped SYNTHETIC example files (drawn from the default profile) to try it out."""
     from airsled.calibration.data import EXAMPLE_FORCES, EXAMPLE_SENSOR, example_path
-    from airsled.config import atomic_write_bytes
+    from airsled.io import atomic_write_bytes
 
     names = (EXAMPLE_FORCES, EXAMPLE_SENSOR)
     if out_dir.exists() and not out_dir.is_dir():

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from airsled.config import atomic_write_bytes
+from airsled.io import atomic_write_bytes
 
 MAGIC = b"AIRSLED-CHECKPOINT-1\n"
 

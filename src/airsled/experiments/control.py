@@ -13,9 +13,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from airsled.config import RunConfig, atomic_write_text
+from airsled.config import RunConfig
 from airsled.experiments import rundir
 from airsled.experiments.runner import RunSpec, grid
+from airsled.io import atomic_write_text
 from airsled.metrics import settling_time, variant_label
 from airsled.params import RigProfile
 from airsled.scheme import run_control_test

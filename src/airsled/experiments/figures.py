@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from numpy.typing import ArrayLike
 
+from airsled.io import make_folder, save_figure
 from airsled.metrics import (
     ALGORITHM_LABELS,
     SETTLING_BAND,
@@ -63,10 +64,10 @@ def _floats(values: Any) -> np.ndarray:
 
 
 def _save(fig: Figure, path: str | PathLike[str]) -> Path:
+    """The figure as a PNG, written atomically (never through a symlink at ``path``)."""
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=_DPI, format="png")
-    return out
+    make_folder(out.parent)
+    return save_figure(fig, out, dpi=_DPI, format="png")
 
 
 def _base_max(variants: Mapping[str, Summary]) -> float | None:

@@ -22,8 +22,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from airsled import __version__
-from airsled.config import RunConfig, atomic_write_bytes, atomic_write_text, load_config
+from airsled.config import RunConfig, load_config
 from airsled.experiments.runner import RunSpec
+from airsled.io import atomic_write_bytes, atomic_write_text, make_folder
 from airsled.scheme import TRAJECTORY_COLUMNS, Run
 
 EPISODE_COLUMNS = (
@@ -142,7 +143,7 @@ def draw_figures(out: Path, metrics_doc: dict[str, Any], title: str = "") -> lis
     from airsled.experiments.figures import plot_learning_curves
 
     fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
+    make_folder(fig_dir)
     return [
         plot_learning_curves(
             metrics_doc["variants"], fig_dir / "learning_curves.png", title=title or None
@@ -168,7 +169,7 @@ def write_results(
     if trajectories:
         atomic_write_bytes(out / "trajectories.parquet", _parquet_bytes(trajectories_table(runs)))
     wdir = out / "weights"
-    wdir.mkdir(exist_ok=True)
+    make_folder(wdir)
     for spec, run in runs.items():
         buf = io.BytesIO()
         np.savez(buf, **run.weights())
@@ -179,6 +180,37 @@ def write_results(
     atomic_write_text(out / "metrics.json", json.dumps(doc, indent=1))
     draw_figures(out, doc, title)
     return doc
+
+
+def redraw(out: Path) -> tuple[dict[str, Any], list[Path], str]:
+    """``airsled report``: the metrics of ``out`` from episodes.parquet, metrics.json rebuilt
+    when it does not hold them (what train recorded beside them, the diverged runs, kept), and
+    the figures redrawn. Returns (metrics, figures, why metrics.json was rebuilt or '')."""
+    table = read_episodes(out)
+    doc = compute_metrics(table)
+    problem = metrics_problem(out, doc)
+    if problem:
+        old = out / "metrics.json"
+        if old.exists():
+            try:
+                previous = json.loads(old.read_text())
+                if isinstance(previous, dict) and isinstance(previous.get("diverged"), list):
+                    doc["diverged"] = previous["diverged"]
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+                pass
+        try:
+            atomic_write_text(old, json.dumps(doc, indent=1))
+        except OSError as exc:
+            raise RunDirError(
+                f"{old}: cannot write ({exc.strerror}); metrics.json stays {problem}"
+            ) from None
+    try:
+        paths = draw_figures(out, doc)
+    except OSError as exc:
+        raise RunDirError(
+            f"{exc.filename or out / 'figures'}: cannot write ({exc.strerror})"
+        ) from None
+    return doc, paths, problem
 
 
 def metrics_problem(out: Path, doc: dict[str, Any]) -> str:

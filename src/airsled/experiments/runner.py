@@ -24,6 +24,7 @@ import numpy as np
 
 from airsled.config import RunConfig
 from airsled.experiments.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from airsled.io import make_folder
 from airsled.rig import Rig, RigError
 from airsled.scheme import EpisodeAborted, EpisodeRecord, Run
 
@@ -44,6 +45,18 @@ class Interrupted(RuntimeError):
     ):
         super().__init__(reason)
         self.kept: dict[str, int] = dict(kept or {})
+        self.n_episodes = n_episodes
+        self.n_runs = n_runs
+
+
+class WriteFailed(OSError):
+    """A file of the grid could not be written (a full disk); ``kept`` as for
+    :class:`Interrupted`: what the checkpoints on disk hold, so that nothing is said lost that
+    was kept."""
+
+    def __init__(self, exc: OSError, kept: dict[str, int], n_episodes: int, n_runs: int):
+        super().__init__(exc.errno, exc.strerror or str(exc), exc.filename)
+        self.kept = dict(kept)
         self.n_episodes = n_episodes
         self.n_runs = n_runs
 
@@ -150,6 +163,7 @@ def execute(
     rig: Rig | None = None,
     record_trajectories: bool = False,
     on_episode: Callable[[RunSpec, EpisodeRecord], None] | None = None,
+    checkpoint_meta: dict[str, Any] | None = None,
 ) -> dict[RunSpec, Run]:
     """Run every (algo, variant, seed) of ``config``; returns the finished runs.
 
@@ -157,7 +171,11 @@ def execute(
     checkpointed there, and with ``checkpoint_every = k > 0`` also after every k-th episode.
     ``resume``: continue from the checkpoints already in ``out``. ``rig``: a physical rig (runs
     go one at a time on it). Raises :class:`Interrupted` after Ctrl-C or a :class:`RigError`,
-    with the motor made safe and the completed episodes checkpointed.
+    with the motor made safe and the completed episodes checkpointed, and :class:`WriteFailed`
+    when a checkpoint cannot be written.
+    ``checkpoint_meta``: what every checkpoint records of the run beside its label (``train``:
+    the configuration's digest and the rig kind); on ``resume`` each checkpoint must carry the
+    same values, else it belongs to another run and is refused.
     """
     specs = grid(config)
     stop = _Stop()
@@ -165,7 +183,7 @@ def execute(
     kept: dict[str, int] = {}  # label -> episodes in its checkpoint on disk
     failures: list[Divergence] = []
     if out is not None:
-        (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+        make_folder(out / "checkpoints")
 
     # Verify every checkpoint before anything runs: a bad one stops the resume untouched.
     saved: dict[RunSpec, dict[str, Any]] = {}
@@ -178,6 +196,17 @@ def execute(
                     raise CheckpointError(
                         f"{path}: belongs to run {meta.get('label')!r}, not {spec.label!r}"
                     )
+                for key, value in (checkpoint_meta or {}).items():
+                    if meta.get(key) != value:
+                        what = (
+                            "was made with another configuration than this run's config.toml"
+                            if key == "config_sha256"
+                            else f"has {key} {meta.get(key)!r}, this run {value!r}"
+                        )
+                        raise CheckpointError(
+                            f"{path}: belongs to another run (it {what}); it was left as is: "
+                            "remove it to run that seed again from the start"
+                        )
                 try:  # arrays of the wrong shape or a malformed record: refused before any run
                     make_run(config, spec).set_state(state)
                 except (ValueError, KeyError, TypeError, IndexError) as exc:
@@ -190,7 +219,8 @@ def execute(
     def checkpoint(spec: RunSpec, run: Run) -> None:
         if out is None or run.episode == 0 or kept.get(spec.label) == run.episode:
             return
-        save_checkpoint(checkpoint_path(out, spec), run.get_state(), {"label": spec.label})
+        meta = {"label": spec.label, **(checkpoint_meta or {})}
+        save_checkpoint(checkpoint_path(out, spec), run.get_state(), meta)
         kept[spec.label] = run.episode
         if hasattr(rig, "rearm"):
             rig.rearm()  # the checkpoint's pause is not a control-loop over-run
@@ -266,6 +296,12 @@ def execute(
     except Interrupted as exc:
         fault(stop.reason or "interrupted")
         raise Interrupted(str(exc), kept, config.scheme.n_episodes, len(specs)) from None
+    except OSError as exc:
+        if type(exc).__module__.split(".")[0] == "serial":  # pyserial's errors are OSErrors
+            fault(str(exc))
+            raise Interrupted(str(exc), kept, config.scheme.n_episodes, len(specs)) from None
+        fault(f"cannot write {exc.filename or 'a checkpoint'}")  # a full disk, most likely
+        raise WriteFailed(exc, kept, config.scheme.n_episodes, len(specs)) from None
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)

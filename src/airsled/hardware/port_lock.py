@@ -22,6 +22,7 @@ import os
 import tempfile
 from pathlib import Path
 
+from airsled.io import FileLock, LockHeld, take_lock
 from airsled.rig.base import RigError
 
 __all__ = ["PortInUse", "PortLock", "lock_dir", "lock_port", "flock_holder"]
@@ -48,20 +49,18 @@ def lock_path(port: str) -> Path:
 
 class PortLock:
     """An exclusive lock on a port's lock file, holding this process's PID; :meth:`release`
-    (or process death) frees it."""
+    (or process death) frees it (:class:`airsled.io.FileLock`)."""
 
-    def __init__(self, port: str, path: Path, fd: int | None) -> None:
+    def __init__(self, port: str, path: Path, lock: FileLock | None) -> None:
         self.port = port
         self.path = path
-        self._fd = fd
+        self._lock = lock
 
     def release(self) -> None:
         """Free the lock (idempotent). The file stays: removing it would race a waiter."""
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            with contextlib.suppress(OSError):
-                os.ftruncate(fd, 0)
-            os.close(fd)
+        lock, self._lock = self._lock, None
+        if lock is not None:
+            lock.release()
 
 
 def lock_port(port: str) -> PortLock:
@@ -69,32 +68,15 @@ def lock_port(port: str) -> PortLock:
 
     Where lock files cannot work (no ``fcntl``: not POSIX; the lock folder not writable), the
     returned lock holds nothing and pyserial's own exclusive open is the only guard."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX
-        return PortLock(port, Path(), None)
     path = lock_path(port)
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    except OSError:
-        return PortLock(port, path, None)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        try:
-            pid = os.read(fd, 32).decode(errors="replace").strip()
-        finally:
-            os.close(fd)
-        who = f"PID {pid}" if pid.isdigit() else "another process"
+        lock = take_lock(path)
+    except LockHeld as exc:
+        who = f"PID {exc.pid}" if exc.pid else "another process"
         raise PortInUse(
             f"{port} is in use by {who} (lock {path}): stop that run first, or give another port"
         ) from None
-    except OSError:
-        os.close(fd)
-        return PortLock(port, path, None)
-    os.ftruncate(fd, 0)
-    os.write(fd, f"{os.getpid()}\n".encode())
-    return PortLock(port, path, fd)
+    return PortLock(port, path, lock if lock.held else None)
 
 
 def flock_holder(port: str) -> int | None:

@@ -10,13 +10,11 @@ the paper's count come from the first seeds of the same runs (:mod:`airsled.expe
 from __future__ import annotations
 
 import dataclasses
-import os
 import shlex
-import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -32,6 +30,13 @@ from airsled.params import (
     ParameterError,
     RigProfile,
     SchemeParams,
+)
+from airsled.studies.options import (
+    PAPER_EPISODES,
+    QUICK_EPISODES,
+    QUICK_SEEDS,
+    StudyError,
+    StudyOptions,
 )
 
 __all__ = [
@@ -51,9 +56,6 @@ __all__ = [
     "plan_studies",
     "settings_line",
     "apply_settings",
-    "check_out_dir",
-    "staging_dir",
-    "swap_into_place",
     "run_study",
     "test_returns",
     "control_rows",
@@ -67,10 +69,7 @@ RIG_SEEDS = 5  # paper §5: seeds 0-4 on the rig
 #: Seeds of the powered verdicts (issue #9): every study runs at least this many, and each claim
 #: gets a verdict at the paper's count (the first seeds) and at this count.
 POWERED_SEEDS = 30
-QUICK_SEEDS = 3  # --quick: for CI and tests, not for conclusions
 QUICK_POWERED_SEEDS = 5  # --quick: the powered count (machinery only)
-QUICK_EPISODES = 21  # --quick: test episodes 0, 4, ..., 20 (six, so "early" = tests 1-5)
-MIN_EPISODES = 5  # two test episodes (0 and 4): the least a learning curve needs
 DP_GRID = 241  # default (x, v) grid of the optimal controller (docs/optimal.md)
 DP_GRID_QUICK = 121  # --quick: 4x fewer nodes, ceiling 0.5 % lower (docs/optimal.md)
 
@@ -82,13 +81,13 @@ DP_GRID_QUICK = 121  # --quick: 4x fewer nodes, ceiling 0.5 % lower (docs/optima
 PIN_X_TOL = 0.01  # m
 PIN_V_TOL = 0.05  # m/s
 
-MARKER = "reproduce.toml"  # marks a directory as written by airsled reproduce
+MARKER = "reproduce.toml"  # the options, command and verdicts of an airsled reproduce
 
 Progress = Callable[[str, float], None]  # (description, units advanced)
 
 
-class ReproduceError(ValueError):
-    """An option or the output directory is wrong; the message says how to fix it."""
+#: An option of a study is wrong (the name of earlier releases; :class:`StudyError` itself).
+ReproduceError = StudyError
 
 
 # --------------------------------------------------------------------------------------
@@ -134,36 +133,36 @@ def apply_settings(
 
 
 @dataclass(frozen=True)
-class Options:
-    """The flags of ``airsled reproduce`` (and the study settings ``airsled readings`` varies)."""
+class Options(StudyOptions):
+    """The flags of ``airsled reproduce`` (and the study settings ``airsled readings`` varies).
 
-    quick: bool = False
-    seeds: int | None = None  # seeds 0..N-1 in every study (default: 10 sim, 5 rig)
-    episodes: int | None = None  # episodes per run in every study (default: 101)
-    jobs: int = 0  # parallel runs; 0 = all cores
-    rig_profile: Path | None = None  # rig profile TOML for the rig and selection studies
+    ``seeds`` (``--seeds``): the seeds every study runs; the paper-count verdicts take the first
+    10 (simulation) or 5 (rig), or ``n_seeds`` of them, and the powered verdicts all of them.
+    Without ``seeds``, every study runs 0..N-1 for the larger of its paper count (or
+    ``n_seeds``, ``--n-seeds``) and the powered count (``n_powered_seeds``: 30 by default).
+    """
+
     sim_selection: str = "stochastic"
-    overwrite: bool = False
     #: seeds of the powered verdicts (default 30, --quick 5; 0 = only the paper's count)
-    powered_seeds: int | None = None
-    #: dotted settings applied to every study (``airsled readings``), in order
-    settings: tuple[tuple[str, Any], ...] = ()
+    n_powered_seeds: int | None = None
+
+    name: ClassVar[str] = "reproduce"
+    count_within_list: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        if self.seeds is not None and self.seeds < 1:
-            raise ReproduceError(f"--seeds must be a number of seeds >= 1, got {self.seeds}")
-        if self.powered_seeds is not None and (self.powered_seeds < 0 or self.powered_seeds == 1):
+        super().__post_init__()
+        if self.n_powered_seeds is not None and (
+            self.n_powered_seeds < 0 or self.n_powered_seeds == 1
+        ):
             raise ReproduceError(
-                "--powered-seeds must be 0 (no powered verdicts) or a number of seeds >= 2, "
-                f"got {self.powered_seeds}"
+                "--n-powered-seeds must be 0 (no powered verdicts) or a number of seeds >= 2, "
+                f"got {self.n_powered_seeds}"
             )
-        if self.episodes is not None and self.episodes < MIN_EPISODES:
+        if self.seeds is not None and self.n_powered_seeds is not None:
             raise ReproduceError(
-                f"--episodes must be >= {MIN_EPISODES} (test episodes 0 and 4 at least), "
-                f"got {self.episodes}"
+                "--seeds gives every study's seeds, and the powered verdicts use all of them; "
+                "drop --n-powered-seeds"
             )
-        if self.jobs < 0:
-            raise ReproduceError(f"--jobs must be >= 0 (0 = all cores), got {self.jobs}")
         if self.sim_selection not in SELECTIONS:
             raise ReproduceError(
                 f"unknown --sim-selection {self.sim_selection!r}; choose from "
@@ -175,36 +174,30 @@ class Options:
         """Smaller than the paper's studies (``--quick`` or fewer seeds / episodes)."""
         return (
             self.quick
-            or (self.seeds is not None and self.seeds < SIM_SEEDS)
-            or (self.episodes is not None and self.episodes < 101)
+            or self.paper_count(SIM_SEEDS) < SIM_SEEDS
+            or (self.episodes is not None and self.episodes < PAPER_EPISODES)
         )
 
-    def n_seeds(self, paper: int) -> int:
+    def paper_count(self, paper: int) -> int:
         """Seeds of the paper-count verdicts for a study whose paper count is ``paper``."""
-        if self.seeds is not None:
-            return self.seeds
-        return QUICK_SEEDS if self.quick else paper
+        n = self.n_seeds if self.n_seeds is not None else QUICK_SEEDS if self.quick else paper
+        return n if self.seeds is None else min(n, len(self.seeds))
 
     @property
     def n_powered(self) -> int:
         """Seeds of the powered verdicts (0: none)."""
-        if self.powered_seeds is not None:
-            return self.powered_seeds
+        if self.seeds is not None:
+            return len(self.seeds)
+        if self.n_powered_seeds is not None:
+            return self.n_powered_seeds
         return QUICK_POWERED_SEEDS if self.quick else POWERED_SEEDS
 
-    def run_seeds(self, paper: int) -> int:
-        """Seeds a study runs: the larger of the paper-count and the powered count."""
-        return max(self.n_seeds(paper), self.n_powered)
-
-    @property
-    def n_episodes(self) -> int:
-        if self.episodes is not None:
-            return self.episodes
-        return QUICK_EPISODES if self.quick else 101
-
-    @property
-    def n_jobs(self) -> int:
-        return self.jobs or os.cpu_count() or 1
+    def run_seeds(self, paper: int) -> tuple[int, ...]:
+        """The seeds a study runs: ``--seeds``, else 0..N-1 for the larger of the paper-count
+        and the powered count."""
+        if self.seeds is not None:
+            return self.seeds
+        return tuple(range(max(self.paper_count(paper), self.n_powered)))
 
     @property
     def dp_grid(self) -> int:
@@ -212,27 +205,12 @@ class Options:
 
     def command(self, out: Path) -> str:
         """The command line that reruns exactly this reproduction."""
-        args = ["airsled", "reproduce", "--out", str(out)]
-        if self.quick:
-            args.append("--quick")
-        if self.seeds is not None:
-            args += ["--seeds", str(self.seeds)]
-        if self.powered_seeds is not None:
-            args += ["--powered-seeds", str(self.powered_seeds)]
-        if self.episodes is not None:
-            args += ["--episodes", str(self.episodes)]
-        if self.jobs:
-            args += ["--jobs", str(self.jobs)]
-        if self.rig_profile is not None:
-            args += ["--rig-profile", str(self.rig_profile)]
+        own = []
+        if self.n_powered_seeds is not None:
+            own += ["--n-powered-seeds", str(self.n_powered_seeds)]
         if self.sim_selection != "stochastic":
-            args += ["--sim-selection", self.sim_selection]
-        for key, value in self.settings:
-            text = ("true" if value else "false") if isinstance(value, bool) else str(value)
-            args += ["--set", f"{key}={text}"]
-        if self.overwrite:
-            args.append("--overwrite")
-        return shlex.join(args)
+            own += ["--sim-selection", self.sim_selection]
+        return self.command_line(out, *own)
 
 
 @dataclass(frozen=True)
@@ -306,9 +284,9 @@ def plan_studies(
     (``airsled readings``) gives further settings per rig model ("ideal", "realistic").
     """
     agent = AgentParams()
-    sim_n, rig_n = options.n_seeds(SIM_SEEDS), options.n_seeds(RIG_SEEDS)
-    sim_seeds = tuple(range(options.run_seeds(SIM_SEEDS)))
-    rig_seeds = tuple(range(options.run_seeds(RIG_SEEDS)))
+    sim_n, rig_n = options.paper_count(SIM_SEEDS), options.paper_count(RIG_SEEDS)
+    sim_seeds = options.run_seeds(SIM_SEEDS)
+    rig_seeds = options.run_seeds(RIG_SEEDS)
     rig = _rig_profile(options)
 
     def config(agent: AgentParams, **kw: Any) -> RunConfig:
@@ -375,36 +353,6 @@ def plan_studies(
         paper_seeds=rig_n,
     )
     return [simulation, *selection, rig_study]
-
-
-# --------------------------------------------------------------------------------------
-# The output directory
-# --------------------------------------------------------------------------------------
-def check_out_dir(
-    out: Path, overwrite: bool, marker: str = MARKER, command: str = "airsled reproduce"
-) -> None:
-    """An existing DIR is replaced only with ``overwrite`` and only if ``command`` wrote it
-    (it holds ``marker``)."""
-    from airsled.experiments.outdir import check_out_dir as check
-
-    check(out, overwrite, marker, command, ReproduceError)
-
-
-def staging_dir(out: Path) -> Path:
-    """The folder beside ``out`` that a run writes into before :func:`swap_into_place`."""
-    return out.absolute().parent / f".{out.name}.partial"
-
-
-def swap_into_place(staging: Path, out: Path) -> None:
-    """Replace ``out`` by ``staging`` (the old ``out`` removed only after the rename)."""
-    old = out.absolute().parent / f".{out.name}.old"
-    if old.exists():
-        shutil.rmtree(old)
-    if out.exists():
-        out.rename(old)
-    staging.rename(out)
-    if old.exists():
-        shutil.rmtree(old)
 
 
 # --------------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from airsled.config import atomic_write_bytes, atomic_write_text
+from airsled.io import atomic_write_bytes, atomic_write_text
 
 __all__ = ["FIGURE_DPI", "md_table", "shrink_png", "write_csv"]
 

@@ -38,22 +38,21 @@ def _need_optuna() -> None:
 
 
 def _check_out(out_dir: Path, overwrite: bool) -> bool:
-    """True when ``out_dir`` is an existing tune directory to continue."""
+    """True when ``out_dir`` is an existing tune directory to continue; else the output rule
+    of :mod:`airsled.experiments.outdir` (a new folder, or ``--overwrite`` of one tune wrote).
+    """
     from airsled.cli_common import fail
+    from airsled.experiments import outdir
 
-    if not out_dir.exists():
-        probe = out_dir.absolute().parent
-        while not probe.exists():
-            probe = probe.parent
-        if not probe.is_dir() or not os.access(probe, os.W_OK):
-            fail(f"cannot write into {probe}; choose a writable --out")
-        return False
-    if not (out_dir / MARKER).exists():
-        fail(
-            f"{out_dir} exists and is not an airsled tune directory; choose another --out "
-            "(a tune directory is continued, anything else is never replaced)"
-        )
-    return not overwrite
+    if out_dir.is_dir() and not overwrite:
+        if not (out_dir / MARKER).exists():
+            fail(
+                f"{out_dir} exists and is not an airsled tune directory; choose another --out "
+                "(a tune directory is continued, anything else is never replaced)"
+            )
+        return True
+    outdir.check_new(out_dir, outdir.TUNE, overwrite)
+    return False
 
 
 def _fmt(v: float | None) -> str:
@@ -201,7 +200,7 @@ def tune_command(
     varies.
     """
     from airsled.cli_common import err, fail, out
-    from airsled.config import ConfigError, atomic_write_text, parse_seeds
+    from airsled.config import ConfigError, atomic_write_text, check_jobs, parse_seeds
 
     t0 = time.perf_counter()
     _need_optuna()
@@ -217,8 +216,7 @@ def tune_command(
         fail(f"--timeout must be > 0 seconds, got {timeout}")
     if trials is None and timeout is None:
         fail("give --trials N and/or --timeout SECONDS")
-    if jobs < 0:
-        fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
+    check_jobs(jobs)
     if not 0 < heartbeat < grace:
         fail(f"need 0 < --heartbeat < --grace, got {heartbeat} and {grace}")
     if pruner not in st.PRUNERS:
@@ -277,18 +275,27 @@ def tune_command(
     if storage is not None:
         label = st.masked_url(storage)
 
-    def make_out() -> None:  # from here on files are written
-        if out_dir is not None:
-            from airsled.experiments import rundir
+    # --out under the output rule (airsled.experiments.outdir): locked while this command runs;
+    # an --overwrite'n study is written beside it and replaces it only when this command ends
+    # well (output.finish); any other end leaves the old one as it was (cli.main settles it)
+    output = None
+    work = out_dir
 
-            if out_dir.exists() and not continuing:
-                rundir.remove_tree(out_dir)  # --overwrite of a tune directory
-            out_dir.mkdir(parents=True, exist_ok=True)
+    def make_out() -> None:  # from here on files are written
+        nonlocal output, work
+        if out_dir is not None:
+            from airsled.experiments import outdir
+
+            if continuing:
+                output = outdir.open_output(out_dir, outdir.TUNE)
+            else:
+                output = outdir.new_output(out_dir, outdir.TUNE, overwrite=overwrite)
+            work = output.work
 
     embedded = store is None
     if embedded:  # the study file lives in --out
         make_out()
-        store = st.open_storage(None, out_dir)
+        store = st.open_storage(None, work)
     try:
         ts = st.open_study(
             study_name,
@@ -314,14 +321,14 @@ def tune_command(
 
         if trials == 0 and continuing:
             with contextlib.suppress(OSError, ValueError):
-                found_by = tomllib.loads((out_dir / MARKER).read_text()).get("command") or command
+                found_by = tomllib.loads((work / MARKER).read_text()).get("command") or command
         marker = {
             "study": study_name,
             "storage": label,
             "command": found_by,
             "settings": settings.to_dict(),
         }
-        atomic_write_text(out_dir / MARKER, tomli_w.dumps(marker))
+        atomic_write_text(work / MARKER, tomli_w.dumps(marker))
 
     stop = threading.Event()
     previous = None
@@ -340,7 +347,7 @@ def tune_command(
         source = workers.StudySource(
             study_name,
             storage,
-            out_dir if embedded else None,
+            work if embedded else None,
             heartbeat,
             grace,
             base,
@@ -367,6 +374,15 @@ def tune_command(
                 signal.signal(signal.SIGINT, previous)
 
     def end(message: str, code: int) -> NoReturn:
+        if output is not None and output.staged and embedded:  # its trials go with it
+            output.discard()
+            err.print(
+                f"airsled: {message.split('; ')[0]}; the previous study in {out_dir} is as it "
+                "was (--overwrite replaces it only when this command completes)",
+                soft_wrap=True,
+                markup=False,
+            )
+            raise typer.Exit(code)
         err.print(f"airsled: {message}. Continue with: {command}", soft_wrap=True, markup=False)
         raise typer.Exit(code)
 
@@ -397,7 +413,7 @@ def tune_command(
         try:
             path = rep.write_report(
                 ts,
-                out_dir,
+                work,
                 heldout=held,
                 jobs=n_jobs,
                 command=found_by,
@@ -409,13 +425,19 @@ def tune_command(
         except ConfigError as exc:
             fail(str(exc))
         except (ZeroDivisionError, FloatingPointError, OverflowError):
+            if output is not None:
+                output.finish()  # the study and best.toml are complete
             fail(
                 "the best configuration diverged on a held-out seed (its weights blew up); "
                 f"{out_dir / 'best.toml'} is written, but prefer a more robust trial: rerun with "
                 "more search seeds or --aggregate min"
             )
+        if output is not None:
+            output.finish()
         out.print(f"best: {out_dir / 'best.toml'}", markup=False)
-        out.print(f"wrote {path} in {time.perf_counter() - t0:.1f} s", markup=False)
+        out.print(f"wrote {out_dir / path.name} in {time.perf_counter() - t0:.1f} s", markup=False)
+    if output is not None:
+        output.finish()
 
 
 def _run(

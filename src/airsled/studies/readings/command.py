@@ -13,7 +13,27 @@ from typing import Annotated, Any
 
 import typer
 
-__all__ = ["readings_command", "write_readings"]
+from airsled.cli_options import (
+    JobsOption,
+    NSeedsOption,
+    OverwriteOption,
+    QuickOption,
+    SetOption,
+    StudyEpisodesOption,
+    StudyRigProfileOption,
+)
+
+__all__ = ["FILES", "output_kind", "readings_command", "write_readings"]
+
+#: What ``airsled readings`` writes into ``--out`` (the output rule, airsled.experiments.outdir).
+FILES = ("READINGS.md", "readings.toml", "figures/*", "tables/*")
+
+
+def output_kind() -> Any:
+    """The output rule's :class:`~airsled.experiments.outdir.Kind` of ``airsled readings``."""
+    from airsled.experiments.outdir import Kind
+
+    return Kind("airsled readings", FILES, legacy="readings.toml", always_stage=True)
 
 
 def write_readings(
@@ -26,29 +46,24 @@ def write_readings(
 ) -> Any:
     """Run the readings study of ``options`` (a
     :class:`~airsled.studies.readings.study.ReadingsOptions`) and write its report: in a staging
-    folder beside ``out``, renamed into place at the end. Returns the
+    folder beside ``out``, moved into place once complete (the output rule,
+    :mod:`airsled.experiments.outdir`). Returns the
     :class:`~airsled.studies.readings.study.ReadingsStudy`."""
-    import shutil
-
-    from airsled.studies import plan
+    from airsled.experiments import outdir
     from airsled.studies.readings import report
     from airsled.studies.readings import study as rd
 
     t0 = time.perf_counter() if started is None else started
-    plan.check_out_dir(out, options.overwrite, rd.MARKER, "airsled readings")
-    result = rd.readings_study(out, options, progress=progress, set_total=set_total)
-    if progress is not None:
-        progress("figures and tables", 0.0)
-    staging = plan.staging_dir(out)
-    if staging.exists():
-        shutil.rmtree(staging)
+    output = outdir.new_output(out, output_kind(), overwrite=options.overwrite)
     try:
-        staging.mkdir(parents=True)
-        report.write_all(result, staging, t0)
-        plan.swap_into_place(staging, out)
+        result = rd.readings_study(out, options, progress=progress, set_total=set_total)
+        if progress is not None:
+            progress("figures and tables", 0.0)
+        report.write_all(result, output.work, t0)
     except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+        output.discard()
         raise
+    output.finish()
     return result
 
 
@@ -56,16 +71,13 @@ def readings_command(
     out_dir: Annotated[
         Path, typer.Option("--out", help="New directory for READINGS.md, figures, tables.")
     ] = Path("readings"),
-    quick: Annotated[
-        bool, typer.Option(help="Reduced run (3 seeds, 9 episodes) for CI; says so in the report.")
-    ] = False,
+    quick: QuickOption = False,
     seeds: Annotated[
-        int | None,
-        typer.Option(help="Seeds per variant in every study (default: 30; --quick: 3)."),
+        str | None,
+        typer.Option(help="The seeds of every variant in every study (default: 0-29)."),
     ] = None,
-    episodes: Annotated[
-        int | None, typer.Option(help="Episodes per run (paper: 101; --quick: 9).")
-    ] = None,
+    n_seeds: NSeedsOption = None,
+    episodes: StudyEpisodesOption = None,
     only: Annotated[
         list[str] | None,
         typer.Option(
@@ -73,62 +85,55 @@ def readings_command(
             "reading of the registry)."
         ),
     ] = None,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set",
-            help="Change the baseline: KEY=VALUE with a dotted key, e.g. rig.track_ends=bounce "
-            "(repeatable).",
-        ),
-    ] = None,
+    set_: SetOption = None,
     studies: Annotated[
         str, typer.Option(help="Studies to run: simulation, rig or both (comma-separated).")
     ] = "simulation,rig",
-    jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
-    rig_profile: Annotated[
-        Path | None,
-        typer.Option("--rig-profile", help="Rig profile TOML for the rig and selection studies."),
-    ] = None,
-    overwrite: Annotated[
-        bool, typer.Option(help="Replace an existing --out written by airsled readings.")
-    ] = False,
+    jobs: JobsOption = 0,
+    rig_profile: StudyRigProfileOption = None,
+    overwrite: OverwriteOption = False,
 ) -> None:
     """Run the paper's studies under each reading of its ambiguities; write DIR/READINGS.md."""
-    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
-
-    from airsled.cli_common import err, fail, out
-    from airsled.config import ConfigError, load_profile
-    from airsled.experiments.runner import Interrupted
-    from airsled.studies.options import parse_value
+    from airsled.cli_common import fail, out
+    from airsled.config import load_profile
+    from airsled.experiments.outdir import check_new
+    from airsled.studies import options as so
     from airsled.studies.readings import study as rd
 
     t0 = time.perf_counter()
-    try:
-        settings = []
-        for item in set_ or []:
-            key, eq, value = item.partition("=")
-            if not eq or not key:
-                fail(f"--set takes KEY=VALUE (e.g. rig.track_ends=bounce), got {item!r}")
-            settings.append((key.strip(), parse_value(value.strip())))
-        if rig_profile is not None:
-            load_profile(rig_profile)  # a bad profile fails before anything runs
-        options = rd.ReadingsOptions(
-            quick=quick,
-            seeds=seeds,
-            episodes=episodes,
-            jobs=jobs,
-            only=tuple(only or ()),
-            settings=tuple(settings),
-            studies=tuple(s.strip() for s in studies.split(",") if s.strip()),
-            rig_profile=rig_profile,
-            overwrite=overwrite,
-        )
-        if options.episodes is not None and options.episodes < 5:
-            fail(f"--episodes must be >= 5 (test episodes 0 and 4 at least), got {episodes}")
-        rd.studies_mod.check_out_dir(out_dir, overwrite, rd.MARKER, "airsled readings")
-        rd.plan_variants(options)
-    except (rd.ReproduceError, ConfigError) as exc:
-        fail(str(exc))
+    seed_list, count = so.parse_seed_list(seeds)
+    if count is not None and n_seeds is not None:
+        fail(f"--seeds {count} (a number of seeds) and --n-seeds {n_seeds}: give one of them")
+    if rig_profile is not None:
+        load_profile(rig_profile)  # a bad profile fails before anything runs
+    options = rd.ReadingsOptions(
+        quick=quick,
+        seeds=seed_list,
+        n_seeds=count if count is not None else n_seeds,
+        episodes=episodes,
+        jobs=jobs,
+        only=tuple(only or ()),
+        settings=so.parse_settings(set_),
+        studies=tuple(s.strip() for s in studies.split(",") if s.strip()),
+        rig_profile=rig_profile,
+        overwrite=overwrite,
+    )
+    check_new(out_dir, output_kind(), overwrite)
+    rd.plan_variants(options)  # a bad --only, --set or --studies fails here
+    study = _run(out_dir, options, t0)
+    cons = ", ".join(study.consequential) or "none"
+    out.print(f"variants: {len(study.results)}; consequential: {cons}", soft_wrap=True)
+    if study.best is not None:
+        out.print(f"best combination: {study.best.value}", soft_wrap=True)
+    out.print(f"wrote {out_dir / 'READINGS.md'} in {study.wall_s:.1f} s")
+
+
+def _run(out: Path, options: Any, t0: float) -> Any:
+    """:func:`write_readings` with a progress bar on stderr (off when piped)."""
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+    from airsled.cli_common import err
+    from airsled.experiments.runner import Interrupted
 
     bar = Progress(
         TextColumn("[bold]{task.description}"),
@@ -148,17 +153,9 @@ def readings_command(
             progress.update(task, total=total)
 
         try:
-            study = write_readings(
-                out_dir, options, progress=advance, set_total=set_total, started=t0
-            )
-        except rd.ReproduceError as exc:
-            fail(str(exc))
+            study = write_readings(out, options, progress=advance, set_total=set_total, started=t0)
         except Interrupted as exc:
-            err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
+            err.print(f"airsled: stopped: {exc}; {out} was not written", soft_wrap=True)
             raise typer.Exit(3) from None
         progress.update(task, completed=progress.tasks[0].total or 0, description="done")
-    cons = ", ".join(study.consequential) or "none"
-    out.print(f"variants: {len(study.results)}; consequential: {cons}", soft_wrap=True)
-    if study.best is not None:
-        out.print(f"best combination: {study.best.value}", soft_wrap=True)
-    out.print(f"wrote {out_dir / 'READINGS.md'} in {study.wall_s:.1f} s")
+    return study

@@ -17,10 +17,10 @@ import numpy as np
 import tomli_w
 
 from airsled import __version__
-from airsled.config import atomic_write_text
 from airsled.experiments import claims as claims_mod
 from airsled.experiments import judge as judge_mod
 from airsled.experiments.claims import DOES_NOT_HOLD, HOLDS, INCONCLUSIVE, ClaimResult, Key
+from airsled.io import atomic_write_text
 from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
 from airsled.params import ALGORITHMS, VARIANTS
 from airsled.studies.plan import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
@@ -229,7 +229,7 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
     o = study.options
     plan = study.plan
     default = study.results["default"]
-    n = o.n_seeds
+    n = len(o.run_seeds)
     L: list[str] = ["# Which readings of the paper reproduce it", ""]
     if o.quick or n < 30 or o.n_episodes < 101:
         L += [
@@ -465,7 +465,7 @@ def write_all(study: ReadingsStudy, root: Path, t0: float) -> None:
         path = fig3_pair(default, res, figs)
         study.figures[label] = f"figures/{path.name}"
     summary = _summary_rows(study)
-    meta = {"command": study.command, "n_seeds": study.options.n_seeds}
+    meta = {"command": study.command, "n_seeds": len(study.options.run_seeds)}
     _write(tdir, "summary", summary, {**meta, "best_rule": BEST_RULE, "chosen": study.chosen})
     _write(tdir, "matrix", _matrix_rows(study), meta)
     _write(tdir, "table2", _table2_rows(study), meta)
@@ -476,7 +476,7 @@ def write_all(study: ReadingsStudy, root: Path, t0: float) -> None:
         "command": study.command,
         "started": study.started,
         "wall_s": round(study.wall_s, 2),
-        "seeds": study.options.n_seeds,
+        "seeds": len(study.options.run_seeds),
         "episodes": study.options.n_episodes,
         "variants": list(study.results),
         "consequential": list(study.consequential),

@@ -34,13 +34,12 @@ import dataclasses
 import math
 import os
 import platform
-import shlex
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -53,6 +52,7 @@ from airsled.experiments.judge import ClaimData, Judgement
 from airsled.metrics import PAPER_TABLE2, variant_label
 from airsled.params import ALGORITHMS
 from airsled.studies import plan as studies_mod
+from airsled.studies.options import QUICK_EPISODES, QUICK_SEEDS, StudyOptions
 from airsled.studies.plan import (
     RIG_SEEDS,
     SIM_SEEDS,
@@ -94,8 +94,6 @@ __all__ = [
 MARKER = "readings.toml"  # marks a directory as written by airsled readings
 DEFAULT_OUT = Path("readings")
 READINGS_SEEDS = 30  # seeds per variant in every study (issue #9: at least 30)
-QUICK_SEEDS = 3  # --quick: machinery only
-QUICK_EPISODES = 9  # --quick: test episodes 0, 4, 8
 STUDY_CHOICES = ("simulation", "rig")  # --studies; "rig" brings the selection study's arm
 #: The studies of plan_studies that the readings study runs (the selection study's
 #: deterministic arm is the rig study's PPO base: the same runs).
@@ -116,24 +114,18 @@ TIE = 0.005  # RMSE difference (reward units) below which the default is kept
 # Options and variants
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class ReadingsOptions:
-    """The flags of ``airsled readings``."""
+class ReadingsOptions(StudyOptions):
+    """The flags of ``airsled readings``: the shared ones (every study runs the same seeds, by
+    default 0-29, ``--quick`` 0-2), the readings to run and the studies to run them on."""
 
-    quick: bool = False
-    seeds: int | None = None  # seeds per variant in every study (default 30, --quick 3)
-    episodes: int | None = None
-    jobs: int = 0
     only: tuple[str, ...] = ()  # NAME or NAME=VALUE
-    settings: tuple[tuple[str, Any], ...] = ()  # --set: the baseline's changes
     studies: tuple[str, ...] = STUDY_CHOICES
-    rig_profile: Path | None = None
-    overwrite: bool = False
+
+    name: ClassVar[str] = "readings"
+    min_seeds: ClassVar[int] = 2
 
     def __post_init__(self) -> None:
-        if self.seeds is not None and self.seeds < 2:
-            raise ReproduceError(f"--seeds must be >= 2 (a CI needs two seeds), got {self.seeds}")
-        if self.jobs < 0:
-            raise ReproduceError(f"--jobs must be >= 0 (0 = all cores), got {self.jobs}")
+        super().__post_init__()
         bad = [s for s in self.studies if s not in STUDY_CHOICES]
         if bad or not self.studies:
             raise ReproduceError(
@@ -142,58 +134,29 @@ class ReadingsOptions:
             )
 
     @property
-    def n_seeds(self) -> int:
-        if self.seeds is not None:
-            return self.seeds
-        return QUICK_SEEDS if self.quick else READINGS_SEEDS
-
-    @property
-    def n_episodes(self) -> int:
-        if self.episodes is not None:
-            return self.episodes
-        return QUICK_EPISODES if self.quick else 101
+    def run_seeds(self) -> tuple[int, ...]:
+        """The seeds of every variant in every study."""
+        return self.seed_list(READINGS_SEEDS)
 
     def study_options(self) -> Options:
-        """The options of the studies: the paper's counts first, every study at n_seeds."""
+        """The options of the studies: every study runs :attr:`run_seeds`, and the paper's
+        counts are their first seeds (judge_counts)."""
         return Options(
             quick=self.quick,
-            # every study runs n_seeds (fewer than a paper count: that count is cut too);
-            # judge_counts takes the paper's counts from the first seeds
-            seeds=self.n_seeds if self.n_seeds < SIM_SEEDS else None,
+            seeds=self.run_seeds,
             episodes=self.n_episodes,
             jobs=self.jobs,
             rig_profile=self.rig_profile,
-            powered_seeds=self.n_seeds,
             settings=self.settings,
         )
 
     def command(self, out: Path) -> str:
-        args = ["airsled", "readings", "--out", str(out)]
-        if self.quick:
-            args.append("--quick")
-        if self.seeds is not None:
-            args += ["--seeds", str(self.seeds)]
-        if self.episodes is not None:
-            args += ["--episodes", str(self.episodes)]
-        if self.jobs:
-            args += ["--jobs", str(self.jobs)]
+        own: list[str] = []
         if tuple(self.studies) != STUDY_CHOICES:
-            args += ["--studies", ",".join(self.studies)]
+            own += ["--studies", ",".join(self.studies)]
         for o in self.only:
-            args += ["--only", o]
-        for k, v in self.settings:
-            args += ["--set", f"{k}={_toml_value(v)}"]
-        if self.rig_profile is not None:
-            args += ["--rig-profile", str(self.rig_profile)]
-        if self.overwrite:
-            args.append("--overwrite")
-        return shlex.join(args)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return str(v)
+            own += ["--only", o]
+        return self.command_line(out, *own)
 
 
 @dataclass(frozen=True)
@@ -662,7 +625,7 @@ def readings_study(
     )  # fmt: skip
     study.timings["compiling kernels, first run only"] = warm_up(progress)
     runner = _Runner(options, progress)
-    claims_units = CLAIMS_UNITS * options.n_seeds
+    claims_units = CLAIMS_UNITS * len(options.run_seeds)
     set_total(sum(runner.units(v) for v in plan.variants) + claims_units * len(plan.variants))
     for variant in plan.variants:
         data = runner.run(variant)

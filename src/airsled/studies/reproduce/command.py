@@ -14,10 +14,30 @@ from typing import Annotated, Any
 
 import typer
 
-__all__ = ["reproduce", "write_reproduction"]
+from airsled.cli_options import (
+    JobsOption,
+    OverwriteOption,
+    QuickOption,
+    SetOption,
+    StudyEpisodesOption,
+    StudyRigProfileOption,
+    StudySeedsOption,
+)
+
+__all__ = ["FILES", "output_kind", "reproduce", "write_reproduction"]
+
+#: What ``airsled reproduce`` writes into ``--out`` (the output rule, airsled.experiments.outdir).
+FILES = ("REPORT.md", "reproduce.toml", "figures/*", "tables/*", "studies/*")
 
 #: seeds × episodes per study above which reproduce asks for --yes (10 × the paper's 10 × 101)
 REPRODUCE_MAX_SEED_EPISODES = 10 * 10 * 101
+
+
+def output_kind() -> Any:
+    """The output rule's :class:`~airsled.experiments.outdir.Kind` of ``airsled reproduce``."""
+    from airsled.experiments.outdir import Kind
+
+    return Kind("airsled reproduce", FILES, legacy="reproduce.toml", always_stage=True)
 
 
 def write_reproduction(
@@ -29,34 +49,30 @@ def write_reproduction(
     on_episode: Any = None,
 ) -> Any:
     """Run the studies of ``options`` (a :class:`~airsled.studies.plan.Options`) and write their
-    report: everything in a staging folder beside ``out``, renamed into place at the end.
-    Returns the :class:`~airsled.studies.reproduce.study.Reproduction`."""
-    import shutil
-
-    from airsled.config import atomic_write_text
-    from airsled.studies import plan
+    report: everything in a staging folder beside ``out``, moved into place once complete (the
+    output rule, :mod:`airsled.experiments.outdir`). Returns the
+    :class:`~airsled.studies.reproduce.study.Reproduction`."""
+    from airsled.experiments import outdir
+    from airsled.io import atomic_write_text
     from airsled.studies.reproduce import report, report_files
     from airsled.studies.reproduce import study as rp
 
     t0 = time.perf_counter() if started is None else started
     progress = progress or (lambda description, units: None)
-    rp.check_out_dir(out, options.overwrite)
-    staging = plan.staging_dir(out)
-    if staging.exists():
-        shutil.rmtree(staging)  # a leftover of an interrupted reproduce into the same DIR
-    staging.mkdir(parents=True)
+    output = outdir.new_output(out, output_kind(), overwrite=options.overwrite)
+    root = output.work
     try:
-        rep = rp.reproduce(staging, options, out=out, progress=progress, on_episode=on_episode)
+        rep = rp.reproduce(root, options, out=out, progress=progress, on_episode=on_episode)
         with rp.stage(rep, progress, "figures and tables", rp.report_units(rep)):
-            report_files.write_figures(rep, staging)
-            report_files.write_tables(rep, staging)
+            report_files.write_figures(rep, root)
+            report_files.write_tables(rep, root)
         rep.wall_s = time.perf_counter() - t0
-        atomic_write_text(staging / "REPORT.md", report.render_report(rep))
-        report_files.write_marker(rep, staging)
-        plan.swap_into_place(staging, out)
+        atomic_write_text(root / "REPORT.md", report.render_report(rep))
+        report_files.write_marker(rep, root)
     except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+        output.discard()
         raise
+    output.finish()
     for res in rep.studies.values():
         res.path = out / "studies" / res.study.name
     return rep
@@ -66,28 +82,28 @@ def reproduce(
     out_dir: Annotated[
         Path, typer.Option("--out", help="New directory for REPORT.md, figures, tables, runs.")
     ] = Path("reproduction"),
-    quick: Annotated[
-        bool, typer.Option(help="Reduced run (3 seeds, 21 episodes) for CI; says so in the report.")
-    ] = False,
-    seeds: Annotated[
-        int | None,
-        typer.Option(help="Seeds 0..N-1 in every study (default: 10 simulation, 5 rig)."),
-    ] = None,
-    episodes: Annotated[
-        int | None, typer.Option(help="Episodes per run in every study (paper: 101).")
-    ] = None,
-    powered_seeds: Annotated[
+    quick: QuickOption = False,
+    seeds: StudySeedsOption = None,
+    n_seeds: Annotated[
         int | None,
         typer.Option(
-            help="Seeds of the powered verdicts in every study (default: 30; --quick: 5; "
-            "0: only the paper's counts)."
+            "--n-seeds",
+            help="Seeds of the paper-count verdicts in every study, 0..N-1 (default: 10 "
+            "simulation, 5 rig; with --seeds: the first N of them).",
         ),
     ] = None,
-    jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
-    rig_profile: Annotated[
-        Path | None,
-        typer.Option("--rig-profile", help="Rig profile TOML for the rig and selection studies."),
+    episodes: StudyEpisodesOption = None,
+    n_powered_seeds: Annotated[
+        int | None,
+        typer.Option(
+            "--n-powered-seeds",
+            help="Seeds of the powered verdicts in every study (default: 30; --quick: 5; "
+            "0: only the paper's counts).",
+        ),
     ] = None,
+    powered_seeds: Annotated[int | None, typer.Option(hidden=True)] = None,  # deprecated
+    jobs: JobsOption = 0,
+    rig_profile: StudyRigProfileOption = None,
     sim_selection: Annotated[
         str,
         typer.Option(
@@ -95,21 +111,13 @@ def reproduce(
             "deterministic (ε-greedy)."
         ),
     ] = "stochastic",
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set",
-            help="A reading or parameter for every study: KEY=VALUE with a dotted key, e.g. "
-            "rig.track_ends=stop (repeatable; airsled readings lists the readings).",
-        ),
-    ] = None,
-    overwrite: Annotated[
-        bool, typer.Option(help="Replace an existing --out written by airsled reproduce.")
-    ] = False,
+    set_: SetOption = None,
+    overwrite: OverwriteOption = False,
     yes: Annotated[
         bool,
         typer.Option(
-            "--yes", help="Start even when --seeds × --episodes is over 10 × the paper's 10 × 101."
+            "--yes",
+            help="Start even when a study's seeds × episodes are over 10 × the paper's 10 × 101.",
         ),
     ] = False,
     tensorboard: Annotated[
@@ -120,62 +128,84 @@ def reproduce(
         ),
     ] = None,
 ) -> None:
-    """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md."""
+    """Regenerate the paper's studies, check each of its claims, and write DIR/REPORT.md.
+
+    Every study runs the seeds of --seeds (default 0-29, the powered count); the paper-count
+    verdicts take their first 10 (simulation) or 5 (rig).
+    """
     from airsled.cli_common import err, fail, out
-    from airsled.studies.options import parse_value
+    from airsled.experiments.outdir import check_new
+    from airsled.studies import options as so
     from airsled.studies.reproduce import study as rp
 
     t0 = time.perf_counter()
-    settings = []
-    for item in set_ or []:
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            fail(f"--set takes KEY=VALUE (e.g. rig.track_ends=stop), got {item!r}")
-        settings.append((key.strip(), parse_value(value.strip())))
-    # every study runs the larger of its paper-count seeds and the powered count
-    n_seeds = max(
-        seeds if seeds is not None else 10,
-        powered_seeds if powered_seeds is not None else (5 if quick else 30),
+    if powered_seeds is not None:
+        so.deprecated("--powered-seeds", f"--n-powered-seeds {powered_seeds}")
+        n_powered_seeds = powered_seeds if n_powered_seeds is None else n_powered_seeds
+    seed_list, count = so.parse_seed_list(seeds)
+    if count is not None and n_seeds is not None:
+        fail(f"--seeds {count} (a number of seeds) and --n-seeds {n_seeds}: give one of them")
+    options = rp.Options(
+        quick=quick,
+        seeds=seed_list,
+        n_seeds=count if count is not None else n_seeds,
+        episodes=episodes,
+        jobs=jobs,
+        rig_profile=rig_profile,
+        sim_selection=sim_selection,
+        overwrite=overwrite,
+        n_powered_seeds=n_powered_seeds,
+        settings=so.parse_settings(set_),
     )
-    n_episodes = episodes if episodes is not None else 101
-    if n_seeds * n_episodes > REPRODUCE_MAX_SEED_EPISODES and not yes:
+    n_run = max(len(options.run_seeds(rp.SIM_SEEDS)), len(options.run_seeds(rp.RIG_SEEDS)))
+    if n_run * options.n_episodes > REPRODUCE_MAX_SEED_EPISODES and not yes:
         fail(
-            f"--seeds {n_seeds} × --episodes {n_episodes} is over {REPRODUCE_MAX_SEED_EPISODES:,} "
-            "seed-episodes per study (10 × the paper's 10 × 101); check them, or pass --yes to "
-            "start it anyway"
+            f"{n_run} seeds × {options.n_episodes} episodes is over "
+            f"{REPRODUCE_MAX_SEED_EPISODES:,} seed-episodes per study (10 × the paper's 10 × 101); "
+            "check --seeds and --episodes, or pass --yes to start it anyway"
         )
-    if rig_profile is not None and rig_profile.is_file():
-        from airsled.config import ConfigError, load_profile, profile_warnings
-
-        try:
-            for warning in profile_warnings(load_profile(rig_profile)):
-                err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
-        except ConfigError:
-            pass  # reproduce reports a bad profile itself, in its own words
-    try:
-        options = rp.Options(
-            quick=quick,
-            seeds=seeds,
-            episodes=episodes,
-            jobs=jobs,
-            rig_profile=rig_profile,
-            sim_selection=sim_selection,
-            overwrite=overwrite,
-            powered_seeds=powered_seeds,
-            settings=tuple(settings),
-        )
-        rp.check_out_dir(out_dir, overwrite)
-        total = rp.total_units(rp.plan_studies(options))  # a bad --rig-profile fails here
-    except rp.ReproduceError as exc:
-        fail(str(exc))
+    _profile_warnings(rig_profile, err)
+    check_new(out_dir, output_kind(), overwrite)
+    studies = rp.plan_studies(options)  # a bad --rig-profile or --set fails here
     if tensorboard is not None:
         from airsled.tensorboard import check_logdir
 
         check_logdir(tensorboard)
+    result = _run(out_dir, options, studies, tensorboard, t0)
+    for judgement in result.judgements():
+        verdicts = [c.verdict for c in judgement.claims]
+        counts = "/".join(str(n) for n in judgement.seeds.values())
+        out.print(
+            f"claims at {judgement.label} seeds ({counts} simulation/selection/rig): "
+            f"{verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
+            f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
+            + (" (reduced run)" if options.reduced else "")
+        )
+    out.print(f"wrote {out_dir / 'REPORT.md'} in {result.wall_s:.1f} s")
+
+
+def _profile_warnings(rig_profile: Path | None, err: Any) -> None:
+    """A rig profile that is valid but cannot work, said before anything runs."""
+    if rig_profile is None or not rig_profile.is_file():
+        return
+    from airsled.config import ConfigError, load_profile, profile_warnings
+
+    try:
+        for warning in profile_warnings(load_profile(rig_profile)):
+            err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
+    except ConfigError:
+        pass  # reproduce reports a bad profile itself, in its own words
+
+
+def _run(out: Path, options: Any, studies: Any, tensorboard: Path | None, t0: float) -> Any:
+    """:func:`write_reproduction` with one progress bar over the whole job (training episodes,
+    then the stages) and, with ``tensorboard``, one event file per run."""
     import threading
 
+    from airsled.cli_common import err, fail
     from airsled.experiments.runner import Diverged, Interrupted  # numba: after the checks
     from airsled.progress import progress_bar, warm_kernels
+    from airsled.studies.reproduce import study as rp
 
     boards: dict[str, Any] = {}
     boards_lock = threading.Lock()  # episodes end in the grid's pool threads
@@ -188,10 +218,9 @@ def reproduce(
                 boards[study.name] = GridLogger(tensorboard, study.config, prefix=f"{study.name}/")
         boards[study.name].episode(spec, rec)
 
-    warm_kernels(rp.plan_studies(options)[0].config, err)
-    with progress_bar(
-        err, percent=True
-    ) as progress:  # one bar over the whole job: training episodes, then the stages
+    total = rp.total_units(studies)
+    warm_kernels(studies[0].config, err)
+    with progress_bar(err, percent=True) as progress:
         task = progress.add_task("reproduce", total=total)
 
         def advance(description: str, units: float) -> None:
@@ -199,7 +228,7 @@ def reproduce(
 
         try:
             result = write_reproduction(
-                out_dir,
+                out,
                 options,
                 progress=advance,
                 started=t0,
@@ -208,19 +237,10 @@ def reproduce(
         except (rp.ReproduceError, Diverged) as exc:
             fail(str(exc))
         except Interrupted as exc:
-            err.print(f"airsled: stopped: {exc}; {out_dir} was not written", soft_wrap=True)
+            err.print(f"airsled: stopped: {exc}; {out} was not written", soft_wrap=True)
             raise typer.Exit(3) from None
         finally:
             for board in boards.values():
                 board.close()
         progress.update(task, completed=total, description="done")
-    for judgement in result.judgements():
-        verdicts = [c.verdict for c in judgement.claims]
-        seeds = "/".join(str(n) for n in judgement.seeds.values())
-        out.print(
-            f"claims at {judgement.label} seeds ({seeds} simulation/selection/rig): "
-            f"{verdicts.count('holds')} hold, {verdicts.count('does not hold')} do not "
-            f"hold, {verdicts.count('inconclusive')} inconclusive, of {len(verdicts)}"
-            + (" (reduced run)" if options.reduced else "")
-        )
-    out.print(f"wrote {out_dir / 'REPORT.md'} in {result.wall_s:.1f} s")
+    return result

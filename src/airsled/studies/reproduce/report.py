@@ -262,10 +262,11 @@ def render_report(rep: Reproduction) -> str:
     if o.reduced:
         L += [
             f"> **This is a reduced run** ({'--quick: ' if o.quick else ''}"
-            f"{len(sim.study.config.seeds)} simulation seeds, {len(rig.study.config.seeds)} rig "
-            f"seeds, {o.n_episodes} episodes per run; the paper has {SIM_SEEDS} / {RIG_SEEDS} "
-            "seeds and 101 episodes). Its numbers and verdicts check the machinery, not the "
-            "paper: run `airsled reproduce` for the full studies.",
+            f"{len(sim.study.config.seeds)} simulation and {len(rig.study.config.seeds)} rig "
+            f"seeds run, the paper-count verdicts on the first {sim.study.n_paper} / "
+            f"{rig.study.n_paper}, {o.n_episodes} episodes per run; the paper has {SIM_SEEDS} / "
+            f"{RIG_SEEDS} seeds and 101 episodes). Its numbers and verdicts check the machinery, "
+            "not the paper: run `airsled reproduce` for the full studies.",
             "",
         ]
     L += [

@@ -15,12 +15,12 @@ from typing import Any
 import tomli_w
 
 from airsled import __version__
-from airsled.config import atomic_write_text
 from airsled.experiments import judge as judge_mod
 from airsled.experiments.claims import (
     Key,
     key_label,
 )
+from airsled.io import atomic_write_text
 from airsled.metrics import (
     PAPER_TABLE2,
     variant_label,

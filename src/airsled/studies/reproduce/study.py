@@ -70,7 +70,6 @@ from airsled.studies.plan import (
     ReproduceError,
     Study,
     StudyResult,
-    check_out_dir,
     plan_studies,
     settings_line,
 )
@@ -87,7 +86,6 @@ __all__ = [
     "Options",
     "Study",
     "plan_studies",
-    "check_out_dir",
     "total_units",
     "stage",
     "report_units",

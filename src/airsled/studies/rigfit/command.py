@@ -13,111 +13,137 @@ from typing import Annotated, Any
 
 import typer
 
-__all__ = ["rig_fit_command", "write_rig_fit"]
+from airsled.cli_options import (
+    JobsOption,
+    NSeedsOption,
+    OverwriteOption,
+    QuickOption,
+    StudyEpisodesOption,
+)
+
+__all__ = ["FILES", "output_kind", "rig_fit_command", "write_rig_fit"]
+
+#: What ``airsled rig-fit`` writes into ``--out`` (the output rule, airsled.experiments.outdir).
+FILES = ("RIGFIT.md", "rigfit.toml", "paper-rig-fitted.toml", "fit.json", "tables/*", "figures/*")
+
+
+def output_kind() -> Any:
+    """The output rule's :class:`~airsled.experiments.outdir.Kind` of ``airsled rig-fit``."""
+    from airsled.experiments.outdir import Kind
+
+    return Kind("airsled rig-fit", FILES, legacy="rigfit.toml", always_stage=True)
 
 
 def write_rig_fit(out: Path, options: Any, progress: Any = None) -> Any:
     """Run the rig-fit study of ``options`` (a :class:`~airsled.studies.rigfit.study.Options`)
-    and write its report: in a staging folder beside ``out``, renamed into place at the end.
-    Returns the :class:`~airsled.studies.rigfit.study.Study`."""
-    import shutil
+    and write its report: in a staging folder beside ``out``, moved into place once complete
+    (the output rule, :mod:`airsled.experiments.outdir`). Returns the
+    :class:`~airsled.studies.rigfit.study.Study`."""
     import time
 
-    from airsled.studies import plan
+    from airsled.experiments import outdir
     from airsled.studies.rigfit import report
     from airsled.studies.rigfit import study as rf
 
     t0 = time.perf_counter()
-    rf.check_out_dir(out, options.overwrite)
-    result = rf.rig_fit(out, options, progress=progress)
-    staging = plan.staging_dir(out)
-    if staging.exists():
-        shutil.rmtree(staging)
-    staging.mkdir(parents=True)
+    output = outdir.new_output(out, output_kind(), overwrite=options.overwrite)
     try:
+        result = rf.rig_fit(out, options, progress=progress)
         t = time.perf_counter()
-        report.write_outputs(result, staging)
+        report.write_outputs(result, output.work)
         result.timings["report"] = time.perf_counter() - t
         result.wall_s = time.perf_counter() - t0
-        report.write_report(result, staging)
-        plan.swap_into_place(staging, out)
+        report.write_report(result, output.work)
     except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+        output.discard()
         raise
+    output.finish()
     return result
-
-
-def _opt(help_text: str, *names: str) -> Any:
-    return typer.Option(*names, help=help_text)
 
 
 def rig_fit_command(
     out_dir: Annotated[
-        Path, _opt("New directory for RIGFIT.md, tables, figures, the profile.", "--out")
+        Path,
+        typer.Option("--out", help="New directory for RIGFIT.md, tables, figures, the profile."),
     ] = Path("rig-fit"),
-    quick: Annotated[
-        bool, _opt("Reduced run (3 seeds, 21 episodes, a 3-point grid) for CI and tests.")
-    ] = False,
+    quick: QuickOption = False,
     seeds: Annotated[
-        int | None, _opt("Seeds 0..N-1 of the sensitivity stage and the fit's check (default 20).")
+        str | None,
+        typer.Option(help="Seeds of the sensitivity stage and the fit's check (default: 0-19)."),
     ] = None,
-    fit_seeds: Annotated[int | None, _opt("Seeds 0..N-1 at each grid point (default 6).")] = None,
-    episodes: Annotated[int | None, _opt("Episodes per run (paper: 101).")] = None,
-    jobs: Annotated[int, _opt("Parallel runs (default: all cores).")] = 0,
+    n_seeds: NSeedsOption = None,
+    fit_seeds: Annotated[
+        str | None, typer.Option(help="Seeds at each grid point (default: 0-5).")
+    ] = None,
+    n_fit_seeds: Annotated[
+        int | None,
+        typer.Option("--n-fit-seeds", help="A number of seeds N at each grid point: 0..N-1."),
+    ] = None,
+    episodes: StudyEpisodesOption = None,
+    jobs: JobsOption = 0,
     rig_profile: Annotated[
-        Path | None, _opt("Base rig profile TOML (default: the built-in one).", "--rig-profile")
+        Path | None,
+        typer.Option("--rig-profile", help="Base rig profile TOML (default: the built-in one)."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        _opt(
-            "A reading the fit assumes, [rig|agent|scheme.]KEY=VALUE (repeatable), "
-            "e.g. --set track_ends=bounce --set agent.episode_end=bootstrap.",
+        typer.Option(
             "--set",
+            help="A reading the fit assumes, with its section, KEY=VALUE (repeatable), e.g. "
+            "--set rig.track_ends=bounce --set agent.episode_end=bootstrap.",
         ),
     ] = None,
     fit_: Annotated[
         list[str] | None,
-        _opt(
-            "A fitted parameter and its grid, NAME=V1,V2,... (repeatable; replaces the default "
-            "grid wire_accel x wire_zone x latency_steps).",
+        typer.Option(
             "--fit",
+            help="A fitted parameter and its grid, NAME=V1,V2,... (repeatable; replaces the "
+            "default grid wire_accel x wire_zone x latency_steps).",
         ),
     ] = None,
     sensitivity: Annotated[
-        bool, _opt("Run the one-at-a-time sensitivity stage.", "--sensitivity/--no-sensitivity")
+        bool,
+        typer.Option(
+            "--sensitivity/--no-sensitivity", help="Run the one-at-a-time sensitivity stage."
+        ),
     ] = True,
-    overwrite: Annotated[
-        bool, _opt("Replace an existing --out written by airsled rig-fit.")
-    ] = False,
+    overwrite: OverwriteOption = False,
 ) -> None:
     """How the realistic model's assumed values move Table 2, and a fit of them to the paper's.
 
     Writes DIR/RIGFIT.md and DIR/paper-rig-fitted.toml (FITTED TO THE PAPER'S PUBLISHED
     RESULTS, NOT MEASURED), which --rig-profile accepts.
     """
+    from airsled.cli_common import fail
+    from airsled.experiments.outdir import check_new
     from airsled.experiments.runner import Interrupted
+    from airsled.studies import options as so
     from airsled.studies.rigfit.fit import fmt_values, rmse
-    from airsled.studies.rigfit.study import (
-        LABEL,
-        PROFILE_NAME,
-        Options,
-        check_out_dir,
-        prepare,
-    )
+    from airsled.studies.rigfit.study import LABEL, PROFILE_NAME, Options, prepare
 
+    seed_list, count = so.parse_seed_list(seeds)
+    fit_list, fit_count = so.parse_seed_list(fit_seeds, "--fit-seeds", "--n-fit-seeds")
+    for given, flag, other in (
+        (count, "--seeds", n_seeds),
+        (fit_count, "--fit-seeds", n_fit_seeds),
+    ):
+        if given is not None and other is not None:
+            fail(f"{flag} {given} (a number of seeds) and --n{flag[1:]} {other}: give one of them")
     options = Options(
         quick=quick,
-        seeds=seeds,
-        fit_seeds=fit_seeds,
+        seeds=seed_list,
+        n_seeds=count if count is not None else n_seeds,
+        fit_seeds=fit_list,
+        n_fit_seeds=fit_count if fit_count is not None else n_fit_seeds,
         episodes=episodes,
         jobs=jobs,
         rig_profile=rig_profile,
-        sets=tuple(set_ or ()),
+        settings=so.parse_settings(set_),
         fit=tuple(fit_ or ()),
         sensitivity=sensitivity,
         overwrite=overwrite,
     )
-    check_out_dir(out_dir, overwrite)
+    check_new(out_dir, output_kind(), overwrite)
     prepare(options)  # a bad --set, --fit or --rig-profile fails here, before any run
 
     def progress(message: str) -> None:

@@ -15,11 +15,20 @@ import numpy as np
 import tomli_w
 
 from airsled import __version__
-from airsled.config import atomic_write_text, save_profile
+from airsled.config import save_profile
+from airsled.io import atomic_write_text, save_figure
 from airsled.metrics import variant_label
 from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies.options import PAPER_EPISODES
 from airsled.studies.rigfit.fit import PAPER_SEEDS, Point, rmse
-from airsled.studies.rigfit.study import LABEL, MARKER, PROFILE_NAME, Study
+from airsled.studies.rigfit.study import (
+    DEFAULT_FIT_SEEDS,
+    DEFAULT_SEEDS,
+    LABEL,
+    MARKER,
+    PROFILE_NAME,
+    Study,
+)
 
 KEYS = [(a, v) for a in ALGORITHMS for v in VARIANTS]
 LABELS = [variant_label(a, v) for a, v in KEYS]
@@ -192,12 +201,12 @@ def write_outputs(study: Study, root: Path) -> None:
         "label": LABEL,
         "options": {
             "quick": o.quick,
-            "seeds": o.n_seeds,
-            "fit_seeds": o.n_fit_seeds,
+            "seeds": len(o.run_seeds),
+            "fit_seeds": len(o.grid_seeds),
             "episodes": o.n_episodes,
             "jobs": o.n_jobs,
             "rig_profile": str(o.rig_profile) if o.rig_profile else "",
-            "sets": list(o.sets),
+            "sets": [f"{k}={v}" for k, v in o.settings],
             "fit": list(o.fit),
         },
         "fitted": res.best.values,
@@ -234,7 +243,7 @@ def _figures(study: Study, folder: Path) -> None:
             fontsize=8,
         )
         ax.set_title("Sensitivity of Table 2 to the realistic model's assumed values", fontsize=10)
-        fig.savefig(folder / "sensitivity.png", dpi=_DPI)
+        save_figure(fig, folder / "sensitivity.png", dpi=_DPI)
 
     res = study.result
     best = res.best.stats
@@ -267,7 +276,7 @@ def _figures(study: Study, folder: Path) -> None:
     ax2.set_title(f"Residuals ({LABEL.lower()})", fontsize=8)
     ax2.legend(fontsize=8)
     _grid_panel(ax3, res)
-    fig.savefig(folder / "fit.png", dpi=_DPI)
+    save_figure(fig, folder / "fit.png", dpi=_DPI)
 
 
 def _grid_panel(ax: Any, res: Any) -> None:
@@ -358,11 +367,16 @@ def render(study: Study) -> str:
         "",
         f"Command: `{study.command}` (airsled {__version__}); wall time {study.wall_s:.0f} s, "
         f"{study.runs} runs of {o.n_episodes} episodes; one "
-        f"evaluation of the rig study ({9 * o.n_seeds} runs, {o.n_seeds} seeds) took "
+        f"evaluation of the rig study ({9 * len(o.run_seeds)} runs, {len(o.run_seeds)} seeds) took "
         f"{study.eval_seconds:.1f} s.",
     ]
     if o.reduced:
-        lines += ["", "**Reduced run** (`--quick` or fewer seeds / episodes): not for conclusions."]
+        lines += [
+            "",
+            f"**Reduced run** ({'--quick: ' if o.quick else ''}{len(o.run_seeds)} seeds, "
+            f"{len(o.grid_seeds)} per grid point, {o.n_episodes} episodes per run; the full study "
+            f"has {DEFAULT_SEEDS}, {DEFAULT_FIT_SEEDS} and {PAPER_EPISODES}): not for conclusions.",
+        ]
     lines += [
         "",
         "## Setting",
@@ -390,8 +404,8 @@ def render(study: Study) -> str:
     ]
     if study.sensitivity:
         lines += [
-            f"{o.n_seeds} seeds per variant; Δ = change of the expected 5-seed max avg. reward "
-            "from the default profile (positive = better, nearer the paper); 95 % CI from a "
+            f"{len(o.run_seeds)} seeds per variant; Δ = change of the expected 5-seed max avg. "
+            "reward from the default profile (positive = better, nearer the paper); 95 % CI from a "
             "paired bootstrap over seeds. *Variants moved* counts the variants whose own CI "
             "excludes 0.",
             "",
@@ -445,7 +459,7 @@ def render(study: Study) -> str:
         f"## The fit ({LABEL})",
         "",
         "Objective: RMSE over the nine variants of (model's expected 5-seed max avg. reward − "
-        f"paper's). 1. The grid {_grid_text(res)} ({len(res.grid)} points, {o.n_fit_seeds} "
+        f"paper's). 1. The grid {_grid_text(res)} ({len(res.grid)} points, {len(o.grid_seeds)} "
         "seeds each, the same seeds everywhere). 2. A response surface: each variant's value "
         f"as a polynomial of degree {res.degree} in "
         + (", ".join(f"`{n}`" for n in res.continuous) or "nothing continuous")
@@ -456,7 +470,7 @@ def render(study: Study) -> str:
         f"{res.surface_rms:.2f} (RMS). 3. The fit: the surface's minimum of the RMSE inside "
         f"the grid's range. 4. Its uncertainty: steps 2-3 on the grid's seeds resampled with "
         f"replacement ({res.n_boot} times). 5. The model run at the fitted values on "
-        f"{o.n_seeds} seeds: the residuals below are this run's, not the surface's.",
+        f"{len(o.run_seeds)} seeds: the residuals below are this run's, not the surface's.",
         "",
         "![fit](figures/fit.png)",
         "",
@@ -543,7 +557,7 @@ def render(study: Study) -> str:
         "",
         "### Identifiability and seed noise",
         "",
-        f"The bootstrap intervals above say how well the {o.n_fit_seeds}-seed grid pins each "
+        f"The bootstrap intervals above say how well the {len(o.grid_seeds)}-seed grid pins each "
         "value down. The grid's best points, each at its own seeds (a single point's RMSE "
         "carries its seed noise, which the surface averages out):",
         "",

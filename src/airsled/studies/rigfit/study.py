@@ -36,16 +36,22 @@ staging folder beside ``DIR``, renamed into place at the end.
 from __future__ import annotations
 
 import math
-import os
-import shlex
 import time
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from airsled.config import ConfigError
+from airsled.studies.options import (
+    PAPER_EPISODES,
+    QUICK_SEEDS,
+    StudyError,
+    StudyOptions,
+    parse_settings,
+    parse_value,
+    seeds_text,
+)
 from airsled.studies.rigfit.fit import (
     PAPER_SEEDS,
     FitResult,
@@ -76,11 +82,9 @@ __all__ = [
     "rig_fit",
 ]
 
-DEFAULT_SEEDS = 20
-DEFAULT_FIT_SEEDS = 6
-QUICK_SEEDS = 3
-QUICK_EPISODES = 21
-MARKER = "rigfit.toml"
+DEFAULT_SEEDS = 20  # seeds of the sensitivity stage and the fit's check
+DEFAULT_FIT_SEEDS = 6  # seeds of each grid point
+MARKER = "rigfit.toml"  # the options, command, readings and wall time of a rig-fit
 PROFILE_NAME = "paper-rig-fitted.toml"
 LABEL = "FITTED TO THE PAPER'S PUBLISHED RESULTS, NOT MEASURED"
 
@@ -112,26 +116,17 @@ QUICK_FIT_GRID: dict[str, tuple[float, ...]] = {"wire_accel": (0.0, 0.15, 0.3)}
 # --------------------------------------------------------------------------------------
 # Options
 # --------------------------------------------------------------------------------------
-def _parse_value(text: str) -> Any:
-    """A TOML value (``0.3``, ``1``, ``true``, ``"bounce"``), else the bare text as a string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
 def parse_set(item: str) -> tuple[str, str, Any]:
-    """``[section.]key=value`` -> (section, key, value); the section defaults to ``rig``."""
-    key, sep, value = item.partition("=")
-    key = key.strip()
-    if not sep or not key or not value.strip():
-        raise RigFitError(f"--set {item!r}: write it as KEY=VALUE, e.g. --set track_ends=bounce")
-    section, dot, name = key.rpartition(".")
-    if not dot:
-        section, name = "rig", key
+    """``section.key=value`` -> (section, key, value), in the grammar of every ``--set``
+    (:func:`airsled.studies.options.parse_settings`; a bare key is ``rig.KEY``, deprecated)."""
+    try:
+        ((dotted, value),) = parse_settings([item])
+    except StudyError as exc:
+        raise RigFitError(str(exc)) from None
+    section, _, key = dotted.partition(".")
     if section not in ("rig", "agent", "scheme"):
         raise RigFitError(f"--set {item!r}: the section must be rig, agent or scheme")
-    return section, name, _parse_value(value.strip())
+    return section, key, value
 
 
 def parse_fit(item: str) -> tuple[str, tuple[float, ...]]:
@@ -153,59 +148,54 @@ def parse_fit(item: str) -> tuple[str, tuple[float, ...]]:
 
 
 def _number(text: str) -> float:
-    value = _parse_value(text.strip())
+    value = parse_value(text.strip())
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(text)
     return value
 
 
 @dataclass(frozen=True)
-class Options:
-    """The flags of ``airsled rig-fit``."""
+class Options(StudyOptions):
+    """The flags of ``airsled rig-fit``: the shared ones (the seeds of the sensitivity stage and
+    of the fit's check, by default 0-19), the seeds of each grid point (``fit_seeds``,
+    ``n_fit_seeds``: by default 0-5), the grid (``--fit``) and whether the sensitivity stage
+    runs. ``settings``: the readings the fit assumes, as dotted keys (``rig.track_ends``)."""
 
-    quick: bool = False
-    seeds: int | None = None  # seeds 0..N-1 of the sensitivity stage and the fit's check
-    fit_seeds: int | None = None  # seeds 0..N-1 of the coarse grid
-    episodes: int | None = None
-    jobs: int = 0
-    rig_profile: Path | None = None
-    sets: tuple[str, ...] = ()  # readings: [section.]key=value
+    fit_seeds: tuple[int, ...] | None = None  # --fit-seeds: the seeds of every grid point
+    n_fit_seeds: int | None = None  # --n-fit-seeds: seeds 0..N-1 of every grid point
     fit: tuple[str, ...] = ()  # the grid: name=v1,v2,... (replaces FIT_GRID)
     sensitivity: bool = True
-    overwrite: bool = False
+
+    name: ClassVar[str] = "rig-fit"
+    min_seeds: ClassVar[int] = 2
 
     def __post_init__(self) -> None:
-        for name, least in (("seeds", 2), ("fit_seeds", 2), ("episodes", 5)):
-            value = getattr(self, name)
-            if value is not None and value < least:
-                flag = "--" + name.replace("_", "-")
-                raise RigFitError(f"{flag} must be >= {least}, got {value}")
-        if self.jobs < 0:
-            raise RigFitError(f"--jobs must be >= 0 (0 = all cores), got {self.jobs}")
+        super().__post_init__()
+        if self.n_fit_seeds is not None and self.n_fit_seeds < 2:
+            raise RigFitError(f"--n-fit-seeds must be >= 2, got {self.n_fit_seeds}")
+        if self.fit_seeds is not None and len(self.fit_seeds) < 2:
+            raise RigFitError(f"--fit-seeds must give at least 2 seeds, got {len(self.fit_seeds)}")
+        if self.fit_seeds is not None and self.n_fit_seeds is not None:
+            raise RigFitError("give --fit-seeds or --n-fit-seeds, not both")
 
     @property
-    def n_seeds(self) -> int:
-        if self.seeds is not None:
-            return self.seeds
-        return QUICK_SEEDS if self.quick else DEFAULT_SEEDS
+    def run_seeds(self) -> tuple[int, ...]:
+        """The seeds of the sensitivity stage and of the fit's check."""
+        return self.seed_list(DEFAULT_SEEDS)
 
     @property
-    def n_fit_seeds(self) -> int:
+    def grid_seeds(self) -> tuple[int, ...]:
+        """The seeds of every point of the fit's grid."""
         if self.fit_seeds is not None:
             return self.fit_seeds
-        return QUICK_SEEDS if self.quick else DEFAULT_FIT_SEEDS
-
-    @property
-    def n_episodes(self) -> int:
-        return self.episodes if self.episodes is not None else QUICK_EPISODES if self.quick else 101
-
-    @property
-    def n_jobs(self) -> int:
-        return self.jobs or os.cpu_count() or 1
+        n = self.n_fit_seeds
+        return tuple(
+            range(n if n is not None else QUICK_SEEDS if self.quick else DEFAULT_FIT_SEEDS)
+        )
 
     @property
     def reduced(self) -> bool:
-        return self.quick or self.n_episodes < 101 or self.n_seeds < 10
+        return self.quick or self.n_episodes < PAPER_EPISODES or len(self.run_seeds) < 10
 
     def grid(self) -> dict[str, tuple[float, ...]]:
         if self.fit:
@@ -220,29 +210,16 @@ class Options:
 
     def command(self, out: Path) -> str:
         """The command line that reruns exactly this study."""
-        args = ["airsled", "rig-fit", "--out", str(out)]
-        if self.quick:
-            args.append("--quick")
-        for flag, value in (
-            ("--seeds", self.seeds),
-            ("--fit-seeds", self.fit_seeds),
-            ("--episodes", self.episodes),
-        ):
-            if value is not None:
-                args += [flag, str(value)]
-        if self.jobs:
-            args += ["--jobs", str(self.jobs)]
-        if self.rig_profile is not None:
-            args += ["--rig-profile", str(self.rig_profile)]
-        for item in self.sets:
-            args += ["--set", item]
+        own: list[str] = []
+        if self.fit_seeds is not None:
+            own += ["--fit-seeds", seeds_text(self.fit_seeds)]
+        if self.n_fit_seeds is not None:
+            own += ["--n-fit-seeds", str(self.n_fit_seeds)]
         for item in self.fit:
-            args += ["--fit", item]
+            own += ["--fit", item]
         if not self.sensitivity:
-            args.append("--no-sensitivity")
-        if self.overwrite:
-            args.append("--overwrite")
-        return shlex.join(args)
+            own.append("--no-sensitivity")
+        return self.command_line(out, *own)
 
 
 @dataclass(frozen=True)
@@ -271,15 +248,18 @@ def build_setting(options: Options) -> Setting:
         "scheme": params_to_dict(scheme),
     }
     readings: dict[str, Any] = {}
-    for item in options.sets:
-        section, key, value = parse_set(item)
+    for dotted, value in options.settings:
+        section, _, key = dotted.partition(".")
+        item = f"{dotted}={value}"
+        if section not in tables:
+            raise RigFitError(f"--set {item!r}: the section must be rig, agent or scheme")
         if key not in tables[section]:
             known = ", ".join(sorted(tables[section]))
             raise RigFitError(f"--set {item!r}: [{section}] has no key {key!r}; keys: {known}")
         if section == "rig" and key == "model":
-            raise RigFitError("--set model: the rig study always runs the realistic model")
+            raise RigFitError("--set rig.model: the rig study always runs the realistic model")
         tables[section][key] = value
-        readings[f"{section}.{key}"] = value
+        readings[dotted] = value
     tables["rig"]["model"] = "realistic"
     try:
         profile = params_from_dict(RigProfile, tables["rig"], "rig")
@@ -376,13 +356,6 @@ class Study:
     runs: int = 0
 
 
-def check_out_dir(out: Path, overwrite: bool) -> None:
-    """An existing DIR is replaced only with ``overwrite`` and only if rig-fit wrote it."""
-    from airsled.experiments.outdir import check_out_dir as check
-
-    check(out, overwrite, MARKER, "airsled rig-fit", RigFitError)
-
-
 def sensitivity_plan(profile: Any) -> tuple[list[tuple[str, Any]], list[str]]:
     """The one-at-a-time changes of :data:`FACTORS` that apply to ``profile`` (a value equal to
     the profile's own is left out), and the factors the profile lacks or whose reading is not
@@ -430,8 +403,8 @@ def rig_fit(out: Path, options: Options, progress: Progress | None = None) -> St
     progress = progress or (lambda message: None)
     setting, grid = prepare(options)
     evaluator = Evaluator(setting, options.n_jobs, progress)
-    seeds = tuple(range(options.n_seeds))
-    grid_seeds = tuple(range(options.n_fit_seeds))
+    seeds = options.run_seeds
+    grid_seeds = options.grid_seeds
     paper, paper_ttbm = paper_table2()
     timings: dict[str, float] = {}
 
