@@ -172,21 +172,38 @@ def test_reproduce_bad_input_imports_no_compiled_or_plotting_library(tmp_path: P
     assert heavy_in(modules, allowed=("numpy",)) == []
 
 
-def test_importing_airsled_is_light_and_registers_the_env_when_gymnasium_loads(
-    tmp_path: Path,
-) -> None:
-    code = (
-        "import sys, airsled\n"
-        "assert 'gymnasium' not in sys.modules and 'numba' not in sys.modules\n"
-        "import gymnasium as gym\n"
-        "env = gym.make('airsled/AirSled-v0')\n"
-        "obs, _ = env.reset(seed=0)\n"
-        "assert airsled.AirSledEnv is type(env.unwrapped)\n"
-        "print('ok')\n"
-    )
+def _python(code: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    proc = subprocess.run(
+    return subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        # Gymnasium's convention: the module before the colon is imported, and registers
+        "import gymnasium as gym\nenv = gym.make('airsled:airsled/AirSled-v0')\n",
+        "import airsled.env, gymnasium as gym\nenv = gym.make('airsled/AirSled-v0')\n",
+        "import airsled, gymnasium as gym\nairsled.register_envs()\n"
+        "env = gym.make('airsled/AirSled-v0')\n",
+    ],
+    ids=["airsled: prefix", "import airsled.env", "register_envs()"],
+)
+def test_the_env_registers_by_gymnasiums_convention(code: str) -> None:
+    proc = _python(
+        code + "obs, _ = env.reset(seed=0)\n"
+        "import airsled\nassert airsled.AirSledEnv is type(env.unwrapped)\nprint('ok')\n"
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "ok"
+
+
+def test_importing_airsled_is_light_and_installs_no_import_hook() -> None:
+    proc = _python(
+        "import sys\nhooks = list(sys.meta_path)\nimport airsled\n"
+        "assert 'gymnasium' not in sys.modules and 'numba' not in sys.modules\n"
+        "assert sys.meta_path == hooks, sys.meta_path\nprint('ok')\n"
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "ok"

@@ -5,13 +5,15 @@ Physical Environment", J Intell Robot Syst 104:32 (2022).
 
 Importing ``airsled`` is light, so that the command line starts in a fraction of a second: the
 names below are imported on first use (``airsled.AirSledEnv`` imports Gymnasium and the compiled
-kernels), and ``airsled/AirSled-v0`` is registered with Gymnasium as soon as Gymnasium is
-imported, before or after ``import airsled`` (see :mod:`airsled._gym`).
+kernels). ``gym.make("airsled:airsled/AirSled-v0")`` imports this package, which registers
+``airsled/AirSled-v0`` (Gymnasium's convention; :mod:`airsled._gym`); so do ``import
+airsled.env`` and :func:`register_envs`.
 """
 
+import sys
 from typing import Any
 
-from airsled._gym import register_envs, register_when_gymnasium_loads
+from airsled._gym import register_envs
 
 __all__ = [
     "AgentParams",
@@ -22,8 +24,10 @@ __all__ = [
     "register_envs",
 ]
 
-# gymnasium >= 1.0 no longer reads the "gymnasium.envs" entry point
-register_when_gymnasium_loads()
+# gym.make("airsled:...") imports this package with Gymnasium loaded: register then, without
+# ever importing Gymnasium here (gymnasium >= 1.0 reads no "gymnasium.envs" entry point)
+if "gymnasium" in sys.modules:
+    register_envs()
 
 _WHERE = {
     "AgentParams": "airsled.params",

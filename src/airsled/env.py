@@ -116,8 +116,8 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
 
     ```python
     import gymnasium as gym
-    import airsled  # registers airsled/AirSled-v0
-    env = gym.make("airsled/AirSled-v0", model="ideal", noise=True, start="rest", start_x=0.0)
+    env = gym.make("airsled:airsled/AirSled-v0", model="ideal", noise=True, start="rest",
+                   start_x=0.0)  # "airsled:" imports airsled, which registers the env
     ```
 
     - ``model``: ``"ideal"`` or ``"realistic"``; ``None`` (default) keeps ``profile.model``,
@@ -258,3 +258,6 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
         left, right = max(sx - 12, 0), min(sx + 12, width)
         img[track_row - 16 : track_row, left:right] = (30, 80, 200)
         return img
+
+
+register_envs()  # importing this module registers airsled/AirSled-v0 (Gymnasium's convention)
