@@ -57,7 +57,7 @@ MAY_IMPORT: dict[str, set[str]] = {
 #: Where a part's command modules are: they may also import the command line's helpers
 #: (``cli_common``, ``cli_options``), but never ``airsled.cli`` itself (the app), and the output
 #: rule that every command follows (:data:`FOR_COMMANDS`).
-COMMAND_NAMES = ("command", "cli", "virtual_rig_cli")
+COMMAND_NAMES = ("command", "cli", "virtual_rig_cli", "run")  # run: what a command does
 FOR_COMMANDS = {"airsled.experiments.outdir"}
 
 #: The one known cycle that another branch removes (``hardware/firmware_rig.py`` ->
