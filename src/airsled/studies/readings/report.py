@@ -6,6 +6,7 @@ The helpers (Markdown tables, csv writing, PNG shrinking, Fig. 3's layout) are t
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import time
@@ -20,7 +21,7 @@ from airsled import __version__
 from airsled.experiments import claims as claims_mod
 from airsled.experiments import judge as judge_mod
 from airsled.experiments.claims import DOES_NOT_HOLD, HOLDS, INCONCLUSIVE, ClaimResult, Key
-from airsled.io import atomic_write_text
+from airsled.io import atomic_write_bytes, atomic_write_text
 from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
 from airsled.params import ALGORITHMS, VARIANTS
 from airsled.studies.plan import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
@@ -137,7 +138,9 @@ def fig3_pair(default: VariantResult, other: VariantResult, figs: Path) -> Path:
     for im in images:
         canvas.paste(im, (0, y))
         y += im.height
-    canvas.save(path, dpi=(130, 130))
+    buf = io.BytesIO()
+    canvas.save(buf, format="PNG", dpi=(130, 130))
+    atomic_write_bytes(path, buf.getvalue())
     for p in pngs:
         p.unlink()
     shrink_png(path)
