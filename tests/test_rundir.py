@@ -355,7 +355,7 @@ def test_a_full_disk_writing_the_results_keeps_every_checkpoint(tmp_path, capsys
     _disk_full_at(monkeypatch, rundir, "atomic_write_bytes", lambda p: p.suffix == ".parquet")
     out = tmp_path / "run"
     code, _, err = run_cli(capsys, "train", *SMALL, "--out", str(out))
-    assert code == 2 and "all 3 runs finished and are checkpointed" in err
+    assert code == 2 and "(3 of 3 runs, 3 of them finished) are checkpointed" in err
     assert len(list((out / "checkpoints").glob("*.ckpt"))) == 3
     monkeypatch.undo()
     assert run_cli(capsys, "train", "--resume", str(out))[0] == 0

@@ -203,6 +203,7 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
 
     config, work = req.config, output.work
     physical = None
+    finished: dict[Any, Any] | None = None  # every run, once the grid is done
     try:
         if not req.resume:
             save_config(config, work / "config.toml", airsled_version=__version__,
@@ -229,6 +230,7 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
             if physical is not None:
                 physical.safe()
                 write_rig_timing(physical, work)
+        finished = runs
         doc = rundir.write_results(work, config, runs, trajectories=req.trajectories)
         degraded = None
         if physical is not None:
@@ -240,9 +242,11 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
     except Diverged as exc:
         _diverged(req, output, exc)
     except WriteFailed as exc:
-        _write_failed(req, output, exc)
-    except OSError as exc:  # results of finished runs: every run is checkpointed by now
-        _write_failed(req, output, exc)
+        _write_failed(req, output, exc, exc.kept)
+    except OSError as exc:  # the config, the results, a rig's timing
+        done = None if finished is None else {spec.label: config.scheme.n_episodes
+                                               for spec in finished}  # fmt: skip
+        _write_failed(req, output, exc, done)
     except BaseException:  # a bug or a second Ctrl-C: keep what was checkpointed
         if req.resume or _checkpointed(work):
             output.keep()
@@ -291,20 +295,22 @@ def _diverged(req: TrainRequest, output: Any, exc: Any) -> None:
     fail(diverged_message(exc, req.config, req.target))
 
 
-def _write_failed(req: TrainRequest, output: Any, exc: OSError) -> None:
+def _write_failed(
+    req: TrainRequest, output: Any, exc: OSError, kept: dict[str, int] | None
+) -> None:
     """A write failed (a full disk): the checkpoints stay, and the message says what they
-    hold; a run replacing another leaves the old one as it was."""
+    hold; a run replacing another leaves the old one as it was. ``kept``: the episodes each
+    run has checkpointed (None: not known, the write came before the grid ran)."""
     name = exc.filename or req.target
     why = f"{name}: cannot write ({exc.strerror or exc})"
-    kept = getattr(exc, "kept", None)
     if output.staged:
         output.discard()
         fail(f"{why}; the previous run in {req.target} is as it was, nothing of this run was kept")
-    if kept is None:  # writing the results: every run finished and is checkpointed
-        n_runs = len(list((output.work / "checkpoints").glob("*.ckpt")))
-        kept_text = f"all {n_runs} runs finished and are checkpointed in {req.target}/checkpoints"
-    elif kept:
-        kept_text = _kept_message(kept, exc.n_episodes, exc.n_runs, req.target)  # type: ignore[attr-defined]
+    n_runs = len(grid_of(req.config))
+    if kept:
+        kept_text = _kept_message(kept, req.config.scheme.n_episodes, n_runs, req.target)
+    elif req.resume and _checkpointed(output.work):
+        kept_text = f"the checkpoints in {req.target / 'checkpoints'} are as they were"
     else:
         kept_text = ""
     if not kept_text and not req.resume:
@@ -316,6 +322,12 @@ def _write_failed(req: TrainRequest, output: Any, exc: OSError) -> None:
         f"continue with airsled train --resume {req.target}"
         + (f" --rig {req.rig}" if rig_kind(req.rig) == "serial" else "")
     )
+
+
+def grid_of(config: Any) -> list[Any]:
+    from airsled.experiments.runner import grid
+
+    return grid(config)
 
 
 def _progress(disable: bool = False) -> Progress:
