@@ -381,8 +381,8 @@ class Output:
             old = read_owner(self.work) or {}
             listed = {f for f in old.get("files", []) if isinstance(f, str)}
             files = [f for f in folder_files(self.work) if f in listed or self.kind.writes(f)]
-            if self.staged:
-                files = folder_files(self.work)  # a staging folder holds only what it wrote
+            if self.staged or self.created is not None:
+                files = folder_files(self.work)  # a folder this command made holds only its own
             meta = {
                 k: v for k, v in old.items() if k not in ("command", "airsled_version", "files")
             }
