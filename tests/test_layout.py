@@ -50,7 +50,8 @@ MAY_IMPORT: dict[str, set[str]] = {
     "hardware": CORE | FILES | {"airsled"},
     "calibration": CORE | FILES | {"airsled", "hardware", "progress"},
     "experiments": CORE | FILES | TOOLS | {"airsled"},
-    "studies": CORE | FILES | TOOLS | {"airsled", "experiments"},
+    "control": CORE | FILES | {"experiments"},
+    "studies": CORE | FILES | TOOLS | {"airsled", "experiments", "control"},
     "tune": CORE | FILES | TOOLS | {"airsled", "experiments"},
     "cli": CORE | FILES | TOOLS | {"airsled", "experiments", "hardware", "cli"},
 }

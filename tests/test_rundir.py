@@ -132,6 +132,33 @@ def test_a_killed_overwrite_leaves_the_previous_run_as_it_was(run, tmp_path, cap
     assert set(pq.read_table(run / "episodes.parquet").column("seed").to_pylist()) == {0}
 
 
+def test_any_next_command_on_the_folder_tidies_what_a_killed_one_left(run, tmp_path, capsys):
+    """What a killed --overwrite leaves beside DIR (its staging folder, its lock file) goes with
+    the next command on DIR, whatever it is."""
+    outdir.staging_path(run).mkdir()
+    (outdir.staging_path(run) / "episodes.parquet").write_bytes(b"half")
+    outdir.lock_path(run).write_text("999999999 airsled train\n")
+    code, _, err = run_cli(capsys, "report", str(run))
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_swap_killed_between_its_renames_gets_the_old_folder_back(run, tmp_path):
+    before = _tree(run)
+    run.rename(tmp_path / ".run.old")  # DIR set aside, the new one not yet in its place
+    outdir.staging_path(run).mkdir()
+    outdir.recover(run)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert _tree(run) == before
+
+
+def test_recover_leaves_a_live_writers_staging_folder_alone(run, tmp_path):
+    outdir.staging_path(run).mkdir()
+    with outdir.lock_file(run, "airsled train"):
+        outdir.recover(run)
+    assert outdir.staging_path(run).is_dir()
+
+
 def test_a_stopped_overwrite_keeps_the_previous_run_and_says_so(run, capsys, monkeypatch):
     from airsled.experiments import runner
 

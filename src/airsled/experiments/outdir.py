@@ -10,7 +10,8 @@ Every command that writes (``train``, ``train --resume``, ``report``, ``control-
   only while it holds nothing but those files; anything else is refused, listing what it holds.
 * **Complete before it replaces.** With ``--overwrite`` the new result is written into a
   staging folder beside DIR (``.DIR.partial``) and swapped into place only once it is complete:
-  a command that fails or is killed leaves the old DIR as it was.
+  a command that fails or is killed leaves the old DIR as it was, and the next command on DIR
+  removes what a killed one left beside it (:func:`recover`).
 * **Locked.** While a command writes DIR it holds the lock ``.DIR.lock`` beside it
   (:func:`airsled.io.take_lock`, with its PID); a second writer stops with one line naming the
   first (:class:`FolderInUse`, exit code 3).
@@ -64,6 +65,7 @@ __all__ = [
     "open_output",
     "writing",
     "read_owner",
+    "recover",
     "settle_all",
     "staging_path",
 ]
@@ -464,11 +466,29 @@ def _swap(staging: Path, out: Path) -> None:
 
 
 def _recover(path: Path) -> None:
-    """A swap that was killed between its two renames left ``.DIR.old`` and no DIR: put the old
-    folder back, so that nothing complete is lost."""
+    """Tidy what a killed writer of ``path`` left beside it (the caller holds its lock, so no
+    live writer is using them): a swap killed between its two renames left ``.DIR.old`` and no
+    DIR, and the old folder goes back, so that nothing complete is lost; a staging folder
+    ``.DIR.partial``, and a ``.DIR.old`` whose removal was cut short, are removed."""
     old = _old_path(path)
     if old.is_dir() and not path.exists():
         old.rename(path)
+    for left in (staging_path(path), old):
+        _remove(left)
+
+
+def recover(path: Path, doing: str = "airsled") -> None:
+    """Tidy what a killed command left beside the folder ``path`` (:func:`_recover`), unless
+    another command is writing it now; a command that decides by what ``path`` holds (``tune``:
+    continue a study, or start one) calls this first. ``doing``: what the lock says meanwhile."""
+    if not _absolute(path).parent.is_dir():
+        return
+    try:
+        lock = lock_file(path, doing)
+    except (FolderInUse, OSError):
+        return  # a live writer's leftovers are its own; new_output says who holds the folder
+    with lock, contextlib.suppress(OSError):  # what cannot be tidied, new_output reports
+        _recover(path)
 
 
 def new_output(
@@ -512,7 +532,6 @@ def new_output(
         if replaces or kind.always_stage:
             output.staged = True
             output.work = staging_path(path)
-            _remove(output.work)  # a leftover of a killed run into DIR
         elif output.created is None:
             output.created = target
         try:
@@ -538,9 +557,16 @@ def _remove(path: Path) -> None:
 def open_output(path: Path, kind: Kind, *, doing: str = "", what: str = "folder") -> Output:
     """Claim the existing folder ``path`` of ``kind`` to write into it in place (``--resume``,
     ``report``, ``control-test``, a ``tune`` study continued): locked while it is written."""
-    if not path.is_dir():
+    if not path.is_dir() and not _old_path(path).is_dir():
         raise OutDirError(f"{path}: no such {what}")
     lock = lock_file(path, doing or kind.command)
+    try:
+        _recover(path)  # what a killed writer left beside it
+        if not path.is_dir():
+            raise OutDirError(f"{path}: no such {what}")
+    except BaseException:
+        lock.release()
+        raise
     return Output(path, kind, _absolute(path), False, None, {}, lock)
 
 

@@ -21,7 +21,8 @@ from airsled.cli_options import (
 
 
 def command_line(ctx: typer.Context) -> str:
-    """The command as given (the options from the command line, in their long form)."""
+    """The command as given (the options from the command line, in their long form), with the
+    password of ``--storage`` replaced by ``***``."""
     import shlex
 
     parts = ["airsled", ctx.info_name or "tune"]
@@ -30,6 +31,10 @@ def command_line(ctx: typer.Context) -> str:
         if source is None or source.name != "COMMANDLINE":
             continue
         value = ctx.params[p.name]
+        if p.name == "storage" and value is not None:
+            from airsled.tune.storage import masked_url
+
+            value = masked_url(value)  # the command is shown and written: never a password
         opt = max(p.opts, key=len)
         if getattr(p, "is_flag", False) or isinstance(value, bool):
             secondary = getattr(p, "secondary_opts", [])
@@ -79,7 +84,9 @@ def tune_command(
     storage: Annotated[
         str | None,
         typer.Option(
-            help="postgresql://USER:PASSWORD@HOST/DB for many workers (default: a file in --out)."
+            help="postgresql://USER@HOST/DB for many workers (default: a file in --out); the "
+            "password from PGPASSWORD or ~/.pgpass, as libpq reads it (one in the URL is never "
+            "shown or written)."
         ),
     ] = None,
     jobs: Annotated[int, typer.Option(help="Trials at once on this machine (0 = all cores).")] = 0,
@@ -109,8 +116,12 @@ def tune_command(
         bool, typer.Option(help="Write best.toml and TUNING.md (held-out evaluation) at the end.")
     ] = True,
     sampler_seed: Annotated[
-        int | None, typer.Option(help="Seed of the TPE sampler (a new study).")
-    ] = 0,
+        int | None,
+        typer.Option(
+            help="Seed of this command's TPE sampler (default: a new one for each command, "
+            "recorded in tune.toml, the study and TUNING.md; give it to repeat a run)."
+        ),
+    ] = None,
     algo: AlgoOption = None,
     variant: VariantOption = None,
     selection: Annotated[

@@ -9,6 +9,7 @@ extra) is imported only when the command runs.
 from __future__ import annotations
 
 import contextlib
+import datetime
 import os
 import signal
 import threading
@@ -34,22 +35,31 @@ def _need_optuna() -> None:
         fail("airsled tune needs Optuna; install the tune extra: pip install 'airsled[tune]'")
 
 
-def _check_out(out_dir: Path, overwrite: bool) -> bool:
-    """True when ``out_dir`` is an existing tune directory to continue; else the output rule
-    of :mod:`airsled.experiments.outdir` (a new folder, or ``--overwrite`` of one tune wrote).
-    """
+def _check_out(out_dir: Path, overwrite: bool) -> tuple[bool, bool]:
+    """``(continuing, replacing)``: whether ``out_dir`` is an existing tune directory to
+    continue, or one that ``--overwrite`` replaces; else the output rule of
+    :mod:`airsled.experiments.outdir` (a new folder, or ``--overwrite`` of one tune wrote).
+    What a killed command left beside it is tidied first (:func:`outdir.recover`)."""
     from airsled.cli_common import fail
     from airsled.experiments import outdir
 
+    outdir.recover(out_dir, outdir.TUNE.command)
     if out_dir.is_dir() and not overwrite:
         if not (out_dir / MARKER).exists():
             fail(
                 f"{out_dir} exists and is not an airsled tune directory; choose another --out "
                 "(a tune directory is continued, anything else is never replaced)"
             )
-        return True
-    outdir.check_new(out_dir, outdir.TUNE, overwrite)
-    return False
+        return True, False
+    return False, outdir.check_new(out_dir, outdir.TUNE, overwrite)
+
+
+def _shown(path: Any, work: Path, out_dir: Path) -> Any:
+    """``path`` as the user knows it: inside ``--out``, not inside its staging folder."""
+    try:
+        return out_dir / Path(path).relative_to(work)
+    except (TypeError, ValueError):
+        return path
 
 
 def _fmt(v: float | None) -> str:
@@ -101,7 +111,7 @@ def tune(
     overwrite: Any,
 ) -> None:
     """Run ``airsled tune`` as its options say (:func:`airsled.tune.cli.tune_command`);
-    ``command``: the command line as given, recorded with the study."""
+    ``command``: the command line as given (its password masked), recorded with the study."""
     from airsled.cli_common import err, fail, out
     from airsled.config import ConfigError, atomic_write_text, check_jobs, parse_seeds
 
@@ -120,6 +130,8 @@ def tune(
     if trials is None and timeout is None:
         fail("give --trials N and/or --timeout SECONDS")
     check_jobs(jobs)
+    if sampler_seed is not None and not 0 <= sampler_seed < 2**32:
+        fail(f"--sampler-seed must be in 0 … 2^32 - 1 (NumPy's seeds), got {sampler_seed}")
     if not 0 < heartbeat < grace:
         fail(f"need 0 < --heartbeat < --grace, got {heartbeat} and {grace}")
     if pruner not in st.PRUNERS:
@@ -165,7 +177,7 @@ def tune(
                 f"validation seeds {common} are also {flag}; choose disjoint --validation-seeds "
                 f"and {flag}"
             )
-    continuing = _check_out(out_dir, overwrite) if out_dir is not None else False
+    continuing, staged = _check_out(out_dir, overwrite) if out_dir is not None else (False, False)
     if trials == 0 and storage is None and not continuing:
         fail(f"--trials 0 only reports an existing study, and {out_dir} holds none")
 
@@ -177,28 +189,54 @@ def tune(
         fail(str(exc))
     if storage is not None:
         label = st.masked_url(storage)
+    embedded = store is None
 
     # --out under the output rule (airsled.experiments.outdir): locked while this command runs;
-    # an --overwrite'n study is written beside it and replaces it only when this command ends
-    # well (output.finish); any other end leaves the old one as it was (cli.main settles it)
+    # an --overwrite'n tune directory (``staged``) is built beside it (.DIR.partial) and takes
+    # its place only once this command has finished (output.finish); any other end leaves the
+    # old one as it was (cli.main settles it), and the next command removes what a killed one
+    # left beside it
     output = None
-    work = out_dir
+    work: Path | None = None  # where this command writes: --out, or its staging folder
 
-    def make_out() -> None:  # from here on files are written
-        nonlocal output, work
-        if out_dir is not None:
-            from airsled.experiments import outdir
+    def make_out() -> Path | None:  # from here on files are written
+        nonlocal output
+        if out_dir is None:
+            return None
+        from airsled.experiments import outdir
 
-            if continuing:
-                output = outdir.open_output(out_dir, outdir.TUNE)
-            else:
-                output = outdir.new_output(out_dir, outdir.TUNE, overwrite=overwrite)
-            work = output.work
+        if continuing:
+            output = outdir.open_output(out_dir, outdir.TUNE)
+        else:
+            output = outdir.new_output(out_dir, outdir.TUNE, overwrite=overwrite)
+        return output.work
 
-    embedded = store is None
+    def hide(text: str) -> str:
+        return st.redact(text, storage)
+
+    def disk_full(exc: OSError) -> str:
+        where = out_dir / st.JOURNAL if embedded and out_dir is not None else exc.filename
+        return f"cannot write {where}: {st.disk_reason(exc)}"
+
+    def notice(message: str) -> None:  # a study file that was repaired
+        err.print(f"airsled: {message}", markup=False, highlight=False, soft_wrap=True)
+
+    # the study file of a staged --overwrite goes with its folder: nothing of it is kept
+    keeps = (
+        "the new study is discarded"
+        if staged and embedded
+        else "the study keeps its finished trials"
+    )
     if embedded:  # the study file lives in --out
-        make_out()
-        store = st.open_storage(None, work)
+        work = make_out()
+        try:
+            store = st.open_storage(None, work, notice=notice)
+        except st.JournalCorrupt as exc:
+            fail(str(exc))
+        except OSError as exc:
+            fail(f"{disk_full(exc)}; free some space and run the command again")
+    seed = sampler_seed if sampler_seed is not None else st.draw_sampler_seed()
+    started = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
     try:
         ts = st.open_study(
             study_name,
@@ -207,30 +245,55 @@ def tune(
             space,
             settings,
             pruner=pruner,
-            sampler_seed=sampler_seed,
+            sampler_seed=seed,
             storage_label=label,
             create=trials != 0,
         )
+        same = st.record_command(ts, seed, command, started) if trials != 0 else []
     except st.StudyMismatch as exc:
-        fail(str(exc))
+        fail(hide(str(exc)))
+    except Exception as exc:
+        full = st.disk_error(exc)
+        if full is None:
+            raise
+        fail(f"{disk_full(full)}; {keeps} (free some space)")
+    if trials != 0:
+        how = "given" if sampler_seed is not None else "drawn for this command"
+        note = (
+            f"; the same as {len(same)} earlier command(s) on this study, so their random "
+            "start-up trials repeat"
+            if same
+            else ""
+        )
+        err.print(
+            f"tune: sampler seed {seed} ({how}; --sampler-seed {seed} repeats it){note}",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
     if not embedded:  # a shared study is checked before anything is written here
-        make_out()
-    found_by = command  # what ran the trials: a report-only rerun (--trials 0) keeps the earlier
-    if out_dir is not None:
+        work = make_out()
+    found_by = command  # what ran the trials: a report-only rerun (--trials 0) keeps the
+    found_seed: int | None = seed if trials != 0 else None  # earlier command and its seed
+    if work is not None:
         import tomllib
 
         import tomli_w
 
         if trials == 0 and continuing:
             with contextlib.suppress(OSError, ValueError):
-                found_by = tomllib.loads((work / MARKER).read_text()).get("command") or command
+                previous_marker = tomllib.loads((work / MARKER).read_text())
+                found_by = previous_marker.get("command") or command
+                found_seed = previous_marker.get("sampler_seed")
         marker = {
             "study": study_name,
             "storage": label,
             "command": found_by,
             "settings": settings.to_dict(),
         }
-        atomic_write_text(work / MARKER, tomli_w.dumps(marker))
+        if found_seed is not None:
+            marker["sampler_seed"] = found_seed
+        atomic_write_text(work / MARKER, hide(tomli_w.dumps(marker)))
 
     stop = threading.Event()
     previous = None
@@ -256,10 +319,11 @@ def tune(
             space,
             settings,
             pruner,
-            sampler_seed,
+            seed,
             label,
         )
     died = None
+    disk: OSError | None = None
     with st.storage_errors_in_threads(stop) as lost:
         try:
             counts, wall = _run(ts, trials, timeout, n_jobs, stop, err, tensorboard, source)
@@ -268,43 +332,55 @@ def tune(
         except workers.WorkerFailed as exc:
             died = str(exc)
         except Exception as exc:
-            if not st.is_storage_error(exc):
-                raise
-            lost.insert(0, exc)
+            disk = st.disk_error(exc)
+            if disk is None:
+                if not st.is_storage_error(exc):
+                    raise
+                lost.insert(0, exc)
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
+    if disk is None and embedded:  # a full disk seen by a trial that another one outran
+        disk = getattr(store._backend, "error", None)
 
     def end(message: str, code: int) -> NoReturn:
-        if output is not None and output.staged and embedded:  # its trials go with it
-            output.discard()
-            err.print(
-                f"airsled: {message.split('; ')[0]}; the previous study in {out_dir} is as it "
-                "was (--overwrite replaces it only when this command completes)",
-                soft_wrap=True,
-                markup=False,
+        then = f"Continue with: {command}"
+        if storage is not None and st.masked_url(storage) != storage:
+            then += " (the password of --storage in place of ***, or in PGPASSWORD)"
+        if staged:
+            if output is not None:
+                output.discard()  # the old study stays in --out as it was
+            then = (
+                f"{out_dir} keeps the old study as it was (--overwrite replaces it only "
+                f"once the new one is complete). Start again with: {command}"
             )
-            raise typer.Exit(code)
-        err.print(f"airsled: {message}. Continue with: {command}", soft_wrap=True, markup=False)
+        err.print(hide(f"airsled: {message}. {then}"), soft_wrap=True, markup=False)
         raise typer.Exit(code)
 
+    if disk is not None:
+        end(f"{disk_full(disk)}; {keeps}; free some space", 2)
     if died is not None:
-        end(f"error: {died}; the study keeps its finished trials", 1)
+        end(f"error: {died}; {keeps}", 1)
     if lost:
         end(
-            f"storage error: lost {label} ({st.storage_error_reason(lost[0])}); the study keeps "
-            "its finished trials, and the next worker fails and retries any trial this one left "
-            "running",
+            f"storage error: lost {label} ({st.storage_error_reason(lost[0])}); {keeps}, "
+            "and the next worker fails and retries any trial this one left running",
             3,
         )
     if stop.is_set():
-        end("stopped by Ctrl-C; the study keeps its finished trials", 130)
+        end(f"stopped by Ctrl-C; {keeps}", 130)
     done = ", ".join(f"{n} {k.lower()}" for k, n in counts.items() if n)
     if trials != 0:
         out.print(f"{sum(counts.values())} trials ({done or 'none'}) in {wall:.1f} s", markup=False)
-    if report and out_dir is not None:
+    if report and work is not None and out_dir is not None:
         if not st.finished_trials(ts.study):
-            fail(f"study {study_name!r} has no complete trial to report yet; run trials first")
+            every = ts.study.get_trials(deepcopy=False)
+            diverged = sum(1 for t in every if t.user_attrs.get("diverged"))
+            why = f" ({diverged} of its {len(every)} trials diverged)" if diverged else ""
+            fail(
+                f"study {study_name!r} has no complete trial to report yet{why}; run trials "
+                "first" + (", with a narrower --space" if diverged else "")
+            )
         steps = f"the held-out evaluation on seeds {heldout_seeds}"
         if validate:
             steps = (
@@ -312,6 +388,7 @@ def tune(
                 f"{validation_seeds}, then {steps}"
             )
         err.print(f"report: {steps}", markup=False, highlight=False, soft_wrap=True)
+        kept = f"; {out_dir} keeps the old study as it was" if staged else ""
         try:
             path = rep.write_report(
                 ts,
@@ -323,21 +400,32 @@ def tune(
                 reported_by=command if command != found_by else None,
                 validate=validate,
                 validation_seeds=valid,
+                storage_url=storage,
             )
         except ConfigError as exc:
-            fail(str(exc))
+            fail(hide(str(exc)))
+        except rep.HeldoutDiverged as exc:
+            fail(f"{exc}{kept}")
         except (ZeroDivisionError, FloatingPointError, OverflowError):
-            if output is not None:
-                output.finish()  # the study and best.toml are complete
             fail(
                 "the best configuration diverged on a held-out seed (its weights blew up); "
-                f"{out_dir / 'best.toml'} is written, but prefer a more robust trial: rerun with "
-                "more search seeds or --aggregate min"
+                "TUNING.md is not written: prefer a more robust trial, rerun with more "
+                f"search seeds or --aggregate min{kept}"
+            )
+        except OSError as exc:
+            then = "free some space, then report with --trials 0"
+            if staged:
+                then = f"{keeps}, and {out_dir} keeps the old study as it was"
+            fail(
+                f"cannot write the report: {_shown(exc.filename, work, out_dir)}: "
+                f"{st.disk_reason(exc)}; {then}"
             )
         if output is not None:
-            output.finish()
-        out.print(f"best: {out_dir / 'best.toml'}", markup=False)
-        out.print(f"wrote {out_dir / path.name} in {time.perf_counter() - t0:.1f} s", markup=False)
+            output.finish()  # the marker, then (--overwrite) the swap into place
+        out.print(f"best: {out_dir / 'best.toml'}", markup=False, soft_wrap=True)
+        took = time.perf_counter() - t0
+        out.print(f"wrote {out_dir / path.name} in {took:.1f} s", markup=False, soft_wrap=True)
+        return
     if output is not None:
         output.finish()
 
@@ -391,9 +479,12 @@ def _run(
         def on_trial(p: Any) -> None:
             of = f"/{p.target}" if p.target else ""
             state = f"pruned ({p.diverged})" if p.diverged else p.state.lower()
+            best = (
+                "none yet" if p.best_number is None else f"{_fmt(p.best)} (trial {p.best_number})"
+            )
             err.print(
-                f"trial {p.number} {state} {_fmt(p.value)}; best {_fmt(p.best)} "
-                f"(trial {p.best_number}); {p.finished}{of} done, ETA {_eta(p, timeout)}",
+                f"trial {p.number} {state} {_fmt(p.value)}; best {best}; "
+                f"{p.finished}{of} done, ETA {_eta(p, timeout)}",
                 markup=False,
                 highlight=False,
                 soft_wrap=True,

@@ -104,6 +104,8 @@ class Reproduction:
     command: str
     studies: dict[str, StudyResult] = field(default_factory=dict)
     ceilings: dict[str, Ceiling] = field(default_factory=dict)  # study name -> its ceiling
+    #: the rig study's realistic-model ceiling (airsled.control.planner.realistic_ceiling)
+    realistic_ceiling: dict[str, Any] | None = None
     claims: list[ClaimResult] = field(default_factory=list)  # at the paper's seed count
     #: the verdicts at the paper's count (``claims``) and at the powered count
     paper: Judgement | None = None
@@ -249,6 +251,12 @@ def reproduce(
             rep.ceilings["rig"] = rep.ceilings["simulation"]
         else:
             rep.ceilings["rig"] = studies_mod.solve_ceiling(rig_profile, options.dp_grid)
+        if rig_profile.model == "realistic":  # its own ceiling (docs/control.md)
+            from airsled.control.planner import plan_dp, realistic_ceiling
+
+            dp = plan_dp(rig_profile, nx=options.dp_grid, nv=options.dp_grid)
+            _, result = realistic_ceiling(rig_profile, controller=dp)
+            rep.realistic_ceiling = {**result.summary(), "grid": options.dp_grid}
 
     with stage(rep, progress, "claims (bootstrap CIs)", n_episodes * STAGE_WEIGHTS["claims"]):
         data = claim_data(rep.studies, CONTROL_STEPS * rig_profile.dt)
