@@ -418,6 +418,89 @@ def test_killed_local_worker_trial_is_failed_and_retried(tmp_path):
     assert len(study.trials) == before + len(killed)
 
 
+# a worker that Optuna has just given a trial (RUNNING), killed before it wrote anything else
+_KILLED_AS_ITS_TRIAL_STARTS = """
+import os, signal, sys
+from pathlib import Path
+import optuna
+from airsled.tune.storage import open_storage
+study = optuna.load_study(study_name="airsled", storage=open_storage(None, Path(sys.argv[1])))
+study.ask()
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def _killed_as_its_trial_starts(out: Path) -> int:
+    """Leave a RUNNING trial of a worker killed the moment it started it; its number."""
+    done = subprocess.run([sys.executable, "-c", _KILLED_AS_ITS_TRIAL_STARTS, str(out)])
+    assert done.returncode == -signal.SIGKILL
+    (running,) = [t for t in load(out).trials if t.state.name == "RUNNING"]
+    assert "worker" not in running.user_attrs  # nothing but the record that started it
+    return running.number
+
+
+def _failed_and_retried(out: Path, number: int) -> None:
+    study = load(out)
+    assert study.trials[number].state.name == "FAIL"
+    retried = [t for t in study.trials if t.system_attrs.get("failed_trial") == number]
+    assert len(retried) == 1 and retried[0].state.name == "COMPLETE"
+
+
+def test_a_worker_killed_as_its_trial_starts_has_it_failed_and_retried(tmp_path, capsys):
+    """The record that starts a trial names its worker: a worker killed before it wrote anything
+    else about the trial still has it failed and retried."""
+    out = tmp_path / "tune"
+    args = ["tune", *SMALL, "--jobs", "1", "--no-report", "--out", str(out)]
+    code, _, stderr = run_cli(capsys, *args, "--trials", "1")
+    assert code == 0, stderr
+    number = _killed_as_its_trial_starts(out)
+    code, _, stderr = run_cli(capsys, *args, "--trials", "1")
+    assert code == 0, stderr
+    _failed_and_retried(out, number)
+
+
+def _process_with_pid(pid: int) -> subprocess.Popen | None:
+    """A sleeping process that the system gave ``pid`` (as it does once its PIDs wrap round),
+    or None where the next PID cannot be chosen (not root, or other processes took it)."""
+    last = Path("/proc/sys/kernel/ns_last_pid")
+    for _ in range(50):
+        try:
+            last.write_text(str(pid - 1))
+        except OSError:
+            return None
+        proc = subprocess.Popen(["sleep", "600"])
+        if proc.pid == pid:
+            return proc
+        proc.kill()
+        proc.wait()
+    return None
+
+
+def test_a_dead_workers_pid_given_to_another_process_does_not_keep_its_trial(tmp_path, capsys):
+    """A PID is only the worker while the process with it started when the worker did: on a
+    busy machine the system soon gives a dead worker's PID to another process."""
+    out = tmp_path / "tune"
+    args = ["tune", *SMALL, "--jobs", "1", "--no-report", "--out", str(out)]
+    code, _, stderr = run_cli(capsys, *args, "--trials", "1")
+    assert code == 0, stderr
+    number = _killed_as_its_trial_starts(out)
+    from airsled.tune.storage import open_storage, trial_worker
+
+    storage = open_storage(None, out)
+    dead = optuna.load_study(study_name="airsled", storage=storage).trials[number]
+    _, pid, _ = trial_worker(dead, storage)
+    other = _process_with_pid(pid)
+    if other is None:
+        pytest.skip(f"cannot have the system give PID {pid} to another process here")
+    try:
+        code, _, stderr = run_cli(capsys, *args, "--trials", "1")
+    finally:
+        other.kill()
+        other.wait()
+    assert code == 0, stderr
+    _failed_and_retried(out, number)
+
+
 @pytest.mark.parametrize("model", ["ideal", "realistic"])
 def test_shipped_tuned_configs_train(tmp_path, capsys, model):
     from airsled.config import load_config

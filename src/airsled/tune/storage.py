@@ -11,7 +11,9 @@
   line. :class:`StudyJournal` appends whole records only: a write that fails (a full disk)
   truncates the file back to where it was and raises :class:`JournalWriteError`. A record torn
   by a process killed mid-write is cut off by :func:`repair_journal` on the next start, and
-  kept aside in ``study.journal.torn``.
+  kept aside in ``study.journal.torn``. The record that starts a trial names the process that
+  runs it (:func:`trial_worker`): a trial whose process died, even before it wrote anything
+  else, is failed and retried by the next worker (``study.fail_dead_local_trials``).
 * **secrets**: a storage URL may hold a password. :func:`redact` replaces it by ``***`` in any
   text, and every line, file and message of ``airsled tune`` passes through it. libpq reads a
   password from ``PGPASSWORD``, ``~/.pgpass`` or a ``PGSERVICE`` file as well, so a URL needs
@@ -48,6 +50,8 @@ __all__ = [
     "repair_journal",
     "storage_error_reason",
     "storage_errors_in_threads",
+    "trial_worker",
+    "worker_alive",
 ]
 
 HEARTBEAT_S = 10  # s between heartbeats of a running trial (RDB storages)
@@ -227,7 +231,9 @@ def open_storage(
         message = repair_journal(path)
         if message and notice is not None:
             notice(message)
-        return JournalStorage(StudyJournal(str(path)))
+        journal = JournalStorage(StudyJournal(str(path)))
+        _name_workers(journal)
+        return journal
     shown = masked_url(storage)
     if "://" not in storage:
         raise StorageError(
@@ -283,6 +289,14 @@ def _journal_backend_class() -> type:
                 raise JournalWriteError(exc.errno, exc.strerror, file_path) from None
             self.on_error: Callable[[BaseException], None] | None = None
             self.error: JournalWriteError | None = None  # the first write that failed
+            #: the worker id of the record that started each trial, by its start time
+            self.started_by: dict[str, str] = {}
+
+        def read_logs(self, log_number_from: int) -> Iterator[dict[str, Any]]:
+            for log in super().read_logs(log_number_from):
+                if _starts_trial(log):
+                    self.started_by[log["datetime_start"]] = str(log.get("worker_id", ""))
+                yield log
 
         def append_logs(self, logs: list[dict[str, Any]]) -> None:
             payload = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
@@ -329,6 +343,89 @@ def StudyJournal(path: str) -> Any:  # noqa: N802 (a class made on first use: Op
 
 
 _STUDY_JOURNAL: type | None = None
+
+
+# ----------------------------------------------------------------------------- a trial's worker
+# Optuna writes a worker id into every journal record, and the record that makes a trial RUNNING
+# (its creation, or the pop of an enqueued trial) is written in one piece. airsled's worker ids
+# name the process, host:PID:START:..., START being when the process started: a trial is known
+# to be its worker's from its first record on, and a PID that the system has since given to
+# another process is not taken for the worker still alive.
+_CREATE_TRIAL = 4  # optuna.storages.journal JournalOperation.CREATE_TRIAL
+_SET_TRIAL_STATE = 6  # JournalOperation.SET_TRIAL_STATE_VALUES
+_RUNNING = 0  # TrialState.RUNNING
+
+
+def _starts_trial(log: dict[str, Any]) -> bool:
+    op = log.get("op_code")
+    if op == _CREATE_TRIAL:
+        running = log.get("state", _RUNNING) == _RUNNING  # a trial created without a state runs
+    else:
+        running = op == _SET_TRIAL_STATE and log.get("state") == _RUNNING
+    return running and isinstance(log.get("datetime_start"), str)
+
+
+def process_start(pid: int) -> str:
+    """When process ``pid`` started (clock ticks since boot, Linux's ``/proc/PID/stat``), or
+    ``""`` where that cannot be read; ``"Z"`` for a process that has exited and not been waited
+    for (a zombie runs nothing)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_bytes()
+    except OSError:
+        return ""
+    fields = stat.rpartition(b")")[2].split()  # the command name may hold spaces and ')'
+    if len(fields) < 20:
+        return ""
+    return "Z" if fields[0] == b"Z" else fields[19].decode()
+
+
+def process_token() -> str:
+    """This process as a worker: ``host:PID:START``."""
+    import socket
+
+    pid = os.getpid()
+    return f"{socket.gethostname()}:{pid}:{process_start(pid)}"
+
+
+def _name_workers(journal: Any) -> None:
+    """Make ``journal``'s worker ids (Optuna's, one per thread) name this process; the random
+    part keeps two storages of one process apart, as Optuna needs."""
+    import uuid
+
+    prefix = f"{process_token()}:{uuid.uuid4().hex[:8]}-"
+    replay = getattr(journal, "_replay_result", None)
+    if hasattr(journal, "_worker_id_prefix") and hasattr(replay, "_worker_id_prefix"):
+        journal._worker_id_prefix = prefix
+        replay._worker_id_prefix = prefix
+
+
+def trial_worker(trial: Any, storage: Any) -> tuple[str, int, str] | None:
+    """``(host, PID, START)`` of the process that started ``trial`` (a FrozenTrial), from the
+    record that started it in a journal ``storage``; else from its ``worker`` attribute
+    (``host:PID``, START ``""``: unknown); None when neither says."""
+    started_by = getattr(getattr(storage, "_backend", None), "started_by", {})
+    if trial.datetime_start is not None:
+        wid = started_by.get(trial.datetime_start.isoformat(timespec="microseconds"), "")
+        parts = wid.split(":")  # host:PID:START:RANDOM-THREAD; Optuna's own ids hold no ':'
+        if len(parts) >= 4 and parts[0] and parts[1].isdigit():
+            return parts[0], int(parts[1]), parts[2]
+    host, _, pid = str(trial.user_attrs.get("worker", "")).rpartition(":")
+    return (host, int(pid), "") if host and pid.isdigit() else None
+
+
+def worker_alive(pid: int, start: str = "") -> bool:
+    """Whether process ``pid`` of this host runs, and (``start`` given) is the one that started
+    then, not a later one that was given its PID."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # it exists, as another user's
+    now = process_start(pid)
+    if now == "Z":
+        return False
+    return not start or not now or now == start
 
 
 def _whole(line: bytes) -> bool:

@@ -53,6 +53,8 @@ from airsled.tune.storage import (  # noqa: F401 (the storage API, also reached 
     retry_callback,
     storage_error_reason,
     storage_errors_in_threads,
+    trial_worker,
+    worker_alive,
 )
 
 __all__ = [
@@ -199,20 +201,13 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def fail_dead_local_trials(ts: TuneStudy) -> list[int]:
     """Journal storage only: RUNNING trials of dead processes on this host → FAILED, retried.
 
-    (A relational storage does this with Optuna's heartbeat.) Returns the failed trial numbers.
+    A trial's process is the one its starting record names (:func:`trial_worker`): known even
+    when it died before it wrote anything else, and dead when its PID has gone or now belongs
+    to a process that started later. (A relational storage does this with Optuna's heartbeat.)
+    Returns the failed trial numbers.
     """
     from optuna.trial import TrialState
 
@@ -221,9 +216,8 @@ def fail_dead_local_trials(ts: TuneStudy) -> list[int]:
     retry = retry_callback()
     failed = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        owner = t.user_attrs.get("worker", "")
-        h, _, pid = owner.rpartition(":")
-        if h != host or not pid.isdigit() or _alive(int(pid)):
+        worker = trial_worker(t, study._storage)  # from the record that started it
+        if worker is None or worker[0] != host or worker_alive(worker[1], worker[2]):
             continue
         with contextlib.suppress(Exception):  # another worker got there first
             study._storage.set_trial_state_values(t._trial_id, state=TrialState.FAIL)
