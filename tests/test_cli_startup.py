@@ -92,11 +92,11 @@ def test_top_level_help_imports_nothing_heavy(tmp_path: Path) -> None:
 
 #: The modules of the commands mounted on demand (cli._SUBCOMMANDS), by command.
 OWN_MODULES = {
-    "reproduce": "airsled.experiments.reproduce_command",
+    "reproduce": "airsled.studies.reproduce.command",
     "virtual-rig": "airsled.hardware.virtual_rig_cli",
-    "rig-fit": "airsled.experiments.rigfit_command",
+    "rig-fit": "airsled.studies.rigfit.command",
     "tune": "airsled.tune.cli",
-    "readings": "airsled.experiments.readings_command",
+    "readings": "airsled.studies.readings.command",
     "calibrate": "airsled.calibration.cli",
 }
 
@@ -167,26 +167,43 @@ def test_bad_input_imports_nothing_heavy(tmp_path: Path, args: list[str]) -> Non
 
 def test_reproduce_bad_input_imports_no_compiled_or_plotting_library(tmp_path: Path) -> None:
     """reproduce checks its options in its own module (numpy, for its tables, is allowed)."""
-    code, modules, err = imported(tmp_path, "reproduce", "--seeds", "0")
+    code, modules, err = imported(tmp_path, "reproduce", "--n-seeds", "0")
     assert code == 2, err
     assert heavy_in(modules, allowed=("numpy",)) == []
 
 
-def test_importing_airsled_is_light_and_registers_the_env_when_gymnasium_loads(
-    tmp_path: Path,
-) -> None:
-    code = (
-        "import sys, airsled\n"
-        "assert 'gymnasium' not in sys.modules and 'numba' not in sys.modules\n"
-        "import gymnasium as gym\n"
-        "env = gym.make('airsled/AirSled-v0')\n"
-        "obs, _ = env.reset(seed=0)\n"
-        "assert airsled.AirSledEnv is type(env.unwrapped)\n"
-        "print('ok')\n"
-    )
+def _python(code: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    proc = subprocess.run(
+    return subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        # Gymnasium's convention: the module before the colon is imported, and registers
+        "import gymnasium as gym\nenv = gym.make('airsled:airsled/AirSled-v0')\n",
+        "import airsled.env, gymnasium as gym\nenv = gym.make('airsled/AirSled-v0')\n",
+        "import airsled, gymnasium as gym\nairsled.register_envs()\n"
+        "env = gym.make('airsled/AirSled-v0')\n",
+    ],
+    ids=["airsled: prefix", "import airsled.env", "register_envs()"],
+)
+def test_the_env_registers_by_gymnasiums_convention(code: str) -> None:
+    proc = _python(
+        code + "obs, _ = env.reset(seed=0)\n"
+        "import airsled\nassert airsled.AirSledEnv is type(env.unwrapped)\nprint('ok')\n"
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "ok"
+
+
+def test_importing_airsled_is_light_and_installs_no_import_hook() -> None:
+    proc = _python(
+        "import sys\nhooks = list(sys.meta_path)\nimport airsled\n"
+        "assert 'gymnasium' not in sys.modules and 'numba' not in sys.modules\n"
+        "assert sys.meta_path == hooks, sys.meta_path\nprint('ok')\n"
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "ok"

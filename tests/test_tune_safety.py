@@ -27,6 +27,7 @@ import pytest
 
 optuna = pytest.importorskip("optuna", reason="the tune extra is not installed")
 
+from airsled.experiments import outdir  # noqa: E402
 from clitools import cli_argv, run_cli  # noqa: E402
 from test_tune import SMALL, load  # noqa: E402
 
@@ -366,7 +367,7 @@ def test_overwrite_that_is_killed_keeps_the_old_study(tmp_path, capsys):
         while staged is None or not (staged / "study.journal").exists():
             assert proc.poll() is None, proc.stderr.read()
             assert time.monotonic() - t0 < 300, "the new study never started"
-            staged = next((p for p in tmp_path.iterdir() if "airsled-tune-new" in p.name), None)
+            staged = outdir.staging_path(out) if outdir.staging_path(out).is_dir() else None
             time.sleep(0.05)
         while not _complete_or_none(staged):
             assert proc.poll() is None, proc.stderr.read()
@@ -396,7 +397,7 @@ def test_overwrite_replaces_the_study_once_the_new_one_is_complete(tmp_path, cap
     assert old_trials == 2 and len(load(out).trials) == 1  # a new study, the old one gone
     text = (out / "TUNING.md").read_text()
     assert "embedded study file " + str(out / "study.journal") in text  # never the staging's
-    assert "airsled-tune-new" not in text + (out / "tune.toml").read_text()
+    assert outdir.staging_path(out).name not in text + (out / "tune.toml").read_text()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
     with contextlib.suppress(KeyError):
         assert tree_digest(out)["TUNING.md"] != before["TUNING.md"]

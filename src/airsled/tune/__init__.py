@@ -7,9 +7,10 @@
               show (no password)
 ``study``     the study, its sampler seeds and its worker threads
 ``workers``   worker processes
-``outdir``    the tune directory, replaced by --overwrite only with a complete study
 ``report``    best.toml, TUNING.md and the held-out evaluation
-``cli``       the command
+``run``       what the command does: flags checked, the study opened and run, the report;
+              ``--out`` under the output rule of every command (airsled.experiments.outdir)
+``cli``       the command's options
 
 Nothing here imports Optuna at module level.
 """

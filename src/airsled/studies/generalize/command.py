@@ -7,12 +7,15 @@ Imports only typer at module level, so ``airsled --help`` stays instant; the stu
 from __future__ import annotations
 
 import shlex
-import shutil
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+
+if TYPE_CHECKING:
+    from airsled.experiments.outdir import Kind
+    from airsled.studies.generalize.study import GeneralizeOptions
 
 __all__ = ["generalize_command"]
 
@@ -67,20 +70,21 @@ def generalize_command(
     """Does the pseudo-episodic scheme generalise? Oracle resets, reset-free training and the
     scheme without and with exploration updates on other tasks; writes DIR/STUDY.md."""
     from airsled.cli_common import err, fail, out
-    from airsled.config import ConfigError, parse_seeds
-    from airsled.experiments.outdir import check_out_dir
+    from airsled.config import ConfigError, check_jobs, parse_seeds
+    from airsled.experiments import outdir
 
     t0 = time.perf_counter()
     try:
         seed_list = parse_seeds(seeds) if seeds is not None else ()
     except ConfigError as exc:
         fail(f"--seeds: {exc}")
-    if jobs < 0:
-        fail(f"--jobs must be >= 0 (0 = all cores), got {jobs}")
-    from airsled.studies.generalize.study import MARKER, GeneralizeError
+    check_jobs(jobs)
+    from airsled.studies.generalize.study import GeneralizeError
 
+    outdir.check_new(
+        out_dir, output_kind(), overwrite
+    )  # the output rule (README, "Output folders")
     try:
-        check_out_dir(out_dir, overwrite, MARKER, "airsled generalize", GeneralizeError)
         _probe_writable(out_dir)
     except GeneralizeError as exc:
         fail(str(exc))
@@ -100,7 +104,6 @@ def generalize_command(
         GeneralizeOptions,
         plan_study,
         run_study,
-        staging_dir,
         study_doc,
         write_results,
     )
@@ -122,6 +125,10 @@ def generalize_command(
 
     from airsled.progress import progress_bar
 
+    command = _command_line(out_dir, options, overwrite)
+    output = outdir.new_output(
+        out_dir, output_kind(), overwrite=overwrite
+    )  # locked until it is done
     with progress_bar(err) as bar:
         task = bar.add_task("generalize", total=len(plan.specs))
 
@@ -132,6 +139,7 @@ def generalize_command(
         try:
             results = run_study(plan, on_result=on_result)
         except ClusterError as exc:
+            output.discard()
             err.print(
                 f"airsled: cluster error: {exc}; {out_dir} was not written",
                 soft_wrap=True,
@@ -139,26 +147,18 @@ def generalize_command(
             )
             raise typer.Exit(3) from None
         except KeyboardInterrupt:
+            output.discard()
             err.print(f"airsled: stopped; {out_dir} was not written", markup=False)
             raise typer.Exit(130) from None
     wall = time.perf_counter() - t0
-    from airsled import cli
-
-    doc = study_doc(plan, results, wall, shlex.join(["airsled", *cli._ARGV]))
-    staging = staging_dir(out_dir)
-    if staging.exists():
-        shutil.rmtree(staging)
+    doc = study_doc(plan, results, wall, command)
     try:
-        write_results(staging, doc, results)
-        report.write_report(staging, doc)
-        from airsled.experiments.studies import swap_into_place
-
-        swap_into_place(staging, out_dir)
+        write_results(output.work, doc, results)
+        report.write_report(output.work, doc)
+        output.finish()
     except OSError as exc:
-        shutil.rmtree(staging, ignore_errors=True)
+        output.discard()
         fail(f"{exc.filename or out_dir}: cannot write ({exc.strerror or exc}); nothing was kept")
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     for env_id, learners in doc["summary"]["envs"].items():
         for name, ldoc in learners.items():
             line = report.verdict_line(env_id, name, ldoc["verdict"]).replace("**", "")
@@ -172,6 +172,36 @@ def generalize_command(
             markup=False,
         )
         raise typer.Exit(1)
+
+
+def output_kind() -> Kind:
+    """What ``airsled generalize`` writes into ``--out`` (the output rule, experiments/outdir.py);
+    the whole study is written beside it first and swapped in when complete."""
+    from airsled.experiments.outdir import Kind
+
+    files = ("study.json", "runs.jsonl", "STUDY.md", "tables/*", "figures/*")
+    return Kind("airsled generalize", files, legacy="study.json", always_stage=True)
+
+
+def _command_line(out: Path, o: GeneralizeOptions, overwrite: bool) -> str:
+    """The command that reruns this study into ``out`` (recorded in study.json, STUDY.md)."""
+    args = ["airsled", "generalize", "--out", str(out)]
+    args += [a for e in o.envs for a in ("--env", e)]
+    args += [a for n in o.learners for a in ("--learner", n)]
+    if o.seeds:
+        args += ["--seeds", ",".join(map(str, o.seeds))]
+    for flag, value in (("--budget", o.budget), ("--eval-every", o.eval_every)):
+        if value is not None:
+            args += [flag, str(value)]
+    if o.jobs:
+        args += ["--jobs", str(o.jobs)]
+    if o.ray:
+        args += ["--ray", o.ray]
+    if o.quick:
+        args.append("--quick")
+    if overwrite:
+        args.append("--overwrite")
+    return shlex.join(args)
 
 
 def _probe_writable(out: Path) -> None:

@@ -477,7 +477,3 @@ def write_results(out: Path, doc: dict[str, Any], results: Sequence[dict[str, An
 
 def _csv(v: Any) -> str:
     return "" if v is None else f"{v:.6g}"
-
-
-def staging_dir(out: Path) -> Path:
-    return out.absolute().parent / f".{out.name}.partial"

@@ -1,11 +1,12 @@
 """Rendering ``airsled readings``: READINGS.md, its tables (csv + json) and figures.
 
 The helpers (Markdown tables, csv writing, PNG shrinking, Fig. 3's layout) are those of
-:mod:`airsled.experiments.report` and :mod:`airsled.experiments.figures`.
+:mod:`airsled.studies.reproduce.report` and :mod:`airsled.experiments.figures`.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import time
@@ -17,22 +18,21 @@ import numpy as np
 import tomli_w
 
 from airsled import __version__
-from airsled.config import atomic_write_text
 from airsled.experiments import claims as claims_mod
 from airsled.experiments import judge as judge_mod
 from airsled.experiments.claims import DOES_NOT_HOLD, HOLDS, INCONCLUSIVE, ClaimResult, Key
-from airsled.experiments.readings import (
+from airsled.io import atomic_write_bytes, atomic_write_text
+from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
+from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies.plan import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
+from airsled.studies.readings.study import (
     BEST_RULE,
     MARKER,
     ReadingsStudy,
     VariantResult,
     machine_line,
 )
-from airsled.experiments.report import md_table
-from airsled.experiments.report_files import shrink_png, write_csv
-from airsled.experiments.studies import PIN_V_TOL, PIN_X_TOL, RIG_SEEDS, SIM_SEEDS
-from airsled.metrics import PAPER_TABLE2, SIGMA_THRESHOLD, STD_DDOF, variant_label
-from airsled.params import ALGORITHMS, VARIANTS
+from airsled.studies.tables import md_table, shrink_png, write_csv
 
 __all__ = ["READINGS_SECTIONS", "write_all", "render"]
 
@@ -138,7 +138,9 @@ def fig3_pair(default: VariantResult, other: VariantResult, figs: Path) -> Path:
     for im in images:
         canvas.paste(im, (0, y))
         y += im.height
-    canvas.save(path, dpi=(130, 130))
+    buf = io.BytesIO()
+    canvas.save(buf, format="PNG", dpi=(130, 130))
+    atomic_write_bytes(path, buf.getvalue())
     for p in pngs:
         p.unlink()
     shrink_png(path)
@@ -230,7 +232,7 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
     o = study.options
     plan = study.plan
     default = study.results["default"]
-    n = o.n_seeds
+    n = len(o.run_seeds)
     L: list[str] = ["# Which readings of the paper reproduce it", ""]
     if o.quick or n < 30 or o.n_episodes < 101:
         L += [
@@ -241,7 +243,7 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
         ]
     counts = judge_mod.verdict_counts(default.powered)
     L += [
-        "The paper's studies (airsled.experiments.studies) run under the default readings and "
+        "The paper's studies (airsled.studies.plan) run under the default readings and "
         "under each reading changed one at a time, then under the best combination found by a "
         "rule fixed before the runs. Every claim is judged by the fixed rules of "
         "`airsled.experiments.claims` at the powered count of seeds and at the paper's count "
@@ -466,7 +468,7 @@ def write_all(study: ReadingsStudy, root: Path, t0: float) -> None:
         path = fig3_pair(default, res, figs)
         study.figures[label] = f"figures/{path.name}"
     summary = _summary_rows(study)
-    meta = {"command": study.command, "n_seeds": study.options.n_seeds}
+    meta = {"command": study.command, "n_seeds": len(study.options.run_seeds)}
     _write(tdir, "summary", summary, {**meta, "best_rule": BEST_RULE, "chosen": study.chosen})
     _write(tdir, "matrix", _matrix_rows(study), meta)
     _write(tdir, "table2", _table2_rows(study), meta)
@@ -477,7 +479,7 @@ def write_all(study: ReadingsStudy, root: Path, t0: float) -> None:
         "command": study.command,
         "started": study.started,
         "wall_s": round(study.wall_s, 2),
-        "seeds": study.options.n_seeds,
+        "seeds": len(study.options.run_seeds),
         "episodes": study.options.n_episodes,
         "variants": list(study.results),
         "consequential": list(study.consequential),
