@@ -54,7 +54,17 @@ A2C, A2C_LAMBDA, PPO = 0, 1, 2
 BASE, OFFPAC, ER = 0, 1, 2
 TRAIN, EXPLORE = 0, 1
 LOW, HIGH = 0, 1
-TRAJECTORY_COLUMNS = ("x", "v", "action", "reward", "safety_override", "x_next", "v_next")
+TRAJECTORY_COLUMNS = (
+    "x",
+    "v",
+    "action",
+    "reward",
+    "safety_override",
+    "x_next",
+    "v_next",
+    "true_x_next",
+    "true_v_next",
+)
 
 
 class EpisodeAborted(RuntimeError):
@@ -372,6 +382,8 @@ def episode_kernel(
             traj[t, 4] = override
             traj[t, 5] = x2
             traj[t, 6] = v2
+            traj[t, 7] = rig_state[rk.X]
+            traj[t, 8] = rig_state[rk.V]
         total += r
         x = x2
         v = v2
@@ -644,7 +656,12 @@ class Run:
                 )
                 overrides += override
             if record:
-                traj[t] = (x, v, a, r, override, x2, v2)
+                tx, tv = (
+                    self.rig.true_state()
+                    if isinstance(self.rig, SimulatedRig)
+                    else (np.nan, np.nan)
+                )
+                traj[t] = (x, v, a, r, override, x2, v2, tx, tv)
             total += r
             x, v = x2, v2
         return total, overrides, clips
