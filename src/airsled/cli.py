@@ -54,6 +54,7 @@ _SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("airsled.tune.cli", "tune_command"),
     "readings": ("airsled.experiments.readings_command", "readings_command"),
     "calibrate": ("airsled.calibration.cli", "app"),
+    "identify": ("airsled.identify.command", "identify_command"),
 }
 
 
@@ -147,6 +148,26 @@ def _build_config(
     return dataclasses.replace(cfg, **changes)
 
 
+def _step_logging(
+    steps: bool | None, trajectories: bool, resume: Path | None, rig: str | None
+) -> bool:
+    """Whether this train logs every step: the flag, else the resumed run's own setting (its
+    DIR/steps), else on for a physical rig and off in simulation."""
+    from airsled.experiments.steplog import STEPS_DIR
+
+    if resume is not None:
+        logging = (resume / STEPS_DIR).is_dir()
+        if steps is False and logging:
+            fail(
+                f"{resume} logs its steps ({resume / STEPS_DIR}); resuming with --no-steps would "
+                "leave the rest unlogged: drop --no-steps"
+            )
+        return logging or bool(steps or trajectories)
+    if steps is not None:
+        return steps
+    return trajectories or (rig is not None and rig != "sim")
+
+
 def _check_rig_spec(spec: str | None) -> None:
     if spec is None or spec == "sim":
         return
@@ -203,7 +224,19 @@ def train(
             help="Checkpoint every N episodes (default: 1 on a physical rig, else at the end).",
         ),
     ] = None,
-    trajectories: Annotated[bool, typer.Option(help="Also record every step.")] = False,
+    steps: Annotated[
+        bool | None,
+        typer.Option(
+            "--steps/--no-steps",
+            help="Log every step of every episode to DIR/steps.parquet (seed, episode, kind, "
+            "step, measured and on a simulator true x and v, action, reward): what airsled "
+            "identify fits. Default: on with --rig serial:PORT, off in simulation; a resumed "
+            "run keeps its own setting.",
+        ),
+    ] = None,
+    trajectories: Annotated[
+        bool, typer.Option(help="Same as --steps (its former name).", hidden=True)
+    ] = False,
     resume: Annotated[
         Path | None, typer.Option(help="Continue the run directory DIR from its checkpoints.")
     ] = None,
@@ -290,16 +323,16 @@ def train(
 
         check_logdir(tensorboard)
     from airsled.experiments import rundir  # the heavy imports (pyarrow, numba) after the checks
-    from airsled.experiments.runner import Diverged, Interrupted, estimate
+    from airsled.experiments.runner import STEP_LOG_NOTICE_BYTES, Diverged, Interrupted, estimate
+
+    steps = _step_logging(steps, trajectories, resume, rig)
 
     if rig is not None and rig != "sim":
         from airsled.progress import warm_kernels
 
         warm_kernels(config, err, loop="python")  # before the rig opens: its clock runs then
     n_jobs = jobs or os.cpu_count() or 1
-    size = estimate(
-        config, physical=rig not in (None, "sim"), trajectories=trajectories, jobs=n_jobs
-    )
+    size = estimate(config, physical=rig not in (None, "sim"), jobs=n_jobs, steps=steps)
     over = size.over_limits()
     if over and not yes:
         fail(
@@ -326,7 +359,8 @@ def train(
         if created is not None and created != out_dir.absolute():
             err.print(f"airsled: created the missing folder(s) {created} for --out", soft_wrap=True,
                       markup=False)  # fmt: skip
-        if over or size.seconds > 60:  # only once all can start: an error stays one line
+        # only once all can start: an error stays one line
+        if over or size.seconds > 60 or size.step_log_bytes > STEP_LOG_NOTICE_BYTES:
             err.print(f"airsled: estimate: {size.describe()}", soft_wrap=True, markup=False)
         for warning in profile_warnings(config.rig):
             err.print(f"airsled: warning: {warning}", soft_wrap=True, markup=False)
@@ -340,7 +374,7 @@ def train(
                 resume=resume is not None,
                 checkpoint_every=checkpoint_every,
                 rig=physical,
-                trajectories=trajectories,
+                steps=steps,
                 tensorboard=tensorboard,
                 live=live,
             )
@@ -350,16 +384,14 @@ def train(
             raise typer.Exit(3) from None
         except Diverged as exc:
             if exc.runs:
-                rundir.write_results(
-                    target, config, exc.runs, trajectories=trajectories, diverged=exc.failures
-                )
+                rundir.write_results(target, config, exc.runs, diverged=exc.failures, steps=steps)
                 ok = True
             fail(diverged_message(exc, config, target))
         finally:
             if physical is not None:
                 physical.safe()
                 write_rig_timing(physical, target)
-        doc = rundir.write_results(target, config, runs, trajectories=trajectories)
+        doc = rundir.write_results(target, config, runs, steps=steps)
         ok = True
     except OSError as exc:
         name = exc.filename or target
@@ -512,6 +544,7 @@ _USER_ERRORS = (
     ("airsled.config", "ConfigError"),
     ("airsled.experiments.checkpoint", "CheckpointError"),
     ("airsled.experiments.rundir", "RunDirError"),
+    ("airsled.experiments.steplog", "StepLogError"),
     ("airsled.params", "ParameterError"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.tensorboard", "TensorBoardError"),

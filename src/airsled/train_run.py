@@ -61,6 +61,7 @@ def run_grid_with_progress(
     checkpoint_every: int,
     rig: Any = None,
     trajectories: bool = False,
+    steps: bool = False,
     description: str = "",
     tensorboard: Path | None = None,
     live: bool = False,
@@ -70,7 +71,7 @@ def run_grid_with_progress(
     ``tensorboard``: a folder checked by :func:`airsled.tensorboard.check_logdir`; each run's
     episodes (and, on a rig, its step timing) go there as TensorBoard event files.
     ``live``: on a rig, the full-terminal live view (:mod:`airsled.hardware.live`) instead of
-    the bars.
+    the bars. ``steps``: log every step in ``out_dir/steps`` (:mod:`airsled.experiments.steplog`).
     """
     import contextlib
 
@@ -129,6 +130,7 @@ def run_grid_with_progress(
                 rig=rig,
                 record_trajectories=trajectories,
                 on_episode=on_episode,
+                steps=steps,
             )
         finally:
             if board is not None:

@@ -6,7 +6,8 @@ DIR/metrics.json         per variant: test-episode curves, max avg. reward, TTBM
 DIR/weights/ALGO-VARIANT-seedN.npz   learned theta (actor) and w (critic) of each run
 DIR/figures/*.png        Fig. 5-like learning curves (mean ± std; std with the σ = 4 line)
 DIR/checkpoints/*.ckpt   per-run checkpoints (resume)
-DIR/trajectories.parquet per-step records, with --trajectories
+DIR/steps.parquet        every step of every episode (--steps; on by default on a rig), written
+                         while running to DIR/steps/RUN/part-*.arrows (airsled.experiments.steplog)
 """
 
 from __future__ import annotations
@@ -157,13 +158,21 @@ def write_results(
     trajectories: bool = False,
     title: str = "",
     diverged: list[Any] | None = None,
+    steps: bool = False,
 ) -> dict[str, Any]:
     """Write every result file of a finished grid into ``out`` (each file atomically).
 
     ``diverged``: runs stopped because they diverged (:class:`~airsled.experiments.runner.
     Divergence`); they are left out of the results and listed in metrics.json.
+    ``trajectories``: the steps the runs kept in memory, as trajectories.parquet. ``steps``: the
+    step logs of ``out/steps`` become steps.parquet, the finished runs' episodes exactly
+    (:func:`airsled.experiments.steplog.consolidate`).
     """
     table = episodes_table(config, runs)
+    if steps:  # first: a log that lacks an episode stops here, before any result is written
+        from airsled.experiments.steplog import consolidate
+
+        consolidate(out, [(spec.label, run.episode) for spec, run in runs.items()])
     atomic_write_bytes(out / "episodes.parquet", _parquet_bytes(table))
     if trajectories:
         atomic_write_bytes(out / "trajectories.parquet", _parquet_bytes(trajectories_table(runs)))

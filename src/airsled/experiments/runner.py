@@ -24,7 +24,7 @@ import numpy as np
 
 from airsled.config import RunConfig
 from airsled.experiments.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from airsled.rig import Rig, RigError
+from airsled.rig import Rig, RigError, SimulatedRig
 from airsled.scheme import EpisodeAborted, EpisodeRecord, Run
 
 
@@ -126,6 +126,13 @@ def make_run(
     )
 
 
+def _true_state(rig: Rig) -> tuple[float, float]:
+    """A simulated rig's true (x, v) now; NaN for a rig that cannot know it."""
+    if isinstance(rig, SimulatedRig):
+        return rig.true_state()
+    return math.nan, math.nan
+
+
 class _Stop:
     def __init__(self) -> None:
         self.event = threading.Event()
@@ -150,6 +157,7 @@ def execute(
     rig: Rig | None = None,
     record_trajectories: bool = False,
     on_episode: Callable[[RunSpec, EpisodeRecord], None] | None = None,
+    steps: bool = False,
 ) -> dict[RunSpec, Run]:
     """Run every (algo, variant, seed) of ``config``; returns the finished runs.
 
@@ -157,7 +165,9 @@ def execute(
     checkpointed there, and with ``checkpoint_every = k > 0`` also after every k-th episode.
     ``resume``: continue from the checkpoints already in ``out``. ``rig``: a physical rig (runs
     go one at a time on it). Raises :class:`Interrupted` after Ctrl-C or a :class:`RigError`,
-    with the motor made safe and the completed episodes checkpointed.
+    with the motor made safe and the completed episodes checkpointed. ``steps``: log every
+    completed episode's steps in ``out/steps`` (:mod:`airsled.experiments.steplog`; with
+    ``resume``, each run's log is first cut back to its checkpoint).
     """
     specs = grid(config)
     stop = _Stop()
@@ -186,17 +196,24 @@ def execute(
                     ) from None
                 saved[spec] = state
                 kept[spec.label] = int(state["episode"])
+    log = None
+    if steps and out is not None:
+        from airsled.experiments.steplog import StepLog
+
+        log = StepLog(out, [spec.label for spec in specs], kept, resume)
 
     def checkpoint(spec: RunSpec, run: Run) -> None:
         if out is None or run.episode == 0 or kept.get(spec.label) == run.episode:
             return
+        if log is not None:
+            log.sync(spec)  # the steps on the disk before the checkpoint that counts them
         save_checkpoint(checkpoint_path(out, spec), run.get_state(), {"label": spec.label})
         kept[spec.label] = run.episode
         if hasattr(rig, "rearm"):
             rig.rearm()  # the checkpoint's pause is not a control-loop over-run
 
     def one(spec: RunSpec) -> Run | None:
-        run = make_run(config, spec, rig=rig, record_trajectories=record_trajectories)
+        run = make_run(config, spec, rig=rig, record_trajectories=record_trajectories or steps)
         # Only a physical rig is stopped inside an episode (the motor must stop now); a simulated
         # episode runs to its end, so that Ctrl-C can checkpoint every completed episode.
         if rig is not None:
@@ -207,6 +224,7 @@ def execute(
             if stop():
                 checkpoint(spec, run)  # the episodes completed so far, whatever checkpoint_every
                 raise Interrupted(stop.reason)
+            true_start = _true_state(run.rig)
             try:
                 rec = run.run_episode()
             except EpisodeAborted:
@@ -215,6 +233,10 @@ def execute(
             if why:
                 failures.append(Divergence(spec.label, spec.seed, rec.episode, why))
                 return None  # this run stops here; the other runs go on
+            if log is not None:
+                log.append(spec, rec, true_start)
+                if not record_trajectories:
+                    rec.trajectory = None  # on disk now: memory stays flat over a long run
             if on_episode is not None:
                 on_episode(spec, rec)
             if run.done or (checkpoint_every and run.episode % checkpoint_every == 0):
@@ -269,6 +291,8 @@ def execute(
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+        if log is not None:
+            log.close()
     finished = {spec: runs[spec] for spec in specs if spec in runs}
     if failures:
         order = {s.label: i for i, s in enumerate(specs)}
@@ -289,7 +313,9 @@ COMPILED_STEPS_PER_S = 1_000_000.0
 PYTHON_STEPS_PER_S = 25_000.0
 _RECORD_BYTES_DISK = 240  # one episode record in a checkpoint (JSON), measured
 _RECORD_BYTES_MEMORY = 1_200  # an EpisodeRecord plus its row in the results table, about
-_STEP_BYTES = 56  # one trajectory step: seven float64
+_STEP_BYTES = 72  # one trajectory step held in memory: nine float64
+#: step logs larger than this are announced before the run starts, whatever its time
+STEP_LOG_NOTICE_BYTES = 100 * 1024**2
 
 
 @dataclass(frozen=True)
@@ -301,6 +327,7 @@ class Estimate:
     disk_bytes: float
     memory_bytes: float
     seconds: float
+    step_log_bytes: float = 0.0  # of disk_bytes: the step logs (DIR/steps, steps.parquet)
 
     def over_limits(self) -> list[str]:
         """The limits this estimate passes, as phrases ('' when none)."""
@@ -314,37 +341,51 @@ class Estimate:
         return over
 
     def describe(self) -> str:
+        logs = f" (step logs {human_bytes(self.step_log_bytes)})" if self.step_log_bytes else ""
         return (
             f"{self.runs:,} runs, {self.steps:,} steps, about {human_bytes(self.disk_bytes)} on "
-            f"disk, {human_bytes(self.memory_bytes)} of memory and {human_seconds(self.seconds)}"
+            f"disk{logs}, {human_bytes(self.memory_bytes)} of memory and "
+            f"{human_seconds(self.seconds)}"
         )
 
 
 def estimate(
-    config: RunConfig, *, physical: bool = False, trajectories: bool = False, jobs: int = 1
+    config: RunConfig,
+    *,
+    physical: bool = False,
+    trajectories: bool = False,
+    jobs: int = 1,
+    steps: bool = False,
 ) -> Estimate:
-    """Estimate the size of ``airsled train`` with ``config`` from its settings alone."""
+    """Estimate the size of ``airsled train`` with ``config`` from its settings alone.
+
+    ``trajectories``: every step kept in memory (``execute(record_trajectories=True)``);
+    ``steps``: every step logged to disk (:mod:`airsled.experiments.steplog`), which keeps
+    only the episode running in memory."""
     s, a, r = config.scheme, config.agent, config.rig
     n_runs = len(config.algos) * len(config.variants) * len(config.seeds)
     n_train = (s.n_episodes + 1) // 2
     n_explore = s.n_episodes // 2
     steps_per_run = n_train * s.train_steps + n_explore * s.explore_steps
-    steps = n_runs * steps_per_run
+    total_steps = n_runs * steps_per_run
     capacity = s.replay_episodes * s.train_steps
     n_weights = (r.n_actions + 1) * a.n_features()
     state_bytes = 48 * capacity + 16 * n_weights
     checkpoint = state_bytes + _RECORD_BYTES_DISK * s.n_episodes + 2048
     per_run_disk = checkpoint + 8 * n_weights + 1024 + 60 * s.n_episodes
-    disk = n_runs * per_run_disk + (trajectories * 2 * _STEP_BYTES * steps)
+    from airsled.experiments.steplog import step_bytes
+
+    logs = step_bytes(total_steps) if steps else 0.0
+    disk = n_runs * per_run_disk + logs
     memory = n_runs * (2 * state_bytes + _RECORD_BYTES_MEMORY * s.n_episodes) + (
-        trajectories * 3 * _STEP_BYTES * steps
+        trajectories * 3 * _STEP_BYTES * total_steps
     )
     if physical:
-        seconds = steps * r.dt
+        seconds = total_steps * r.dt
     else:
         rate = COMPILED_STEPS_PER_S if config.loop == "compiled" else PYTHON_STEPS_PER_S
-        seconds = steps / (rate * max(1, min(jobs, n_runs)))
-    return Estimate(n_runs, steps, float(disk), float(memory), float(seconds))
+        seconds = total_steps / (rate * max(1, min(jobs, n_runs)))
+    return Estimate(n_runs, total_steps, float(disk), float(memory), float(seconds), logs)
 
 
 def human_bytes(n: float) -> str:

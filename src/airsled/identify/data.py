@@ -59,11 +59,12 @@ class Structure:
     realistic: bool
     delay: float
     delay_jitter: float
+    spread: float = 0.0  # the spread of the readings one measurement averages (s)
 
     @classmethod
     def from_profile(cls, profile: RigProfile) -> Structure:
         realistic = profile.model == "realistic"
-        delay, jitter = chain_delay(profile) if realistic else (0.0, 0.0)
+        delay, jitter, spread = chain_delay(profile) if realistic else (0.0, 0.0, 0.0)
         return cls(
             dt=float(profile.dt),
             track_length=float(profile.track_length),
@@ -73,23 +74,31 @@ class Structure:
             realistic=realistic,
             delay=delay,
             delay_jitter=jitter,
+            spread=spread,
         )
 
 
-def chain_delay(profile: RigProfile, speed: float = 0.5, steps: int = 200) -> tuple[float, float]:
-    """The realistic sensor chain's delay: (mean, std over steps) in seconds.
+def chain_delay(
+    profile: RigProfile, speed: float = 0.5, steps: int = 200
+) -> tuple[float, float, float]:
+    """The realistic sensor chain's timing: (mean delay, its std from step to step, the rms
+    spread of the reading times one measurement averages), in seconds.
 
-    The sled is simulated at a constant ``speed`` with the chain's noise and quantisation
-    removed, so that the measured position lags the true one by exactly the time the chain takes
-    (the sensor's hold, the ADC's schedule, the Nano's pairs and the host's average, paper §4.1).
-    The first ``host_average`` pairs come from the settled buffers of the placement and are left
-    out. The delay depends only on the chain's timing fields (``sensor_period``, ``adc_period``,
-    ``pair_average``, ``host_average``, ``dt``), which the fit does not estimate: the latency it
-    finds is the delay the data show *beyond* this one.
+    The sled is simulated with the chain's noise and quantisation removed, once at a constant
+    ``speed`` (the measured position then lags the true one by the mean age of the readings it
+    averages) and once at a constant acceleration as well (the average of positions on a
+    parabola exceeds the parabola at the mean age by half the acceleration times the readings'
+    variance). The chain is the sensor's hold, the ADC's schedule, the Nano's pairs and the
+    host's average (paper §4.1); the first pairs come from the settled buffers of the placement
+    and are left out. The timing depends only on the chain's fields (``sensor_period``,
+    ``adc_period``, ``pair_average``, ``host_average``, ``dt``), which the fit does not
+    estimate: the latency it finds is the delay the data show *beyond* this one.
     """
     from airsled.rig import kernels as rk
 
-    length = 2.0 * speed * steps * profile.dt + 1.0
+    accel = 0.2
+    duration = steps * profile.dt
+    length = 2.0 * (speed * duration + accel * duration**2) + 1.0
     quiet = profile.replace(
         model="realistic",
         sensor_noise_std=0.0,
@@ -98,25 +107,35 @@ def chain_delay(profile: RigProfile, speed: float = 0.5, steps: int = 200) -> tu
         wire_accel_std=0.0,
         track_length=length,
         target=length / 2,
-        speed_limit=10.0 * speed,
+        speed_limit=10.0 * (speed + accel * duration),
         track_ends="clip",
+        latency_steps=0,
     )
-    kp = quiet.kernel_params()._replace(gravity=0.0)  # coasting: no force at motor value 0
-    state = rk.new_state()
-    rng = np.random.default_rng(0)
-    rk.place(state, kp, 0.5, speed)
-    lags = []
-    for _ in range(steps):
-        x_meas, _ = rk.step(state, kp, 0, rng)
-        lags.append((state[rk.X] - x_meas) / speed)
-    settled = np.asarray(lags[2 * quiet.host_average :])
-    return float(settled.mean()), float(settled.std())
+    runs = []
+    for a in (0.0, accel):
+        kp = quiet.kernel_params()._replace(gravity=-a)  # motor value 0: no thrust, no noise
+        state = rk.new_state()
+        rng = np.random.default_rng(0)
+        rk.place(state, kp, 0.5, speed)
+        rows = []
+        for _ in range(steps):
+            x_meas, _ = rk.step(state, kp, 0, rng)
+            rows.append((state[rk.X], state[rk.V], x_meas))
+        runs.append(np.asarray(rows)[2 * quiet.host_average :])
+    x, v, meas = runs[0].T
+    age = (x - meas) / v
+    x2, v2, meas2 = runs[1].T
+    # the parabola's position at the mean age, back from the step's end
+    at_mean = x2 - v2 * age + 0.5 * accel * age**2
+    variance = np.clip(2.0 * (meas2 - at_mean) / accel, 0.0, None)
+    return float(age.mean()), float(age.std()), float(np.sqrt(variance.mean()))
 
 
-def lead_steps(delay: float, dt: float) -> int:
+def lead_steps(structure: Structure) -> int:
     """Steps a window simulates before its first compared measurement: enough that the
-    measurement's delay never reaches back before the window's start state."""
-    return int(math.floor(delay / dt + 1e-12)) + 1
+    readings a measurement averages never reach back before the window's start state."""
+    oldest = structure.delay + structure.spread
+    return int(math.floor(oldest / structure.dt + 1e-12)) + 1
 
 
 def as_columns(transitions: Any) -> dict[str, np.ndarray]:

@@ -29,7 +29,7 @@ import scipy.optimize
 import scipy.sparse
 
 from airsled.identify.data import IdentifyError, Structure, Windows, measurement_sigma
-from airsled.identify.model import BOUNCE, GLOBALS, Physics, simulate
+from airsled.identify.model import BOUNCE, GLOBALS, STOP, Physics, simulate
 from airsled.params import RigProfile
 
 __all__ = ["DynamicsFit", "fit_dynamics", "fitted_names", "BOUNDS"]
@@ -47,6 +47,9 @@ BOUNDS: dict[str, tuple[float, float]] = {
 }
 #: rounds of re-choosing window start states from the grid
 REGRID_ROUNDS = 3
+#: a tie whose cost (in squared spreads, after the robust loss) passes this is broken: the
+#: window's start state sits in another basin than its predecessor's end
+BROKEN_TIE = 25.0
 
 
 def fitted_names(structure: Structure) -> list[str]:
@@ -172,7 +175,9 @@ class Problem:
         c = len(i)
         tie_rows = np.repeat(n * k + np.arange(2 * c), g + 3)
         own = np.broadcast_to(np.arange(g), (c, g))
-        x_cols = np.concatenate([own, (g + i)[:, None], (g + n + i)[:, None], (g + nxt)[:, None]], 1)
+        x_cols = np.concatenate(
+            [own, (g + i)[:, None], (g + n + i)[:, None], (g + nxt)[:, None]], 1
+        )
         v_cols = np.concatenate(
             [own, (g + i)[:, None], (g + n + i)[:, None], (g + n + nxt)[:, None]], 1
         )
@@ -202,15 +207,67 @@ class Problem:
         scale = _soft_slope(np.r_[raw_meas.ravel(), raw_tie])
         n_meas = raw_meas.size
         vals = np.r_[
-            (d_meas.reshape(n_meas, -1) * scale[:n_meas, None]).ravel(),
-            (np.stack([d_x, d_v], axis=1).reshape(2 * len(i), -1) * scale[n_meas:, None]).ravel(),
+            (d_meas.reshape(n_meas, len(cols)) * scale[:n_meas, None]).ravel(),
+            (
+                np.stack([d_x, d_v], axis=1).reshape(2 * len(i), len(cols) + 1)
+                * scale[n_meas:, None]
+            ).ravel(),
         ]
         return scipy.sparse.csr_matrix((vals, (self._rows, self._cols)), shape=self._shape)
 
     # ------------------------------------------------------------------ start states
-    def window_costs(self, phys: Physics, x0: np.ndarray, v0: np.ndarray) -> np.ndarray:
-        seen, _, _ = self.predict(phys, x0, v0)
-        return (_soft(((self.w.measured - seen) * self.weight)) ** 2).sum(axis=1)
+    def local_costs(
+        self,
+        phys: Physics,
+        x0: np.ndarray,
+        v0: np.ndarray,
+        now_x0: np.ndarray,
+        now_v0: np.ndarray,
+    ) -> np.ndarray:
+        """Each window's share of the cost if it started at (``x0``, ``v0``) while its
+        neighbours keep their current starts (``now_x0``, ``now_v0``): its measurements, the
+        tie from the window before it and the tie to the one after."""
+        seen, x_end, v_end = self.predict(phys, x0, v0)
+        cost = (_soft((self.w.measured - seen) * self.weight) ** 2).sum(axis=1)
+        _, prev_x, prev_v = self.predict(phys, now_x0, now_v0)
+        nxt = self.w.next
+        out = nxt >= 0
+        cost[out] += (
+            _soft((x_end[out] - now_x0[nxt[out]]) / self.sigma_x[out]) ** 2
+            + _soft((v_end[out] - now_v0[nxt[out]]) / self.sigma_v[out]) ** 2
+        )
+        w = nxt[out]  # windows with a window before them, and those before
+        before = np.flatnonzero(out)
+        cost[w] += (
+            _soft((prev_x[before] - x0[w]) / self.sigma_x[before]) ** 2
+            + _soft((prev_v[before] - v0[w]) / self.sigma_v[before]) ** 2
+        )
+        return cost
+
+    def tie_in_costs(self, phys: Physics, x0: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        """Each window's cost of the tie from the window before it (0 for an episode's first)."""
+        _, x_end, v_end = self.predict(phys, x0, v0)
+        cost = np.zeros(self.w.n)
+        out = np.flatnonzero(self.w.next >= 0)
+        w = self.w.next[out]
+        cost[w] = (
+            _soft((x_end[out] - x0[w]) / self.sigma_x[out]) ** 2
+            + _soft((v_end[out] - v0[w]) / self.sigma_v[out]) ** 2
+        )
+        return cost
+
+    def chained_starts(
+        self, phys: Physics, x0: np.ndarray, v0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each window started where the window before it ends (its own start where it is an
+        episode's first): the candidate that honours the tie, when a window's own data are
+        also fitted by a state on the wrong side of a bounce."""
+        _, x_end, v_end = self.predict(phys, x0, v0)
+        cx, cv = x0.copy(), v0.copy()
+        out = self.w.next >= 0
+        cx[self.w.next[out]] = np.clip(x_end[out], 0.0, self.s.track_length)
+        cv[self.w.next[out]] = v_end[out]
+        return cx, cv
 
     def grid_starts(
         self, phys: Physics, n_speed: int = 41, offsets: tuple[float, ...] = (-2, -1, 0, 1, 2)
@@ -236,21 +293,22 @@ class Problem:
         return x0.reshape(self.w.n, c)[rows, best], v0.reshape(self.w.n, c)[rows, best]
 
     # ------------------------------------------------------------------ solve
-    def solve(self, start: np.ndarray, base: Physics, max_nfev: int | None = None):
+    def solve(self, start: np.ndarray, base: Physics, tol: float = 1e-8):
         g = len(self.free)
         n = self.w.n
         s = self.s
-        lo = np.r_[
-            [self.bounds[k][0] for k in self.free],
-            np.full(n, -0.05 * s.track_length),
-            np.full(n, -2.0 * s.speed_limit),
-        ]
+        # a window starts on the track (a start beyond an end, moving into it, is the mirror
+        # image of one inside that the end rule turns into the same measurements, and would
+        # break the tie to the previous window) and, where the end rule limits the speed, at
+        # most at that speed
+        v_max = s.speed_limit if s.track_ends != STOP else 2.0 * s.speed_limit
+        lo = np.r_[[self.bounds[k][0] for k in self.free], np.zeros(n), np.full(n, -v_max)]
         hi = np.r_[
             [self.bounds[k][1] for k in self.free],
-            np.full(n, 1.05 * s.track_length),
-            np.full(n, 2.0 * s.speed_limit),
+            np.full(n, s.track_length),
+            np.full(n, v_max),
         ]
-        start = np.clip(start, lo + 1e-12 * np.abs(lo), hi - 1e-12 * np.abs(hi))
+        start = np.clip(start, lo, hi)
         del g
         return scipy.optimize.least_squares(
             self.residuals,
@@ -260,26 +318,27 @@ class Problem:
             x_scale="jac",
             method="trf",
             args=(base,),
-            max_nfev=max_nfev,
+            ftol=tol,
+            xtol=tol,
+            gtol=tol,
         )
 
 
 def _soft(r: np.ndarray) -> np.ndarray:
-    """Pseudo-residuals whose squares are the soft-L1 loss of ``r`` (scale :data:`LOSS_SCALE`):
-    r for small r, growing as sqrt(|r|) for large ones. Least squares on them is the robust fit,
-    and their Jacobian is the one the bootstrap's Gauss-Newton step needs."""
-    c = LOSS_SCALE
-    return np.sign(r) * c * np.sqrt(2.0 * (np.sqrt(1.0 + (r / c) ** 2) - 1.0))
+    """Pseudo-residuals whose squares are the soft-L1 loss of ``r`` (scale :data:`LOSS_SCALE`),
+    2 c^2 (sqrt(1 + (r/c)^2) - 1): r for small r, growing as sqrt(|r|) for large ones. Least
+    squares on them is the robust fit, and their Jacobian is the one the bootstrap's
+    Gauss-Newton step needs. (Written as r sqrt(2 / (1 + q)), q = sqrt(1 + (r/c)^2), which
+    does not lose small residuals to rounding.)"""
+    q = np.sqrt(1.0 + (r / LOSS_SCALE) ** 2)
+    return r * np.sqrt(2.0 / (1.0 + q))
 
 
 def _soft_slope(r: np.ndarray) -> np.ndarray:
     """d _soft(r) / dr."""
-    c = LOSS_SCALE
-    q = np.sqrt(1.0 + (r / c) ** 2)
-    soft = _soft(r)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        slope = np.where(r == 0.0, 1.0, r / (q * soft))
-    return slope
+    c2 = LOSS_SCALE**2
+    q = np.sqrt(1.0 + r**2 / c2)
+    return np.sqrt(2.0 / (1.0 + q)) * (1.0 - r**2 / (2.0 * c2 * q * (1.0 + q)))
 
 
 def _tie_sigmas(
@@ -303,7 +362,9 @@ def _tie_sigmas(
         depth = np.where(
             x < zone,
             (zone - x) / zone,
-            np.where(x > structure.track_length - zone, (x - structure.track_length + zone) / zone, 0),
+            np.where(
+                x > structure.track_length - zone, (x - structure.track_length + zone) / zone, 0
+            ),
         )
         sa2 = sa2 + profile.wire_accel_std**2 * (np.clip(depth, 0, 1) ** 2).mean(axis=1)
     sa = np.sqrt(sa2 + 1e-3**2) * np.ones(windows.n)
@@ -317,27 +378,44 @@ def fit_dynamics(
     start: Physics,
     free: list[str],
     lead: int,
+    states: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> DynamicsFit:
     """Least-squares fit of the ``free`` values (the others held at ``start``) at
-    ``start.latency``. Raises :class:`IdentifyError` when the solver does not converge."""
+    ``start.latency``. ``states``: the windows' start states to begin from (a fit of the same
+    episodes already made them); without, a grid search chooses them, and chooses again where
+    the fit leaves a window worse than the grid. Raises :class:`IdentifyError` when the solver
+    does not converge."""
     if windows.n == 0:
         raise IdentifyError("the step log has no episode long enough to fit (at least 23 steps)")
     prob = Problem(windows, structure, profile, free, lead)
-    x0, v0 = prob.grid_starts(start)
+    x0, v0 = prob.grid_starts(start) if states is None else states
     vec = np.r_[[getattr(start, n) for n in free], x0, v0]
-    result = prob.solve(vec, start)
+    # from a fit of the same episodes (a bootstrap resample), a looser stop: the resample's
+    # spread is what is wanted, far above 1e-6 of the values
+    result = prob.solve(vec, start, tol=1e-8 if states is None else 1e-6)
     nfev = result.nfev
-    for _ in range(REGRID_ROUNDS):
+    for _ in range(REGRID_ROUNDS if states is None else 0):
         if result.status <= 0:
             break
         phys = prob.physics(result.x, start)
         _, x_now, v_now = prob.split(result.x)
-        now = prob.window_costs(phys, x_now, v_now)
+        best_x, best_v = x_now.copy(), v_now.copy()
+        best = prob.local_costs(phys, x_now, v_now, x_now, v_now)
         gx, gv = prob.grid_starts(phys, n_speed=81, offsets=(-2, -1, -0.5, 0, 0.5, 1, 2))
-        better = prob.window_costs(phys, gx, gv) < now - 1e-9
-        if not better.any():
+        cost = prob.local_costs(phys, gx, gv, x_now, v_now)
+        take = cost < best - 1e-6 * np.maximum(best, 1.0)
+        best_x = np.where(take, gx, best_x)
+        best_v = np.where(take, gv, best_v)
+        # a window whose start breaks the tie from the one before (its own measurements fitted
+        # from the mirror image of a bounce, say) starts where that one ends: its measurements
+        # then fit worse at first, which the solve that follows puts right
+        cx, cv = prob.chained_starts(phys, x_now, v_now)
+        broken = prob.tie_in_costs(phys, x_now, v_now) > BROKEN_TIE
+        best_x = np.where(broken, cx, best_x)
+        best_v = np.where(broken, cv, best_v)
+        if np.array_equal(best_x, x_now) and np.array_equal(best_v, v_now):
             break
-        trial = np.r_[result.x[: len(free)], np.where(better, gx, x_now), np.where(better, gv, v_now)]
+        trial = np.r_[result.x[: len(free)], best_x, best_v]
         again = prob.solve(trial, start)
         nfev += again.nfev
         if again.status <= 0 or again.cost >= result.cost:

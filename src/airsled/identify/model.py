@@ -2,10 +2,11 @@
 
 :func:`predict_windows` runs :mod:`airsled.rig.kernels`' eq. 10-11, thrust curve
 (``mean_thrust``), wires (``wire_weight``) and end rule (``track_ends``) for many windows at
-once, with the values being fitted in the kernel parameters. The sensor chain is its mean delay:
-the measurement after a step is the position the sled had ``delay`` seconds before the step's
-end, through eq. 10 from the start of the step it fell in and the end rule, as the kernels'
-sensor sees the sled inside a step.
+once, with the values being fitted in the kernel parameters. The sensor chain is its delay: the
+measurement after a step is the mean of the positions the sled had ``delay - spread`` and
+``delay + spread`` seconds before the step's end (a two-point quadrature of the readings the
+chain averages, :func:`~airsled.identify.data.chain_delay`), each through eq. 10 from the start
+of the step it fell in and the end rule, as the kernels' sensor sees the sled inside a step.
 """
 
 from __future__ import annotations
@@ -73,8 +74,9 @@ def base_kernel_params(profile: RigProfile) -> RigKernelParams:
 def predict_windows(p, latency, x0, v0, actions, lead, back, h, seen, x_end, v_end):
     """Windows from (x0, v0) under ``actions`` (W, lead + K + 1; the first is the action before
     the window): the measurements after steps lead ... lead + K - 1 into ``seen`` (W, K), the
-    state after step K - 1 into ``x_end``, ``v_end``. The measurement after step i is the
-    position ``h`` into step i - ``back`` (the chain's delay), eq. 10 and the end rule."""
+    state after step K - 1 into ``x_end``, ``v_end``. The measurement after step i is the mean
+    over the nodes j of the position ``h[j]`` into step i - ``back[j]`` (the chain's delay),
+    eq. 10 and the end rule."""
     n_windows, n_act = actions.shape
     n_steps = n_act - 1
     k = n_steps - lead
@@ -98,10 +100,13 @@ def predict_windows(p, latency, x0, v0, actions, lead, back, h, seen, x_end, v_e
                 x_end[w] = x
                 v_end[w] = v
         for i in range(lead, n_steps):
-            r = i - back
-            xm, vm = rk.kinematics(xs[r], vs[r], acc[r], h)
-            xm, vm = rk.track_ends(p, xm, vm)
-            seen[w, i - lead] = xm
+            total = 0.0
+            for j in range(back.size):
+                r = i - back[j]
+                xm, vm = rk.kinematics(xs[r], vs[r], acc[r], h[j])
+                xm, vm = rk.track_ends(p, xm, vm)
+                total += xm
+            seen[w, i - lead] = total / back.size
 
 
 @kernel
@@ -166,6 +171,7 @@ def predict_windows_jac(
     dx = np.empty(ns)
     dv = np.empty(ns)
     da = np.empty(ns)
+    dsum = np.empty(ns)
     length = p.track_length
     zone = p.wire_zone
     for w in range(n_windows):
@@ -215,15 +221,22 @@ def predict_windows_jac(
                     dx_end[w, j] = dx[j]
                     dv_end[w, j] = dv[j]
         for i in range(lead, n_steps):
-            r = i - back
+            total = 0.0
+            dsum[:] = 0.0
+            for q in range(back.size):
+                r = i - back[q]
+                hq = h[q]
+                for j in range(ns):
+                    dx[j] = dxs[r, j] + dvs[r, j] * hq + 0.5 * das[r, j] * hq * hq
+                    dv[j] = dvs[r, j] + das[r, j] * hq
+                xm, vm = rk.kinematics(xs[r], vs[r], acc[r], hq)
+                xm, vm = _ends_sens(p, xm, vm, dx, dv)
+                total += xm
+                for j in range(ns):
+                    dsum[j] += dx[j]
+            seen[w, i - lead] = total / back.size
             for j in range(ns):
-                dx[j] = dxs[r, j] + dvs[r, j] * h + 0.5 * das[r, j] * h * h
-                dv[j] = dvs[r, j] + das[r, j] * h
-            xm, vm = rk.kinematics(xs[r], vs[r], acc[r], h)
-            xm, vm = _ends_sens(p, xm, vm, dx, dv)
-            seen[w, i - lead] = xm
-            for j in range(ns):
-                dseen[w, i - lead, j] = dx[j]
+                dseen[w, i - lead, j] = dsum[j] / back.size
 
 
 def simulate(
@@ -240,10 +253,14 @@ def simulate(
     with ``derivatives``, also their sensitivities (see :func:`predict_windows_jac`)."""
     n = actions.shape[0]
     k = actions.shape[1] - 1 - lead
-    back = int(np.floor(s.delay / s.dt + 1e-12))
-    if back > lead:
-        raise ValueError(f"a delay of {s.delay} s needs lead >= {back} steps, got {lead}")
-    h = (back + 1) * s.dt - s.delay
+    ages = (
+        np.array([s.delay - s.spread, s.delay + s.spread]) if s.spread > 0 else np.array([s.delay])
+    )
+    ages = np.maximum(ages, 0.0)
+    back = np.floor(ages / s.dt + 1e-12).astype(np.int64)
+    if back.max() > lead:
+        raise ValueError(f"a delay of {ages.max()} s needs lead >= {back.max()} steps, got {lead}")
+    h = (back + 1) * s.dt - ages
     seen = np.empty((n, k))
     x_end = np.empty(n)
     v_end = np.empty(n)
