@@ -54,16 +54,9 @@ def identify_command(
         int | None, _opt("Take this latency (steps) instead of identifying it.", "--latency")
     ] = None,
     bootstrap: Annotated[
-        int, _opt("Bootstrap resamples of the episodes for the intervals.", "--bootstrap")
-    ] = 200,
-    fast_bootstrap: Annotated[
-        bool,
-        _opt(
-            "One Gauss-Newton step per resample instead of a refit (milliseconds; narrower "
-            "intervals, see docs/identify.md).",
-            "--fast-bootstrap",
-        ),
-    ] = False,
+        int,
+        _opt("Bootstrap resamples of the episodes for the intervals (0: none).", "--bootstrap"),
+    ] = 2000,
     folds: Annotated[
         int,
         _opt(
@@ -160,7 +153,6 @@ def identify_command(
             fix=tuple(fix or ()),
             latency=latency,
             n_boot=bootstrap,
-            bootstrap_method="one-step" if fast_bootstrap else "refit",
             seed=seed,
         )
         validation = None
@@ -214,8 +206,9 @@ def identify_command(
         f"identified from {d['episodes']} episodes ({d['steps']} steps, {d['windows']} windows "
         f"of {d['window_steps']}), model {d['model']}, ends {d['track_ends']}",
         markup=False,
+        soft_wrap=True,
     )
-    stdout.print(table_text, markup=False)
+    stdout.print(table_text, markup=False, soft_wrap=True)
     if validation:
         horizons = validation["identified"].horizons
         head = "  ".join(f"k={k:<3d}" for k in horizons)
@@ -224,14 +217,19 @@ def identify_command(
             f"folds, {validation['identified'].count} predictions):\n"
             f"  {'profile':<10}  {head}",
             markup=False,
+            soft_wrap=True,
         )
         for name in ("identified", "default", "base"):
             if name in validation:
                 row = "  ".join(f"{1e3 * r:<5.1f}" for r in validation[name].rmse)
-                stdout.print(f"  {name:<10}  {row}", markup=False)
+                stdout.print(f"  {name:<10}  {row}", markup=False, soft_wrap=True)
     for line in _warnings(result):
         err.print(f"airsled: warning: {line}", soft_wrap=True, markup=False)
-    stdout.print(f"wrote {out} and {report}/ in {time.perf_counter() - t0:.1f} s", markup=False)
+    stdout.print(
+        f"wrote {out} and {report}/ in {time.perf_counter() - t0:.1f} s",
+        markup=False,
+        soft_wrap=True,
+    )
 
 
 def _warnings(result: Any) -> list[str]:

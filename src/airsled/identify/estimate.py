@@ -38,7 +38,6 @@ from airsled.identify.uncertainty import (
     bootstrap,
     episode_blocks,
     interval,
-    refit_bootstrap,
     resample_counts,
 )
 from airsled.params import RigProfile
@@ -160,7 +159,6 @@ def identify_profile(
     fix: tuple[str, ...] | list[str] = (),
     latency: int | None = None,
     n_boot: int = 2000,
-    bootstrap_method: str = "one-step",
     seed: int = 0,
     short_data: str = "error",
 ) -> IdentifiedProfile:
@@ -173,19 +171,13 @@ def identify_profile(
     ``fix``: values to keep at the base profile's (names as in :data:`RESOLUTION`, or
     ``latency_steps``). ``latency``: take this latency instead of choosing it. ``n_boot``:
     bootstrap resamples of the episodes for the intervals (0: normal intervals from the
-    standard errors); ``bootstrap_method``: ``"one-step"`` (milliseconds) or ``"refit"`` (the
-    fit made again per resample: wider, truer intervals, about 0.1-0.3 s a resample; see
-    :mod:`airsled.identify.uncertainty`). ``short_data``: ``"error"`` raises
+    standard errors; see :mod:`airsled.identify.uncertainty`). ``short_data``: ``"error"`` raises
     :class:`IdentifyError` when the logs cannot tell a value; ``"hold"`` keeps such values at
     the base profile's and says so in their note.
     """
     t0 = time.perf_counter()
     if short_data not in ("error", "hold"):
         raise ValueError(f"short_data must be 'error' or 'hold', got {short_data!r}")
-    if bootstrap_method not in ("one-step", "refit"):
-        raise ValueError(
-            f"bootstrap_method must be 'one-step' or 'refit', got {bootstrap_method!r}"
-        )
     episodes_all = split_episodes(as_columns(transitions))
     structure = Structure.from_profile(base_profile)
     lead = lead_steps(structure)
@@ -217,12 +209,10 @@ def identify_profile(
     else:
         candidates = [start.latency, 1 - start.latency]
     fits: dict[int, DynamicsFit] = {}
-    for lat in candidates:
-        guess = replace(start, latency=lat)
-        if fits:  # the second candidate starts from the first one's values
-            first = next(iter(fits.values())).physics
-            guess = replace(first, latency=lat)
-        fits[lat] = fit_dynamics(windows, structure, base_profile, guess, free, lead)
+    for lat in candidates:  # each from the base profile's values
+        fits[lat] = fit_dynamics(
+            windows, structure, base_profile, replace(start, latency=lat), free, lead
+        )
     best = min(fits, key=lambda lat: fits[lat].cost)
     fit = fits[best]
     bad = at_bound(fit, structure)
@@ -236,13 +226,8 @@ def identify_profile(
     def estimates_of(fit: DynamicsFit, free: list[str]) -> Any:
         replicates = None
         if counts is not None:
-            if bootstrap_method == "refit":
-                replicates = refit_bootstrap(
-                    episodes, fit, windows, structure, base_profile, lead, counts
-                )
-            else:
-                values = np.array([getattr(fit.physics, n) for n in free])
-                replicates = bootstrap(values, episode_blocks(fit, windows), counts)
+            values = np.array([getattr(fit.physics, n) for n in free])
+            replicates = bootstrap(values, episode_blocks(fit, windows), counts)
         return _estimates(fit, windows, structure, base_profile, free, replicates, len(episodes))
 
     estimates, boot_values = estimates_of(fit, free)

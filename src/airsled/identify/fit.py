@@ -390,9 +390,7 @@ def fit_dynamics(
     prob = Problem(windows, structure, profile, free, lead)
     x0, v0 = prob.grid_starts(start) if states is None else states
     vec = np.r_[[getattr(start, n) for n in free], x0, v0]
-    # from a fit of the same episodes (a bootstrap resample), a looser stop: the resample's
-    # spread is what is wanted, far above 1e-6 of the values
-    result = prob.solve(vec, start, tol=1e-8 if states is None else 1e-6)
+    result = prob.solve(vec, start)
     nfev = result.nfev
     for _ in range(REGRID_ROUNDS if states is None else 0):
         if result.status <= 0:

@@ -7,16 +7,13 @@ Schur complement): ``S_e`` (the information an episode gives about the physical 
 
 * the model-based covariance ``s^2 (sum_e S_e)^-1``, trusting the residuals' assumed spreads;
 * the cluster-robust (sandwich) covariance over episodes, which does not;
-* the bootstrap, which resamples episodes with replacement, either
-
-  - ``refit``: the fit made again on each resample, from the full fit's values and window
-    states (what a bounce or a wire zone does to the fit is in the spread); or
-  - ``one-step``: one Gauss-Newton step from the full fit for each resample,
-    ``theta_b = theta - (sum_e c_e S_e)^-1 sum_e c_e b_e`` with ``c_e`` the episode's count in
-    the resample (the one-step bootstrap of Davidson & MacKinnon 1999, "Bootstrap testing in
-    nonlinear models"): thousands of resamples in milliseconds, exact where the model is linear
-    in the values near the fit, and measured narrower than ``refit`` where it is not
-    (docs/identify.md).
+* a bootstrap that resamples episodes with replacement and takes one Gauss-Newton step from
+  the full fit for each resample: ``theta_b = theta - (sum_e c_e S_e)^-1 sum_e c_e b_e`` with
+  ``c_e`` the episode's count in the resample (the one-step bootstrap of Davidson & MacKinnon
+  1999, "Bootstrap testing in nonlinear models"): thousands of resamples in milliseconds,
+  exact where the model is linear in the values near the fit. (Refitting each resample would
+  not do better here: the fit's cost has kinks where the sled meets an end, and a refit started
+  at the full fit stays at its kink; the Gauss-Newton step sees the curvature instead.)
 
 Ten episodes are few clusters: the interval reported is the bootstrap's 2.5-97.5 percentiles,
 widened where needed to the estimate ± t(E - 1, 0.975) bootstrap standard errors (Student's t
@@ -26,7 +23,6 @@ with E - 1 degrees of freedom, the small-sample allowance for E resampled units)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -38,7 +34,6 @@ __all__ = [
     "bootstrap",
     "episode_blocks",
     "interval",
-    "refit_bootstrap",
     "resample_counts",
 ]
 
@@ -131,42 +126,6 @@ def bootstrap(values: np.ndarray, blocks: EpisodeBlocks, counts: np.ndarray) -> 
 def resample_counts(n_episodes: int, n_boot: int, rng: np.random.Generator) -> np.ndarray:
     """(n_boot, E): how often each episode is drawn in each resample (with replacement)."""
     return rng.multinomial(n_episodes, np.full(n_episodes, 1.0 / n_episodes), size=n_boot)
-
-
-def refit_bootstrap(
-    episodes: list[Any],
-    fit: DynamicsFit,
-    windows: Windows,
-    structure: Any,
-    profile: Any,
-    lead: int,
-    counts: np.ndarray,
-) -> np.ndarray:
-    """Replicates of the free values from the fit made again on each resample of ``counts``
-    (resamples, E), each starting at the full fit (NaN where a refit does not converge)."""
-    from airsled.identify.data import IdentifyError, make_windows
-    from airsled.identify.fit import fit_dynamics
-
-    out = np.full((len(counts), fit.n_globals), np.nan)
-    for i, c in enumerate(counts):
-        chosen = np.repeat(np.arange(len(c)), c)
-        sample = make_windows([episodes[e] for e in chosen], lead)
-        own = [np.flatnonzero(windows.episode == e) for e in chosen]
-        rows = np.concatenate(own) if own else np.array([], dtype=np.int64)
-        try:
-            again = fit_dynamics(
-                sample,
-                structure,
-                profile,
-                fit.physics,
-                fit.free,
-                lead,
-                states=(fit.x0[rows], fit.v0[rows]),
-            )
-        except IdentifyError:
-            continue
-        out[i] = [getattr(again.physics, n) for n in fit.free]
-    return out
 
 
 def interval(value: float, replicates: np.ndarray, n_episodes: int) -> tuple[float, float, float]:
