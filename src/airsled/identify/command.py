@@ -30,7 +30,8 @@ def identify_command(
         Path | None,
         _opt(
             "The profile whose other values (track, mass, sensor curve and timing, noise) the "
-            "fit keeps and whose fitted values it starts from (default: the run's own).",
+            "fit keeps and whose fitted values it starts from (default: the run's own; "
+            "'default': the built-in profile).",
             "--base-profile",
         ),
     ] = None,
@@ -136,8 +137,15 @@ def identify_command(
     true_next = table.column("true_x_next").to_numpy(zero_copy_only=False)
     simulated = bool(np.isfinite(true_next).any())
     run_model = model or (config.rig.model if simulated else "realistic")
+    from airsled.params import RigProfile
+
     try:
-        base = load_profile(base_profile) if base_profile is not None else config.rig
+        if base_profile is None:
+            base = config.rig
+        elif str(base_profile) == "default" and not base_profile.exists():
+            base = RigProfile()
+        else:
+            base = load_profile(base_profile)
     except ConfigError as exc:
         fail(str(exc))
     base = dataclasses.replace(base, model=run_model)
@@ -166,7 +174,6 @@ def identify_command(
     from airsled import __version__
     from airsled.config import atomic_write_bytes, save_profile
     from airsled.identify import report as rep
-    from airsled.params import RigProfile
 
     default = RigProfile(model=run_model)
     table_text = rep.format_table(result, truth)

@@ -213,6 +213,15 @@ def identify_profile(
         fits[lat] = fit_dynamics(
             windows, structure, base_profile, replace(start, latency=lat), free, lead
         )
+    if len(candidates) == 2:  # and each again from the other's: the better one stays
+        found = {lat: f.physics for lat, f in fits.items()}
+        for lat in candidates:
+            other = found[1 - lat]
+            again = fit_dynamics(
+                windows, structure, base_profile, replace(other, latency=lat), free, lead
+            )
+            if again.cost < fits[lat].cost:
+                fits[lat] = again
     best = min(fits, key=lambda lat: fits[lat].cost)
     fit = fits[best]
     bad = at_bound(fit, structure)
