@@ -8,7 +8,8 @@ of tests/test_identify.py) and each seed: one learner (A2C, as ``airsled train -
 realistic --episodes N --steps --seeds S``) logs its steps; ``identify_profile`` fits them,
 starting from the default profile (the fit is never told the case). Reported per value: the
 RMS and the largest relative error over the seeds, how often the stated 95 % interval held the
-truth, and the fit's wall and CPU time (one call, the default 2000 one-step resamples).
+truth, the largest error of the thrust curve a(m) over the action set, and the fit's wall and
+CPU time (one call, the default 2000 one-step resamples).
 """
 
 from __future__ import annotations
@@ -66,6 +67,15 @@ def one(truth: RigProfile, seed: int, episodes: int, work: Path) -> dict:
     return row
 
 
+def thrust_curve_error(row: dict, truth: RigProfile) -> float:
+    """The largest relative error of the identified thrust curve a(m) over the action set."""
+    motors = np.asarray(truth.motor_values[1:])
+    a_max, tau = row["thrust_a_max"]["value"], row["thrust_tau"]["value"]
+    fitted = a_max * (1 - np.exp(-motors / tau))
+    true = truth.thrust_a_max * (1 - np.exp(-motors / truth.thrust_tau))
+    return float(np.max(np.abs(fitted / true - 1)))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
@@ -97,6 +107,11 @@ def main() -> None:
                 f"| {field} | {true:g} | {scale * np.sqrt(np.mean(err**2)):.2f}{unit} | "
                 f"{scale * np.max(np.abs(err)):.2f}{unit} | {inside}/{len(rows)}{note} |"
             )
+        curve = [thrust_curve_error(r, CASES[name]) for r in rows]
+        print(
+            f"| a(m) over m = 10 ... 100 | | {100 * np.sqrt(np.mean(np.square(curve))):.2f}% | "
+            f"{100 * np.max(curve):.2f}% | |"
+        )
         wall = np.array([r["wall_s"] for r in rows])
         cpu = np.array([r["cpu_s"] for r in rows])
         print(

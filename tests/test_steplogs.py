@@ -107,9 +107,7 @@ def _killed_child(out: str, config_path: str, kill_after: int, checkpoint_every:
         if rec.episode == kill_after:
             os.kill(os.getpid(), signal.SIGKILL)
 
-    execute(
-        config, Path(out), steps=True, checkpoint_every=checkpoint_every, on_episode=on_episode
-    )
+    execute(config, Path(out), steps=True, checkpoint_every=checkpoint_every, on_episode=on_episode)
 
 
 @pytest.mark.parametrize("checkpoint_every", [1, 2])
