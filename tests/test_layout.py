@@ -51,9 +51,11 @@ MAY_IMPORT: dict[str, set[str]] = {
     "calibration": CORE | FILES | {"airsled", "hardware", "progress"},
     "experiments": CORE | FILES | TOOLS | {"airsled"},
     "control": CORE | FILES | {"experiments"},
+    # a rig profile fitted to a run's step logs (airsled identify): a tool beside the studies
+    "identify": CORE | FILES | TOOLS | {"airsled", "experiments"},
     # the scheme on any Gymnasium env: a wrapper of the env, learners behind the contract
     "pseudo_episodic": CORE | {"learners"},
-    "studies": CORE | FILES | TOOLS | {"airsled", "experiments", "control", "pseudo_episodic"},
+    "studies": CORE | FILES | TOOLS | {"airsled", "experiments", "control", "identify", "pseudo_episodic"},
     "tune": CORE | FILES | TOOLS | {"airsled", "experiments"},
     "cli": CORE | FILES | TOOLS | {"airsled", "experiments", "hardware", "cli"},
 }

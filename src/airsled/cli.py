@@ -107,6 +107,7 @@ _SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "readings": ("airsled.studies.readings.command", "readings_command"),
     "calibrate": ("airsled.calibration.cli", "app"),
     "generalize": ("airsled.studies.generalize.command", "generalize_command"),
+    "identify": ("airsled.identify.command", "identify_command"),
 }
 
 
@@ -194,7 +195,19 @@ def train(
             help="Checkpoint every N episodes (default: 1 on a physical rig, else at the end).",
         ),
     ] = None,
-    trajectories: Annotated[bool, typer.Option(help="Also record every step.")] = False,
+    steps: Annotated[
+        bool | None,
+        typer.Option(
+            "--steps/--no-steps",
+            help="Log every step of every episode to DIR/steps.parquet (seed, episode, kind, "
+            "step, measured and on a simulator true x and v, action, reward): what airsled "
+            "identify fits. Default: on with --rig serial:PORT, off in simulation; a resumed "
+            "run keeps its own setting.",
+        ),
+    ] = None,
+    trajectories: Annotated[
+        bool, typer.Option(help="Same as --steps (its former name).", hidden=True)
+    ] = False,
     resume: Annotated[
         Path | None, typer.Option(help="Continue the run directory DIR from its checkpoints.")
     ] = None,
@@ -293,6 +306,7 @@ def train(
             rig=rig,
             jobs=jobs,
             checkpoint_every=checkpoint_every,
+            steps=steps,
             trajectories=trajectories,
             yes=yes,
             tensorboard=tensorboard,
@@ -417,6 +431,7 @@ _USER_ERRORS = (
     ("airsled.experiments.rundir", "RunDirError"),
     ("airsled.experiments.outdir", "OutDirError"),
     ("airsled.studies.options", "StudyError"),
+    ("airsled.experiments.steplog", "StepLogError"),
     ("airsled.params", "ParameterError"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.hardware.serial_rig", "RigSpecError"),

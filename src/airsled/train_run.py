@@ -49,7 +49,8 @@ class TrainRequest:
     rig: str | None = None  # None or "sim": simulation; "serial:PORT": a physical rig
     jobs: int = 0
     checkpoint_every: int | None = None
-    trajectories: bool = False
+    steps: bool | None = None  # --steps/--no-steps; None: on for a physical rig (step_logging)
+    trajectories: bool = False  # the former name of --steps
     yes: bool = False
     tensorboard: Path | None = None
     live: bool = False
@@ -125,11 +126,29 @@ def check_resume(req: TrainRequest) -> dict[str, Any]:
     return {"config_sha256": digest, "rig": started}
 
 
+def step_logging(req: TrainRequest) -> bool:
+    """Whether this train logs every step: the flag, else the resumed run's own setting (its
+    DIR/steps), else on for a physical rig and off in simulation."""
+    from airsled.experiments.steplog import STEPS_DIR
+
+    if req.resume:
+        logging = (req.target / STEPS_DIR).is_dir()
+        if req.steps is False and logging:
+            fail(
+                f"{req.target} logs its steps ({req.target / STEPS_DIR}); resuming with "
+                "--no-steps would leave the rest unlogged: drop --no-steps"
+            )
+        return logging or bool(req.steps or req.trajectories)
+    if req.steps is not None:
+        return req.steps
+    return req.trajectories or rig_kind(req.rig) == "serial"
+
+
 def _estimate(req: TrainRequest, n_jobs: int) -> Any:
     from airsled.experiments.runner import estimate
 
-    size = estimate(req.config, physical=rig_kind(req.rig) == "serial",
-                    trajectories=req.trajectories, jobs=n_jobs)  # fmt: skip
+    size = estimate(req.config, physical=rig_kind(req.rig) == "serial", jobs=n_jobs,
+                    steps=step_logging(req))  # fmt: skip
     if size.over_limits() and not req.yes:
         fail(
             f"this run would take {size.describe()} ({', '.join(size.over_limits())}); check "
@@ -199,7 +218,12 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
     from airsled import __version__
     from airsled.config import profile_warnings, save_config
     from airsled.experiments import rundir
-    from airsled.experiments.runner import Diverged, Interrupted, WriteFailed
+    from airsled.experiments.runner import (
+        STEP_LOG_NOTICE_BYTES,
+        Diverged,
+        Interrupted,
+        WriteFailed,
+    )
 
     config, work = req.config, output.work
     physical = None
@@ -214,7 +238,8 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
             checkpoint_every = 1 if physical is not None else 0
         if output.created is not None and output.created != req.target.absolute():
             _say(f"created the missing folder(s) {output.created} for --out")
-        if size.over_limits() or size.seconds > 60:  # only once all can start
+        # only once all can start: an error stays one line
+        if size.over_limits() or size.seconds > 60 or size.step_log_bytes > STEP_LOG_NOTICE_BYTES:
             _say(f"estimate: {size.describe()}")
         for warning in profile_warnings(config.rig):
             _say(f"warning: {warning}")
@@ -223,7 +248,7 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
         try:
             runs = run_grid_with_progress(
                 config, work, jobs=req.jobs or os.cpu_count() or 1, resume=req.resume,
-                checkpoint_every=checkpoint_every, rig=physical, trajectories=req.trajectories,
+                checkpoint_every=checkpoint_every, rig=physical, steps=step_logging(req),
                 tensorboard=req.tensorboard, live=req.live, checkpoint_meta=meta,
             )  # fmt: skip
         finally:
@@ -231,7 +256,7 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
                 physical.safe()
                 write_rig_timing(physical, work)
         finished = runs
-        doc = rundir.write_results(work, config, runs, trajectories=req.trajectories)
+        doc = rundir.write_results(work, config, runs, steps=step_logging(req))
         degraded = None
         if physical is not None:
             from airsled.hardware.serial_rig import flag_run_quality
@@ -285,8 +310,8 @@ def _diverged(req: TrainRequest, output: Any, exc: Any) -> None:
     from airsled.experiments import rundir
 
     if exc.runs:
-        rundir.write_results(output.work, req.config, exc.runs, trajectories=req.trajectories,
-                             diverged=exc.failures)  # fmt: skip
+        rundir.write_results(output.work, req.config, exc.runs, diverged=exc.failures,
+                             steps=step_logging(req))  # fmt: skip
         output.finish()
     elif req.resume:
         output.keep()
@@ -346,6 +371,7 @@ def run_grid_with_progress(
     checkpoint_every: int,
     rig: Any = None,
     trajectories: bool = False,
+    steps: bool = False,
     description: str = "",
     tensorboard: Path | None = None,
     live: bool = False,
@@ -356,7 +382,7 @@ def run_grid_with_progress(
     ``tensorboard``: a folder checked by :func:`airsled.tensorboard.check_logdir`; each run's
     episodes (and, on a rig, its step timing) go there as TensorBoard event files.
     ``live``: on a rig, the full-terminal live view (:mod:`airsled.hardware.live`) instead of
-    the bars.
+    the bars. ``steps``: log every step in ``out_dir/steps`` (:mod:`airsled.experiments.steplog`).
     """
     import contextlib
 
@@ -416,6 +442,7 @@ def run_grid_with_progress(
                 record_trajectories=trajectories,
                 on_episode=on_episode,
                 checkpoint_meta=checkpoint_meta,
+                steps=steps,
             )
         finally:
             if board is not None:

@@ -119,6 +119,8 @@ TRAIN = Kind(
         "config.toml",
         "episodes.parquet",
         "trajectories.parquet",
+        "steps.parquet",  # --steps: every step of every run (experiments/steplog.py)
+        "steps/*",  # the per-run step logs while the runs go
         "metrics.json",
         "control_test.json",
         "weights/*.npz",
