@@ -102,7 +102,6 @@ def chain_delay(
     quiet = profile.replace(
         model="realistic",
         sensor_noise_std=0.0,
-        adc_bits=40,
         wire_accel=0.0,
         wire_accel_std=0.0,
         track_length=length,
@@ -113,7 +112,9 @@ def chain_delay(
     )
     runs = []
     for a in (0.0, accel):
-        kp = quiet.kernel_params()._replace(gravity=-a)  # motor value 0: no thrust, no noise
+        # motor value 0: no thrust, no noise; 2^40 ADC levels: no quantisation (beyond the
+        # range a profile may hold, so set on the kernel parameters directly)
+        kp = quiet.kernel_params()._replace(gravity=-a, adc_levels=2**40)
         state = rk.new_state()
         rng = np.random.default_rng(0)
         rk.place(state, kp, 0.5, speed)
