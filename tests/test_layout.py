@@ -55,7 +55,10 @@ MAY_IMPORT: dict[str, set[str]] = {
     "identify": CORE | FILES | TOOLS | {"airsled", "experiments"},
     # the scheme on any Gymnasium env: a wrapper of the env, learners behind the contract
     "pseudo_episodic": CORE | {"learners"},
-    "studies": CORE | FILES | TOOLS | {"airsled", "experiments", "control", "identify", "pseudo_episodic"},
+    "studies": CORE
+    | FILES
+    | TOOLS
+    | {"airsled", "experiments", "control", "identify", "pseudo_episodic"},
     "tune": CORE | FILES | TOOLS | {"airsled", "experiments"},
     "cli": CORE | FILES | TOOLS | {"airsled", "experiments", "hardware", "cli"},
 }

@@ -230,7 +230,9 @@ def test_resume_keeps_the_run_s_own_step_logging(tmp_path):
         execute(config, out, steps=True, checkpoint_every=1, on_episode=on_episode)
     refused = _cli("train", "--resume", str(out), "--no-steps")
     assert refused.returncode == 2
-    assert "drop --no-steps" in refused.stderr and refused.stderr.count("\n") == 1
+    # one error line (a run made by execute() alone has no owner marker: a warning says so)
+    errors = [line for line in refused.stderr.splitlines() if line.startswith("airsled: error")]
+    assert len(errors) == 1 and "drop --no-steps" in errors[0]
     proc = _cli("train", "--resume", str(out))
     assert proc.returncode == 0, proc.stderr
     assert sorted(set(_rows(out)["episode"])) == [0, 1, 2, 3, 4]

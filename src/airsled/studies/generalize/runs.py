@@ -101,7 +101,7 @@ def area_under_curve(steps: list[int] | np.ndarray, values: list[float] | np.nda
 def _make_env(env_id: str) -> Any:
     import gymnasium as gym
 
-    import airsled  # noqa: F401  (registers airsled/AirSled-v0)
+    import airsled.env  # noqa: F401  (registers airsled/AirSled-v0)
 
     return gym.make(env_id)
 

@@ -103,7 +103,7 @@ def _env_spaces(env_id: str) -> tuple[Any, Any, int | None]:
     GeneralizeError when Gymnasium cannot make it."""
     import gymnasium as gym
 
-    import airsled  # noqa: F401  (registers airsled/AirSled-v0)
+    import airsled.env  # noqa: F401  (registers airsled/AirSled-v0)
 
     try:
         env = gym.make(env_id)
