@@ -28,6 +28,7 @@ blob that reproduces it (``@reproduce_failure``); ``--hypothesis-seed=N`` replay
 from __future__ import annotations
 
 import faulthandler
+import hashlib
 import os
 import shutil
 import subprocess
@@ -231,7 +232,8 @@ class Workspace:
         self.cleanup_modes: list[Path] = []
 
     def run_dir(self, damage: str) -> Path:
-        target = self.root / f"run-{damage}"
+        # A drawn value can be longer than a file name may be: name the copy by its digest.
+        target = self.root / f"run-{hashlib.sha256(damage.encode()).hexdigest()[:16]}"
         if not target.exists():
             shutil.copytree(self.assets / "run", target)
             _damage(target, damage)
