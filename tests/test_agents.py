@@ -34,15 +34,19 @@ from airsled.agents.a2c_lambda import a2c_lambda_update
 from airsled.agents.offpac import offpac_update
 from airsled.agents.policy import add_grad_log_pi, select_action, softmax_policy
 from airsled.agents.ppo import ppo_update
-from airsled.agents.replay import new_buffer, replay_push, replay_update
+from airsled.agents.replay import replay_push
+from airsled.learners import make_learner
+from airsled.learners.explore import halves
+from airsled.learners.kernels import new_memory
 from airsled.params import AgentParams, ParameterError, RigProfile, SchemeParams
-from airsled.scheme import SchemeKernelParams, explore_act, explore_learn
+from airsled.rig.kernels import reward as rig_reward
+from airsled.scheme import observation_box
 
 RTOL = 1e-12
 N_ACTIONS = 11  # motor values 0, 10, ..., 100 (§3.3)
 TRACK = 1.2  # m (§3.3)
 RP = RigProfile().kernel_params()
-SK = SchemeKernelParams.from_params(SchemeParams())
+POLICY = halves.make(SchemeParams(), RigProfile())  # the exploration policy of §3.1
 
 
 # --------------------------------------------------------------------------------------
@@ -432,32 +436,27 @@ def test_offpac_is_importance_weighted_one_step_actor_critic(case, behaviour_pro
     np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
 
 
-def _explore_step(algo, variant, x, v, action, b, x2, v2, theta, w, buffer=None, seed=0):
-    ap = AgentParams().kernel_params(algo, variant, "stochastic")
-    transitions, actions, meta = buffer if buffer is not None else new_buffer(4)
-    f = theta.shape[1]
-    return explore_learn(
-        ap,
-        SK,
-        RP,
-        x,
-        v,
-        action,
-        b,
-        x2,
-        v2,
-        theta,
-        w,
-        transitions,
-        actions,
-        meta,
-        np.empty(f),
-        np.empty(f),
-        np.empty(N_ACTIONS),
-        np.empty(N_ACTIONS),
-        np.empty(f),
-        np.random.default_rng(seed),
-    )
+def learner_with(algo, variant, theta, w, agent=None, seed=0, stored=()):
+    """The learner of the scheme (the air sled's state box, 11 actions) holding theta and w,
+    its replay memory holding ``stored`` ((x, v, x', v', R), action) quadruples."""
+    low, high = observation_box(RigProfile())
+    learner = make_learner(
+        algo, variant, low=low, high=high, n_actions=N_ACTIONS,
+        rng=np.random.default_rng(seed), agent=agent or AgentParams(),
+    )  # fmt: skip
+    learner.set_weights({"theta": theta, "w": w})
+    m = learner.memory
+    for (x, v, x2, v2, r), a in stored:
+        replay_push(m.transitions, m.actions, m.meta, np.array([x, v]), a, np.array([x2, v2]), r)
+    return learner
+
+
+def _explore_step(algo, variant, x, v, action, b, x2, v2, theta, w, stored=(), **kw):
+    """One exploration step of the learner; returns (R of the rig, theta', w')."""
+    learner = learner_with(algo, variant, theta, w, stored=stored, **kw)
+    r = rig_reward(RP, x2)
+    learner.learn_explore(np.array([x, v]), action, b, r, np.array([x2, v2]), False)
+    return r, learner.state.theta, learner.state.w
 
 
 @pytest.mark.parametrize("algo", ["a2c", "a2c-lambda", "ppo"])
@@ -472,33 +471,25 @@ def test_exploration_step_under_offpac_uses_alpha_op_3_alpha(algo) -> None:
     delta = td_error(w, phi, phi_next, r)
     exp_w = w + 3 * 0.01 * rho * delta * phi
     exp_theta = theta + 3 * 0.01 * rho * delta * grad_ln_pi(theta, phi, a)
-    got_r = _explore_step(algo, "offpac", x, v, a, b, x2, v2, theta, w)
+    got_r, got_theta, got_w = _explore_step(algo, "offpac", x, v, a, b, x2, v2, theta, w)
     assert got_r == pytest.approx(r, rel=RTOL)
-    np.testing.assert_allclose(w, exp_w, rtol=RTOL)
-    np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
+    np.testing.assert_allclose(got_w, exp_w, rtol=RTOL)
+    np.testing.assert_allclose(got_theta, exp_theta, rtol=RTOL)
 
 
 def test_base_variant_learns_nothing_during_exploration() -> None:
     """§3.2: without Off-PAC or replay, 'the period of each exploration episode occurs without
     updating any weights for the actor or critic'."""
     theta, w = weights(4)
-    theta0, w0 = theta.copy(), w.copy()
-    _explore_step("a2c", "base", 0.5, 0.0, 1, 1 / 6, 0.49, -0.02, theta, w)
-    np.testing.assert_array_equal(theta, theta0)
-    np.testing.assert_array_equal(w, w0)
+    _, got_theta, got_w = _explore_step("a2c", "base", 0.5, 0.0, 1, 1 / 6, 0.49, -0.02, theta, w)
+    np.testing.assert_array_equal(got_theta, theta)
+    np.testing.assert_array_equal(got_w, w)
 
 
 # --------------------------------------------------------------------------------------
 # §3.2 experience replay
 # --------------------------------------------------------------------------------------
 QUAD = (0.2, 0.4, 0.22, 0.38, -0.1444)  # (x, v, x', v', R)
-
-
-def _buffer_with(*quads_and_actions, capacity=8):
-    transitions, actions, meta = new_buffer(capacity)
-    for (x, v, x2, v2, r), a in quads_and_actions:
-        replay_push(transitions, actions, meta, x, v, a, x2, v2, r)
-    return transitions, actions, meta
 
 
 def _replay_expected(theta, w, quads, draws, alpha, critic):
@@ -518,33 +509,14 @@ def test_replay_repeats_ratio_one_updates_on_the_stored_quadruple(critic) -> Non
     """One quadruple in the buffer: all 10 draws replay it, each from the weights the previous
     draw left; Algorithm 1 updates theta only, the option also updates w."""
     theta, w = weights(5)
-    alpha = 0.2 * 0.01
+    alpha = 0.2 * 0.01  # alpha_ER of A2C (Table 1)
     exp_theta, exp_w = _replay_expected(theta, w, [(QUAD, 7)] * 10, 10, alpha, critic)
-    transitions, actions, meta = _buffer_with((QUAD, 7))
-    n = replay_update(
-        theta,
-        w,
-        transitions,
-        actions,
-        meta,
-        10,
-        alpha,
-        1.0,
-        critic,
-        RP,
-        3,
-        np.empty(16),
-        np.empty(16),
-        np.empty(N_ACTIONS),
-        np.random.default_rng(0),
-        alpha,
-        1,
-        0,
-        np.empty(16),
+    agent = AgentParams(replay_critic=bool(critic))
+    _, got_theta, got_w = _explore_step(
+        "a2c", "er", 0.5, 0.0, 3, 1 / 6, 0.5, -0.02, theta, w, stored=[(QUAD, 7)], agent=agent
     )
-    assert n == 10
-    np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
-    np.testing.assert_allclose(w, exp_w, rtol=RTOL)
+    np.testing.assert_allclose(got_theta, exp_theta, rtol=RTOL)
+    np.testing.assert_allclose(got_w, exp_w, rtol=RTOL)
 
 
 def test_replay_draws_uniformly_from_the_stored_quadruples() -> None:
@@ -561,70 +533,50 @@ def test_replay_draws_uniformly_from_the_stored_quadruples() -> None:
     assert len({a for _, a in picked}) == 3, "the seed is meant to draw every quadruple"
     theta, w = weights(6)
     exp_theta, exp_w = _replay_expected(theta, w, picked, draws, alpha, critic=1)
-    transitions, actions, meta = _buffer_with(*stored)
-    replay_update(
-        theta,
-        w,
-        transitions,
-        actions,
-        meta,
-        draws,
-        alpha,
-        1.0,
-        1,
-        RP,
-        3,
-        np.empty(16),
-        np.empty(16),
-        np.empty(N_ACTIONS),
-        np.random.default_rng(42),
-        alpha,
-        1,
-        0,
-        np.empty(16),
+    agent = AgentParams(alpha=alpha / 0.2, replay_critic=True)  # alpha_ER = 0.2 alpha = 0.001
+    _, got_theta, got_w = _explore_step(
+        "a2c", "er", 0.5, 0.0, 3, 1 / 6, 0.5, -0.02, theta, w, stored, agent=agent, seed=42
     )
-    np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
-    np.testing.assert_allclose(w, exp_w, rtol=RTOL)
+    np.testing.assert_allclose(got_theta, exp_theta, rtol=RTOL)
+    np.testing.assert_allclose(got_w, exp_w, rtol=RTOL)
 
 
 def test_replay_buffer_keeps_the_most_recent_quadruples() -> None:
-    """§3.2: the buffer holds the most recent quadruples; older ones are overwritten."""
-    transitions, actions, meta = new_buffer(3)
+    """§3.2: the buffer holds the most recent quadruples; older ones are overwritten. A row is
+    (S, S', R) flattened: (x, v, x', v', R)."""
+    transitions, actions, meta = new_memory(3, 2)
     for k in range(5):
-        replay_push(transitions, actions, meta, 0.1 * k, 0.0, k, 0.1 * k + 0.01, 0.1, -0.01 * k)
+        s, s2 = np.array([0.1 * k, 0.0]), np.array([0.1 * k + 0.01, 0.1])
+        replay_push(transitions, actions, meta, s, k, s2, -0.01 * k)
     assert meta[0] == 3  # count
     assert sorted(actions.tolist()) == [2, 3, 4]
     assert sorted(np.round(transitions[:, 0], 12).tolist()) == [0.2, 0.3, 0.4]
+    row = transitions[actions.tolist().index(4)]
+    np.testing.assert_allclose(row, [0.4, 0.0, 0.41, 0.1, -0.04], rtol=RTOL)
 
 
 def test_replay_on_an_empty_buffer_does_nothing() -> None:
     theta, w = weights(7)
-    theta0, w0 = theta.copy(), w.copy()
-    transitions, actions, meta = new_buffer(4)
-    n = replay_update(
-        theta,
-        w,
-        transitions,
-        actions,
-        meta,
-        10,
-        0.01,
-        1.0,
-        1,
-        RP,
-        3,
-        np.empty(16),
-        np.empty(16),
-        np.empty(N_ACTIONS),
-        np.random.default_rng(0),
-        0.01,
-        1,
-        0,
-        np.empty(16),
-    )
-    assert n == 0
-    np.testing.assert_array_equal(theta, theta0)
-    np.testing.assert_array_equal(w, w0)
+    _, got_theta, got_w = _explore_step("a2c", "er", 0.5, 0.0, 3, 1 / 6, 0.5, -0.02, theta, w)
+    np.testing.assert_array_equal(got_theta, theta)
+    np.testing.assert_array_equal(got_w, w)
+
+
+def test_training_steps_fill_the_replay_memory_only_under_er() -> None:
+    """Algorithm 1: ER stores each training step's (S, A, S', R); the other variants store
+    nothing."""
+    theta, w = weights(9)
+    for variant, stored in (("er", 1), ("base", 0), ("offpac", 0)):
+        learner = learner_with("a2c", variant, theta, w)
+        s, s2 = np.array([0.35, -0.2]), np.array([0.34, -0.25])
+        a, weight = learner.act(s)
+        learner.learn(s, a, weight, -0.0676, s2, False)
+        assert learner.memory.meta[0] == stored
+        if stored:
+            np.testing.assert_array_equal(
+                learner.memory.transitions[0], [0.35, -0.2, 0.34, -0.25, -0.0676]
+            )
+            assert learner.memory.actions[0] == a
 
 
 @pytest.mark.parametrize("algo, factor", [("a2c", 0.2), ("a2c-lambda", 0.2), ("ppo", 0.1)])
@@ -633,13 +585,12 @@ def test_exploration_step_under_er_is_ten_actor_replays_at_alpha_er(algo, factor
     alpha_ER = 0.2 alpha (A2C, A2C(lambda)) or 0.1 alpha (PPO); the critic is left alone."""
     assert AgentParams().replay_critic is False
     theta, w = weights(8)
-    w0 = w.copy()
     exp_theta, _ = _replay_expected(theta, w, [(QUAD, 1)] * 10, 10, factor * 0.01, critic=0)
-    _explore_step(
-        algo, "er", 0.5, 0.0, 3, 1 / 6, 0.5, -0.02, theta, w, buffer=_buffer_with((QUAD, 1))
+    _, got_theta, got_w = _explore_step(
+        algo, "er", 0.5, 0.0, 3, 1 / 6, 0.5, -0.02, theta, w, stored=[(QUAD, 1)]
     )
-    np.testing.assert_allclose(theta, exp_theta, rtol=RTOL)
-    np.testing.assert_array_equal(w, w0)
+    np.testing.assert_allclose(got_theta, exp_theta, rtol=RTOL)
+    np.testing.assert_array_equal(got_w, w)
 
 
 # --------------------------------------------------------------------------------------
@@ -801,7 +752,7 @@ MAX_ACTION, MIN_ACTION = 10, 0
 def test_bottom_zone_forces_the_max_action(half, x, v) -> None:
     """§3.1: within 5 cm of the bottom end, unless moving up at >= 0.1 m/s, the maximum action
     is forced, whatever the active half; b = 1 for it."""
-    a, b, override = explore_act(SK, RP, x, v, half, np.random.default_rng(0))
+    a, b, override = halves.half_action(POLICY, x, v, half, np.random.default_rng(0))
     assert (a, b, override) == (MAX_ACTION, 1.0, 1)
 
 
@@ -810,7 +761,7 @@ def test_bottom_zone_forces_the_max_action(half, x, v) -> None:
 def test_top_zone_forces_the_min_action(half, x, v) -> None:
     """§3.1: within 5 cm of the top end, unless moving down at >= 0.1 m/s, the minimum action
     is forced; b = 1."""
-    a, b, override = explore_act(SK, RP, x, v, half, np.random.default_rng(0))
+    a, b, override = halves.half_action(POLICY, x, v, half, np.random.default_rng(0))
     assert (a, b, override) == (MIN_ACTION, 1.0, 1)
 
 
@@ -829,7 +780,7 @@ def test_top_zone_forces_the_min_action(half, x, v) -> None:
 def test_safety_zone_exempts_moving_to_the_centre_and_ends_at_5_cm(x, v) -> None:
     """'does not have a velocity of at least 0.1 m/s toward the center': 0.1 m/s exempts."""
     for half, allowed in ((LOW, LOW_HALF), (HIGH, HIGH_HALF)):
-        a, b, override = explore_act(SK, RP, x, v, half, np.random.default_rng(0))
+        a, b, override = halves.half_action(POLICY, x, v, half, np.random.default_rng(0))
         assert override == 0 and a in allowed and b == pytest.approx(1 / 6, rel=RTOL)
 
 
@@ -840,7 +791,7 @@ def test_exploration_actions_are_uniform_over_the_half(half, allowed) -> None:
     """§3.1: random actions from 'the six lowest motor outputs' or 'the six highest', uniform,
     so b(A|S) = 1/6 (chi-square, fixed seed)."""
     rng = np.random.default_rng(6)
-    picks = [explore_act(SK, RP, 0.6, 0.0, half, rng) for _ in range(12000)]
+    picks = [halves.half_action(POLICY, 0.6, 0.0, half, rng) for _ in range(12000)]
     assert {a for a, _, _ in picks} == allowed
     assert all(b == pytest.approx(1 / 6, rel=RTOL) and o == 0 for _, b, o in picks)
     counts = np.bincount([a for a, _, _ in picks], minlength=N_ACTIONS)[sorted(allowed)]
@@ -857,7 +808,7 @@ def test_exploration_actions_are_uniform_over_the_half(half, allowed) -> None:
 def test_exploration_policy_is_forced_exactly_in_the_safety_zone(x, v, half, seed) -> None:
     """For any state: the max action iff x < 5 cm and v < 0.1; the min action iff
     x > 1.15 m and v > -0.1; otherwise an action of the active half with b = 1/6."""
-    a, b, override = explore_act(SK, RP, x, v, half, np.random.default_rng(seed))
+    a, b, override = halves.half_action(POLICY, x, v, half, np.random.default_rng(seed))
     if x < 0.05 and v < 0.1:
         assert (a, b, override) == (MAX_ACTION, 1.0, 1)
     elif x > TRACK - 0.05 and v > -0.1:

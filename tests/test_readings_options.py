@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from airsled.agents.a2c import a2c_update
 from airsled.agents.policy import softmax_policy
 from airsled.agents.ppo import ppo_update
-from airsled.agents.replay import new_buffer
 from airsled.config import RunConfig, load_config, save_config
 from airsled.features import fourier_basis, fourier_features, fourier_step_scale
+from airsled.learners import make_learner
 from airsled.params import (
     ALGORITHMS,
     VARIANTS,
@@ -26,7 +26,7 @@ from airsled.params import (
     SchemeParams,
 )
 from airsled.rig import kernels
-from airsled.scheme import Run, SchemeKernelParams, explore_learn, train_learn
+from airsled.scheme import Run, observation_box
 from clitools import run_cli
 
 L = 1.2
@@ -236,72 +236,32 @@ def _case(seed: int = 0):
     return theta, w
 
 
+def _learner(agent: AgentParams, algo: str, variant: str, theta, w):
+    low, high = observation_box(RigProfile())
+    learner = make_learner(
+        algo, variant, low=low, high=high, n_actions=N_ACTIONS, rng=np.random.default_rng(0),
+        agent=agent,
+    )  # fmt: skip
+    learner.set_weights({"theta": theta, "w": w})
+    return learner
+
+
 def _train_step(agent: AgentParams, algo: str, seed: int = 0):
-    """One base-algorithm step of train_learn from a fixed (S, A, S'); returns theta, w before
-    and after."""
+    """One base-algorithm training step of the learner from a fixed (S, A, S'); returns theta,
+    w before and after."""
     theta, w = _case(seed)
-    theta0, w0 = theta.copy(), w.copy()
-    ap = agent.kernel_params(algo, "base", "stochastic")
-    rp = RigProfile().kernel_params()
-    phi, phi_next = np.empty(N_FEAT), np.empty(N_FEAT)
-    probs = np.empty(N_ACTIONS)
-    fourier_features(rp, 3, 1, 0.8, 0.2, phi)
-    softmax_policy(theta, phi, probs)
-    transitions, actions, meta = new_buffer(4)
-    train_learn(
-        ap,
-        rp,
-        0.8,
-        0.2,
-        4,
-        1.0,
-        0.81,
-        0.18,
-        False,
-        theta,
-        w,
-        np.zeros_like(theta),
-        np.zeros_like(w),
-        transitions,
-        actions,
-        meta,
-        phi,
-        phi_next,
-        probs,
-        np.empty(N_ACTIONS),
-        np.empty(N_FEAT),
-    )
-    return theta0, w0, theta, w
+    learner = _learner(agent, algo, "base", theta, w)
+    reward = kernels.reward(RigProfile().kernel_params(), 0.81)
+    learner.learn(np.array([0.8, 0.2]), 4, 1.0, reward, np.array([0.81, 0.18]), False)
+    return theta, w, learner.state.theta, learner.state.w
 
 
 def _offpac_step(agent: AgentParams):
     theta, w = _case(1)
-    theta0, w0 = theta.copy(), w.copy()
-    ap = agent.kernel_params("a2c", "offpac", "stochastic")
-    transitions, actions, meta = new_buffer(4)
-    explore_learn(
-        ap,
-        SchemeKernelParams.from_params(SchemeParams()),
-        RigProfile().kernel_params(),
-        0.9,
-        0.3,
-        2,
-        1.0 / 6.0,
-        0.915,
-        0.28,
-        theta,
-        w,
-        transitions,
-        actions,
-        meta,
-        np.empty(N_FEAT),
-        np.empty(N_FEAT),
-        np.empty(N_ACTIONS),
-        np.empty(N_ACTIONS),
-        np.empty(N_FEAT),
-        np.random.default_rng(0),
-    )
-    return theta0, w0, theta, w
+    learner = _learner(agent, "a2c", "offpac", theta, w)
+    reward = kernels.reward(RigProfile().kernel_params(), 0.915)
+    learner.learn_explore(np.array([0.9, 0.3]), 2, 1.0 / 6.0, reward, np.array([0.915, 0.28]), 0)
+    return theta, w, learner.state.theta, learner.state.w
 
 
 def test_critic_step_resolves_the_critics_rates():

@@ -114,6 +114,7 @@ def _build_config(
         parse_choices,
         parse_seeds,
     )
+    from airsled.learners import registry
     from airsled.params import ALGORITHMS, MODELS, VARIANTS
 
     cfg = load_config(config_file) if config_file is not None else RunConfig()
@@ -122,9 +123,9 @@ def _build_config(
         rig = dataclasses.replace(load_profile(rig_profile), model=rig.model)
     changes: dict[str, Any] = {}
     if algo:
-        changes["algos"] = parse_choices(algo, ALGORITHMS, "algorithm")
+        changes["algos"] = parse_choices(algo, registry.learner_names(), "algorithm", ALGORITHMS)
     if variant:
-        changes["variants"] = parse_choices(variant, VARIANTS, "variant")
+        changes["variants"] = parse_choices(variant, registry.variant_names(), "variant", VARIANTS)
     if selection is not None:
         changes["selection"] = selection
     if seeds is not None:
@@ -513,6 +514,8 @@ _USER_ERRORS = (
     ("airsled.experiments.checkpoint", "CheckpointError"),
     ("airsled.experiments.rundir", "RunDirError"),
     ("airsled.params", "ParameterError"),
+    ("airsled.learners.registry", "RegistryError"),
+    ("airsled.learners.spaces", "UnsupportedSpace"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.tensorboard", "TensorBoardError"),
 )

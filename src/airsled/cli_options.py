@@ -11,13 +11,24 @@ from typing import Annotated
 
 import typer
 
+from airsled.learners.registry import learner_names, variant_names
+
 __all__ = ["AlgoOption", "EpisodesOption", "ModelOption", "RigProfileOption", "VariantOption"]
 
 AlgoOption = Annotated[
-    list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
+    list[str] | None,
+    typer.Option(
+        "--algo",
+        help=f"{', '.join(learner_names())} or all (the paper's A2C, A2C(λ), PPO); repeatable. "
+        "docs/extending.md adds one.",
+    ),
 ]
 VariantOption = Annotated[
-    list[str] | None, typer.Option("--variant", help="base, offpac, er or all (repeatable).")
+    list[str] | None,
+    typer.Option(
+        "--variant",
+        help=f"{', '.join(variant_names())} or all (exploration-episode update; repeatable).",
+    ),
 ]
 EpisodesOption = Annotated[int | None, typer.Option(help="Episodes per run (paper: 101).")]
 ModelOption = Annotated[str | None, typer.Option(help="Rig model: ideal or realistic.")]

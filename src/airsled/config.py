@@ -3,7 +3,8 @@ to TOML with strict checking (unknown keys and wrong types are errors, never ign
 
 A file looks like this (every key optional; values shown are the defaults)::
 
-    algo = ["a2c"]            # or "a2c"; a2c, a2c-lambda, ppo, or "all"
+    algo = ["a2c"]            # or "a2c"; a learner of airsled.learners.registry (a2c,
+                              # a2c-lambda, ppo, sarsa-lambda) or "all" (the paper's three)
     variant = ["base"]        # base, offpac, er, or "all"
     selection = "stochastic"  # or "deterministic"
     seeds = "0-9"             # "0-9", "0,3,7" or a list of integers
@@ -14,6 +15,7 @@ A file looks like this (every key optional; values shown are the defaults)::
     [agent]                   # AgentParams (Table 1)
     [scheme]                  # SchemeParams (Algorithm 1)
     [rig]                     # RigProfile (the physical rig)
+    [learner.sarsa-lambda]    # a learner's own parameters (its registry entry's params class)
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any
 
 import tomli_w
 
+from airsled.learners import registry
 from airsled.params import (
     ALGORITHMS,
     MODELS,
@@ -74,11 +77,13 @@ class RunConfig:
     scheme: SchemeParams = field(default_factory=SchemeParams)
     rig: RigProfile = field(default_factory=RigProfile)
     loop: str = "compiled"
+    #: (learner name, its own parameters) for learners whose registry entry has a params class
+    learner: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         for name, values, allowed in (
-            ("algo", self.algos, ALGORITHMS),
-            ("variant", self.variants, VARIANTS),
+            ("algo", self.algos, registry.learner_names()),
+            ("variant", self.variants, registry.variant_names()),
         ):
             if not values:
                 raise ConfigError(f"at least one {name} is needed")
@@ -91,6 +96,21 @@ class RunConfig:
             raise ConfigError(
                 f"unknown selection {self.selection!r}; choose from {', '.join(SELECTIONS)}"
             )
+        for algo in self.algos:
+            for variant in self.variants:
+                try:
+                    registry.check_learner(algo, variant, self.selection)
+                except registry.RegistryError as exc:
+                    raise ConfigError(str(exc)) from None
+
+    def learner_params(self, algo: str) -> Any:
+        """``algo``'s own parameters: those given, else its params class's defaults (None for
+        a learner that has none, such as the actor-critics, which read ``agent``)."""
+        given = dict(self.learner)
+        if algo in given:
+            return given[algo]
+        cls = registry.learner_params(algo)
+        return cls() if cls is not None else None
         if self.loop not in LOOPS:
             raise ConfigError(f"unknown loop {self.loop!r}; choose from {', '.join(LOOPS)}")
         if not self.seeds:
@@ -108,7 +128,16 @@ class RunConfig:
             "agent": params_to_dict(self.agent),
             "scheme": params_to_dict(self.scheme),
             "rig": params_to_dict(self.rig),
+            **self._learner_dict(),
         }
+
+    def _learner_dict(self) -> dict[str, Any]:
+        tables = {}
+        for algo in self.algos:
+            own = self.learner_params(algo)
+            if own is not None:
+                tables[algo] = params_to_dict(own)
+        return {"learner": tables} if tables else {}
 
 
 # ------------------------------------------------------------------------------ parsing
@@ -162,9 +191,13 @@ def parse_seeds(text: str | int | list[int] | tuple[int, ...]) -> tuple[int, ...
 
 
 def parse_choices(
-    values: str | list[str] | tuple[str, ...], allowed: tuple[str, ...], name: str
+    values: str | list[str] | tuple[str, ...],
+    allowed: tuple[str, ...],
+    name: str,
+    everything: tuple[str, ...] | None = None,
 ) -> tuple[str, ...]:
-    """Repeatable choice flags: each value may be comma-separated; 'all' selects every one."""
+    """Repeatable choice flags: each value may be comma-separated; 'all' selects every one of
+    ``everything`` (default: ``allowed``)."""
     if isinstance(values, str):
         values = [values]
     out: list[str] = []
@@ -174,7 +207,7 @@ def parse_choices(
         for item in value.split(","):
             item = item.strip()
             if item == "all":
-                out.extend(a for a in allowed if a not in out)
+                out.extend(a for a in (everything or allowed) if a not in out)
             elif item in allowed:
                 if item not in out:
                     out.append(item)
@@ -240,6 +273,7 @@ _TOP_KEYS = {
     "agent",
     "scheme",
     "rig",
+    "learner",
     "airsled_version",
     "command",
     "rig_quality",  # a rig run's missing and over-run steps (hardware.serial_rig); not a setting
@@ -270,9 +304,13 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
             rig = _replace(rig, "rig", model=data["model"])
         kw: dict[str, Any] = {"agent": agent, "scheme": scheme, "rig": rig}
         if "algo" in data:
-            kw["algos"] = parse_choices(data["algo"], ALGORITHMS, "algo")
+            kw["algos"] = parse_choices(data["algo"], registry.learner_names(), "algo", ALGORITHMS)
         if "variant" in data:
-            kw["variants"] = parse_choices(data["variant"], VARIANTS, "variant")
+            kw["variants"] = parse_choices(
+                data["variant"], registry.variant_names(), "variant", VARIANTS
+            )
+        if "learner" in data:
+            kw["learner"] = _learner_tables(data["learner"])
         if "selection" in data:
             kw["selection"] = data["selection"]
         if "seeds" in data:
@@ -282,6 +320,24 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
         return RunConfig(**kw)
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
+
+
+def _learner_tables(tables: Any) -> tuple[tuple[str, Any], ...]:
+    """``[learner.NAME]`` tables: each learner's own parameters, checked by its params class."""
+    if not isinstance(tables, dict):
+        raise ConfigError("[learner] must hold one table per learner, e.g. [learner.sarsa-lambda]")
+    out = []
+    for name, values in tables.items():
+        try:
+            cls = registry.learner_params(name)
+        except registry.RegistryError as exc:
+            raise ConfigError(f"[learner.{name}]: {exc}") from None
+        if cls is None:
+            raise ConfigError(
+                f"[learner.{name}]: {name} has no parameters of its own; set them in [agent]"
+            )
+        out.append((name, params_from_dict(cls, values, f"learner.{name}")))
+    return tuple(out)
 
 
 def _number(value: Any, name: str) -> float:

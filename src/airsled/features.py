@@ -3,6 +3,12 @@
 phi_i(s) = cos(pi * c_i . s~), c_i in {0..n}^2, with s~ = (x / L, (v + v_max) / (2 v_max)).
 Order n = 3 gives 16 features (paper). Feature i has c_i = (i // (n+1), i % (n+1)).
 
+The same basis over any bounded observation box (:func:`box_features`): s~_j = (o_j - low_j) /
+(high_j - low_j), c_i in {0..n}^d, feature i's c_i the d digits of i in base n + 1 (most
+significant first), so for d = 2 it is the layout above, and on the air sled's box
+[0, L] × [-v_max, v_max] it gives the same features to the last bit (x - 0 = x, v - (-v_max) =
+v + v_max and v_max - (-v_max) = 2 v_max are exact).
+
 Inputs outside the state box (a velocity beyond ±v_max, a noisy measured position just past an
 end) are clipped into [0, 1] before the basis is taken: the features of an out-of-range state
 are those of the nearest state on the box's edge. The basis is even and periodic, so without
@@ -23,10 +29,15 @@ from airsled.jit import kernel
 from airsled.params import RigKernelParams, RigProfile
 
 MAX_ORDER = 12
+#: The most features a learner's basis may have, (order + 1)^d <= MAX_FEATURES: every step costs
+#: O(features × actions) and the actor holds features × actions weights (project limit: order 3
+#: in 8 dimensions, or order 12 in 4).
+MAX_FEATURES = 65_536
 
 
-def n_features(order: int = 3) -> int:
-    return (order + 1) ** 2
+def n_features(order: int = 3, dim: int = 2) -> int:
+    """(order + 1)^dim: the size of the full Fourier basis over a dim-dimensional box."""
+    return (order + 1) ** dim
 
 
 @kernel
@@ -51,6 +62,12 @@ def fourier_features(p, order, clip, x, v, out):
     """:func:`fourier` with the scaled state clipped into the box (``clip`` = 1, the default
     reading; AgentParams.feature_clip) or not (0)."""
     sx, sv = scale_state(p, x, v, clip)
+    fourier_2d(order, sx, sv, out)
+
+
+@kernel
+def fourier_2d(order, sx, sv, out):
+    """The (order+1)^2 features of a scaled 2-D state (sx, sv) into ``out``."""
     c1x, s1x = math.cos(math.pi * sx), math.sin(math.pi * sx)
     c1v, s1v = math.cos(math.pi * sv), math.sin(math.pi * sv)
     n = order + 1
@@ -65,6 +82,82 @@ def fourier_features(p, order, clip, x, v, out):
             svp, sv_ = sv_, 2.0 * c1v * sv_ - svp
         cxp, cx = cx, 2.0 * c1x * cx - cxp
         sxp, sx_ = sx_, 2.0 * c1x * sx_ - sxp
+
+
+@kernel
+def box_features(order, clip, low, span, obs, out):
+    """The (order+1)^d Fourier features of an observation ``obs`` of the box [low, low + span]
+    (any dimension d) into ``out``; the scaled observation is clipped into [0, 1]^d when ``clip``
+    is 1. ``span`` is high - low. For d = 2 this is :func:`fourier_features` bit for bit."""
+    d = obs.shape[0]
+    if d == 2:
+        s0 = (obs[0] - low[0]) / span[0]
+        s1 = (obs[1] - low[1]) / span[1]
+        if clip == 1:
+            s0 = min(max(s0, 0.0), 1.0)
+            s1 = min(max(s1, 0.0), 1.0)
+        fourier_2d(order, s0, s1, out)
+    else:
+        _fourier_nd(order, clip, low, span, obs, out)
+
+
+@kernel
+def _fourier_nd(order, clip, low, span, obs, out):
+    """cos(pi c . s~) = Re prod_j exp(i pi c_j s~_j): per dimension the multiples k pi s~_j by
+    the Chebyshev recurrences (two trigonometric calls), then the products over c in
+    lexicographic order, each prefix product kept, so a feature costs about one complex product."""
+    d = obs.shape[0]
+    n = order + 1
+    cos_k = np.empty((d, n))
+    sin_k = np.empty((d, n))
+    for j in range(d):
+        s = (obs[j] - low[j]) / span[j]
+        if clip == 1:
+            s = min(max(s, 0.0), 1.0)
+        c1, s1 = math.cos(math.pi * s), math.sin(math.pi * s)
+        cp, c, sp, sn = c1, 1.0, -s1, 0.0
+        for k in range(n):
+            cos_k[j, k] = c
+            sin_k[j, k] = sn
+            cp, c = c, 2.0 * c1 * c - cp
+            sp, sn = sn, 2.0 * c1 * sn - sp
+    re = np.empty(d + 1)  # re[j], im[j]: the product over the first j digits
+    im = np.empty(d + 1)
+    digit = np.zeros(d, dtype=np.int64)
+    re[0], im[0] = 1.0, 0.0
+    for j in range(d):
+        re[j + 1], im[j + 1] = re[j], im[j]  # digit 0: exp(0) = 1
+    total = out.shape[0]
+    for i in range(total):
+        out[i] = re[d]
+        j = d - 1
+        while j >= 0 and digit[j] == n - 1:
+            digit[j] = 0
+            j -= 1
+        if j < 0:
+            break
+        digit[j] += 1
+        for jj in range(j, d):
+            c, sn = cos_k[jj, digit[jj]], sin_k[jj, digit[jj]]
+            re[jj + 1] = re[jj] * c - im[jj] * sn
+            im[jj + 1] = re[jj] * sn + im[jj] * c
+
+
+def fourier_norms(order: int, dim: int = 2) -> np.ndarray:
+    """‖c_i‖ of every feature (1 for c = 0): the divisors of Konidaris et al. (2011)'s
+    per-feature step sizes α_i = α/‖c_i‖ (AgentParams.step_scaling = fourier)."""
+    digits = np.array(np.unravel_index(np.arange(n_features(order, dim)), (order + 1,) * dim))
+    norms = np.sqrt((digits.astype(np.float64) ** 2).sum(axis=0))
+    norms[0] = 1.0
+    return norms
+
+
+@kernel
+def divide_by_norms(grad, norms, out):
+    """out = grad / ‖c_i‖ per feature: :func:`fourier_step_scale` with the divisors of
+    :func:`fourier_norms` computed once (the same quotient, bit for bit)."""
+    for i in range(grad.shape[0]):
+        out[i] = grad[i] / norms[i]
 
 
 @kernel

@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from airsled.learners import registry
 from airsled.params import ALGORITHMS, VARIANTS
 
 __all__ = [
@@ -85,19 +86,18 @@ BOOTSTRAP_SEED: int = 0
 #: episodes = the last 20 episodes of a run).
 FINAL_K: int = 5
 
-#: The paper's names for the code names of :data:`airsled.params.ALGORITHMS` / ``VARIANTS``.
-ALGORITHM_LABELS: dict[str, str] = {"a2c": "A2C", "a2c-lambda": "A2C(λ)", "ppo": "PPO"}
-VARIANT_LABELS: dict[str, str] = {"base": "base", "offpac": "Off-PAC", "er": "ER"}
+#: The paper's names for the code names of :data:`airsled.params.ALGORITHMS` / ``VARIANTS``
+#: (from the registry, :mod:`airsled.learners.registry`, which names every other learner too).
+ALGORITHM_LABELS: dict[str, str] = {a: registry.learner_label(a) for a in ALGORITHMS}
+VARIANT_LABELS: dict[str, str] = {v: registry.EXPLORATION_UPDATES[v].label for v in VARIANTS}
 
 FloatArray = NDArray[np.float64]
 
 
 def variant_label(algorithm: str, variant: str) -> str:
-    """The paper's row name of Table 2: ``"A2C"`` for the base, ``"A2C Off-PAC"`` otherwise."""
-    algo = ALGORITHM_LABELS.get(algorithm, algorithm)
-    if variant == "base":
-        return algo
-    return f"{algo} {VARIANT_LABELS.get(variant, variant)}"
+    """The paper's row name of Table 2: ``"A2C"`` for the base, ``"A2C Off-PAC"`` otherwise
+    (any learner of the registry by its label)."""
+    return registry.variant_label(algorithm, variant)
 
 
 def _as_returns(returns: ArrayLike) -> FloatArray:
@@ -468,13 +468,13 @@ def summarise(
     ``metrics.json``. A variant whose algorithm has no ``"base"`` entry gets ``ttbm = None``
     and ``base_max_avg_reward = None``. ``kwargs`` go to :func:`variant_summary`.
     """
-    algorithms = _order({a for a, _ in returns_by_variant}, ALGORITHMS)
+    algorithms = _order({a for a, _ in returns_by_variant}, registry.learner_names())
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for algo in algorithms:
         present = {v for a, v in returns_by_variant if a == algo}
         base = returns_by_variant.get((algo, "base"))
         out[algo] = {}
-        for var in _order(present, VARIANTS):
+        for var in _order(present, registry.variant_names()):
             returns = returns_by_variant[(algo, var)]
             if var == "base":
                 summary = variant_summary(returns, None, **kwargs)
@@ -525,8 +525,8 @@ _DASH = "–"  # the paper's en dash for "never"
 def table2(summaries: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[Table2Row]:
     """Rows of Table 2 from :func:`summarise`'s nested result, in the paper's order."""
     rows: list[Table2Row] = []
-    for algo in _order(list(summaries), ALGORITHMS):
-        for var in _order(list(summaries[algo]), VARIANTS):
+    for algo in _order(list(summaries), registry.learner_names()):
+        for var in _order(list(summaries[algo]), registry.variant_names()):
             s = summaries[algo][var]
             rows.append(
                 Table2Row(

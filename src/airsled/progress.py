@@ -36,7 +36,7 @@ COMPILING = "compiling kernels, first run only"
 LOADING = "loading compiled kernels"
 
 _stderr: Console | None = None
-_warmed: set[str] = set()  # the loops whose kernels this process has compiled or loaded
+_warmed: set[tuple[str, str, str]] = set()  # (loop, algo, variant) compiled or loaded here
 
 
 def stderr_console() -> Console:
@@ -94,11 +94,11 @@ def phase(label: str, console: Console | None = None, *, announce: bool = True) 
 
 
 def _python_loop_kernels() -> list[Any]:
-    from airsled import scheme
+    from airsled.learners import kernels as lk
     from airsled.rig import kernels
 
-    return [scheme.train_act, scheme.train_learn, scheme.explore_act, scheme.explore_learn,
-            kernels.step]  # fmt: skip
+    return [lk.record_act, lk.record_learn, lk.record_explore_action, lk.record_learn_explore,
+            kernels.step, kernels.reward]  # fmt: skip
 
 
 def kernels_cold(loop: str = "compiled") -> bool:
@@ -119,25 +119,30 @@ def kernels_cold(loop: str = "compiled") -> bool:
 
 def warm_kernels(config: Any, console: Console | None = None, *, loop: str | None = None) -> float:
     """Compile (or load) the kernels a grid of ``config`` runs, as a labelled phase, by a run of
-    two episodes of two steps on a simulated rig. Returns the seconds it took (0 when this
-    process has done it already)."""
+    two episodes of two steps of every (algorithm, variant) on a simulated rig (each learner
+    and exploration-episode update has kernels of its own). Returns the seconds it took (0 when
+    this process has done it already)."""
     from airsled.params import SchemeParams
     from airsled.scheme import Run
 
     loop = loop or config.loop
-    if loop in _warmed:  # already compiled or loaded in this process
+    pairs = [(a, v) for a in config.algos for v in config.variants]
+    todo = [(a, v) for a, v in pairs if (loop, a, v) not in _warmed]
+    if not todo:  # already compiled or loaded in this process
         return 0.0
     cold = kernels_cold(loop)
     start = time.perf_counter()
     with phase(COMPILING if cold else LOADING, console, announce=cold):
-        Run(
-            config.algos[0],
-            config.variants[0],
-            config.selection,
-            agent=config.agent,
-            scheme=SchemeParams(n_episodes=2, train_steps=2, explore_steps=2),
-            profile=config.rig,
-            loop=loop,
-        ).run()
-    _warmed.add(loop)
+        for algo, variant in todo:
+            Run(
+                algo,
+                variant,
+                config.selection,
+                agent=config.agent,
+                scheme=SchemeParams(n_episodes=2, train_steps=2, explore_steps=2),
+                profile=config.rig,
+                loop=loop,
+                learner_params=config.learner_params(algo),
+            ).run()
+            _warmed.add((loop, algo, variant))
     return time.perf_counter() - start

@@ -3,41 +3,33 @@
 Even episodes are training episodes of ``train_steps`` steps that follow pi and update at every
 step; every ``test_every``-th of them (0, 4, ..., 100) is a *test episode*, whose return is the
 learning curve (training still happens in it). Odd episodes are *exploration episodes* of
-``explore_steps`` random actions, alternately from the six lowest and the six highest motor
-values, with the safety zone near both ends; Off-PAC or experience replay learn during them.
-The sled is never reset between episodes: each starts where the previous one ended.
+``explore_steps`` steps of the exploration policy (paper §3.1: random actions alternately from
+the six lowest and the six highest motor values, with the safety zone near both ends); the
+variant's exploration-episode update (Off-PAC, experience replay or none, §3.2) learns during
+them. The sled is never reset between episodes: each starts where the previous one ended.
 
-One step is three compiled kernels: ``*_act`` (features, policy, choice), the rig step, and
-``*_learn`` (reward and updates). The fully compiled episode loop (:func:`episode_kernel`) and
-the Python-driven loop (:meth:`Run._python_episode`, which a physical rig needs) call the same
-kernels in the same order on the same random streams, so a seed gives bit-identical results
+The learner is any :class:`~airsled.learners.Learner` of the registry (:mod:`airsled.learners`).
+A compiled one runs a whole episode on a simulated rig in one compiled call
+(:func:`episode_kernel`); the Python-driven loop (:meth:`Run._python_episode`, which a physical
+rig needs) calls the same kernels (the learner's ``record_*`` kernels, the rig step and the
+reward) in the same order on the same random streams, so a seed gives bit-identical results
 either way.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
-from airsled.agents.a2c import a2c_update
-from airsled.agents.a2c_lambda import a2c_lambda_update
-from airsled.agents.offpac import offpac_update
-from airsled.agents.policy import greedy, select_action, softmax_policy
-from airsled.agents.ppo import ppo_update
-from airsled.agents.replay import replay_push, replay_update
-from airsled.agents.state import AgentState
-from airsled.features import fourier_features, fourier_step_scale
 from airsled.jit import kernel
-from airsled.params import (
-    AgentKernelParams,
-    AgentParams,
-    RigKernelParams,
-    RigProfile,
-    SchemeParams,
-)
+from airsled.learners import kernels as lk
+from airsled.learners.explore.halves import HIGH, LOW
+from airsled.learners.registry import make_exploration_policy, make_learner
+from airsled.params import AgentParams, RigKernelParams, RigProfile, SchemeParams
 from airsled.rig import Rig, SimulatedRig
 from airsled.rig import kernels as rk
 
@@ -45,16 +37,27 @@ __all__ = [
     "Run",
     "EpisodeRecord",
     "EpisodeAborted",
-    "SchemeKernelParams",
+    "HIGH",
+    "LOW",
     "run_control_test",
+    "run_greedy",
     "TRAJECTORY_COLUMNS",
 ]
 
-A2C, A2C_LAMBDA, PPO = 0, 1, 2
-BASE, OFFPAC, ER = 0, 1, 2
 TRAIN, EXPLORE = 0, 1
-LOW, HIGH = 0, 1
-TRAJECTORY_COLUMNS = ("x", "v", "action", "reward", "safety_override", "x_next", "v_next")
+#: One row per step. ``true_x_next``/``true_v_next``: the model's true state after the step on
+#: a simulated rig (what identifying a rig model needs), NaN on a physical rig.
+TRAJECTORY_COLUMNS = (
+    "x",
+    "v",
+    "action",
+    "reward",
+    "safety_override",
+    "x_next",
+    "v_next",
+    "true_x_next",
+    "true_v_next",
+)
 
 
 class EpisodeAborted(RuntimeError):
@@ -62,248 +65,23 @@ class EpisodeAborted(RuntimeError):
     state is then mid-episode and must not be checkpointed."""
 
 
-class SchemeKernelParams(NamedTuple):
-    safety_distance: float
-    safety_velocity: float
-    explore_half_size: int
-    replay_draws: int
-
-    @classmethod
-    def from_params(cls, s: SchemeParams) -> SchemeKernelParams:
-        return cls(
-            float(s.safety_distance),
-            float(s.safety_velocity),
-            int(s.explore_half_size),
-            int(s.replay_draws),
-        )
-
-
-# ------------------------------------------------------------------------ step kernels
-@kernel
-def train_act(ap, rp, x, v, theta, phi, probs, rng):
-    """Follow pi: features of S, pi(.|S), the choice; returns (action, actor weight)."""
-    fourier_features(rp, ap.fourier_order, ap.clip_features, x, v, phi)
-    softmax_policy(theta, phi, probs)
-    return select_action(probs, ap.deterministic, ap.epsilon, ap.mixture_ratio, rng)
-
-
-@kernel
-def train_learn(
-    ap,
-    rp,
-    x,
-    v,
-    action,
-    weight,
-    x2,
-    v2,
-    terminal,
-    theta,
-    w,
-    z_theta,
-    z_w,
-    transitions,
-    actions,
-    meta,
-    phi,
-    phi_next,
-    probs,
-    probs_scratch,
-    grad_scratch,
-):
-    """Reward and the base algorithm's update; saves the quadruple for ER. Returns (R, clipped).
-
-    ``terminal`` marks the last step of an episode when episode ends are treated as terminal
-    (v(S') = 0 there; AgentParams.episode_end). The critic steps at ``ap.alpha_critic``
-    (critic_step); with step_scaling = fourier the steps follow phi / ‖c‖ (``grad_scratch``).
-    """
-    r = rk.reward(rp, x2)
-    fourier_features(rp, ap.fourier_order, ap.clip_features, x2, v2, phi_next)
-    if terminal:
-        phi_next[:] = 0.0
-    grad = phi
-    if ap.fourier_steps == 1:
-        fourier_step_scale(ap.fourier_order, phi, grad_scratch)
-        grad = grad_scratch
-    clipped = 0
-    if ap.algo == A2C:
-        a2c_update(
-            theta,
-            w,
-            phi,
-            phi_next,
-            r,
-            action,
-            probs,
-            weight,
-            ap.alpha,
-            ap.gamma,
-            ap.alpha_critic,
-            grad,
-        )
-    elif ap.algo == A2C_LAMBDA:
-        a2c_lambda_update(
-            theta,
-            w,
-            z_theta,
-            z_w,
-            phi,
-            phi_next,
-            r,
-            action,
-            probs,
-            weight,
-            ap.alpha,
-            ap.gamma,
-            ap.lambda_w,
-            ap.lambda_theta,
-            ap.alpha_critic,
-            grad,
-        )
-    else:
-        _, _, clipped = ppo_update(
-            theta,
-            w,
-            phi,
-            phi_next,
-            r,
-            action,
-            probs,
-            weight,
-            ap.alpha,
-            ap.gamma,
-            ap.clip_epsilon,
-            ap.ppo_epochs,
-            probs_scratch,
-            ap.alpha_critic,
-            grad,
-        )
-    if ap.variant == ER:
-        replay_push(transitions, actions, meta, x, v, action, x2, v2, r)
-    return r, clipped
-
-
-@kernel
-def explore_act(sk, rp, x, v, half, rng):
-    """Random action from the active half, or the safety action; returns (A, b(A|S), override).
-
-    Safety zone (paper §3.1): within ``safety_distance`` of an end, unless moving toward the
-    centre at ``safety_velocity`` or more, the max (bottom end) or min (top end) action is forced.
-    """
-    top = rp.n_actions - 1
-    if x < sk.safety_distance and v < sk.safety_velocity:
-        return top, 1.0, 1
-    if x > rp.track_length - sk.safety_distance and v > -sk.safety_velocity:
-        return 0, 1.0, 1
-    size = sk.explore_half_size
-    offset = 0 if half == LOW else rp.n_actions - size
-    a = offset + min(int(rng.random() * size), size - 1)
-    return a, 1.0 / size, 0
-
-
-@kernel
-def explore_learn(
-    ap,
-    sk,
-    rp,
-    x,
-    v,
-    action,
-    behaviour_prob,
-    x2,
-    v2,
-    theta,
-    w,
-    transitions,
-    actions,
-    meta,
-    phi,
-    phi_next,
-    probs,
-    probs_scratch,
-    grad_scratch,
-    rng,
-):
-    """Reward and the exploration-episode update of the variant (Off-PAC, ER or none)."""
-    r = rk.reward(rp, x2)
-    if ap.variant == OFFPAC:
-        fourier_features(rp, ap.fourier_order, ap.clip_features, x, v, phi)
-        fourier_features(rp, ap.fourier_order, ap.clip_features, x2, v2, phi_next)
-        softmax_policy(theta, phi, probs)
-        grad = phi
-        if ap.fourier_steps == 1:
-            fourier_step_scale(ap.fourier_order, phi, grad_scratch)
-            grad = grad_scratch
-        offpac_update(
-            theta,
-            w,
-            phi,
-            phi_next,
-            r,
-            action,
-            probs,
-            behaviour_prob,
-            ap.alpha_op,
-            ap.gamma,
-            ap.alpha_op_critic,
-            grad,
-        )
-    elif ap.variant == ER:
-        replay_update(
-            theta,
-            w,
-            transitions,
-            actions,
-            meta,
-            sk.replay_draws,
-            ap.alpha_er,
-            ap.gamma,
-            ap.replay_critic,
-            rp,
-            ap.fourier_order,
-            phi,
-            phi_next,
-            probs_scratch,
-            rng,
-            ap.alpha_er_critic,
-            ap.clip_features,
-            ap.fourier_steps,
-            grad_scratch,
-        )
-    return r
-
-
+# ------------------------------------------------------------------------ compiled episodes
 @kernel
 def episode_kernel(
-    kind,
-    half,
-    n_steps,
-    ap,
-    sk,
-    rp,
-    rig_state,
-    rig_rng,
-    rng,
-    theta,
-    w,
-    z_theta,
-    z_w,
-    transitions,
-    actions,
-    meta,
-    phi,
-    phi_next,
-    probs,
-    probs_scratch,
-    grad_scratch,
-    traj,
+    kind, episode, n_steps, terminal_at_end, rec, policy, rp, rig_state, rig_rng, traj
 ):
-    """A whole episode on the simulated rig, compiled. Returns (return, overrides, ppo clips)."""
-    x = rig_state[rk.X_MEAS]
-    v = rig_state[rk.V_MEAS]
+    """A whole episode on the simulated rig, compiled. Returns (return, overrides, clips).
+
+    ``rec``: the learner's record; ``policy``: the exploration policy; ``terminal_at_end``: the
+    last training step is terminal (AgentParams.episode_end). ``traj``: (n_steps, 9) rows of
+    :data:`TRAJECTORY_COLUMNS`, or (0, 9) to record nothing."""
+    params, arrays, update, memory, rng = rec.params, rec.arrays, rec.update, rec.memory, rec.rng
+    obs = np.empty(2)
+    obs_next = np.empty(2)
+    obs[0] = rig_state[rk.X_MEAS]
+    obs[1] = rig_state[rk.V_MEAS]
     if kind == TRAIN:
-        z_theta[:] = 0.0
-        z_w[:] = 0.0
+        lk.start_train(params, arrays)
     total = 0.0
     overrides = 0
     clips = 0
@@ -311,99 +89,67 @@ def episode_kernel(
     for t in range(n_steps):
         override = 0
         if kind == TRAIN:
-            a, weight = train_act(ap, rp, x, v, theta, phi, probs, rng)
+            a, weight = lk.act(params, arrays, obs, rng)
             x2, v2 = rk.step(rig_state, rp, a, rig_rng)
-            terminal = ap.terminal_at_end == 1 and t == n_steps - 1
-            r, c = train_learn(
-                ap,
-                rp,
-                x,
-                v,
-                a,
-                weight,
-                x2,
-                v2,
-                terminal,
-                theta,
-                w,
-                z_theta,
-                z_w,
-                transitions,
-                actions,
-                meta,
-                phi,
-                phi_next,
-                probs,
-                probs_scratch,
-                grad_scratch,
+            obs_next[0] = x2
+            obs_next[1] = v2
+            r = rk.reward(rp, x2)
+            terminal = terminal_at_end == 1 and t == n_steps - 1
+            clips += lk.train_learn(
+                update, memory, params, arrays, obs, a, weight, r, obs_next, terminal, rng
             )
-            clips += c
         else:
-            a, b, override = explore_act(sk, rp, x, v, half, rng)
+            a, b, override = lk.explore_action(policy, obs, episode, rng)
             x2, v2 = rk.step(rig_state, rp, a, rig_rng)
-            r = explore_learn(
-                ap,
-                sk,
-                rp,
-                x,
-                v,
-                a,
-                b,
-                x2,
-                v2,
-                theta,
-                w,
-                transitions,
-                actions,
-                meta,
-                phi,
-                phi_next,
-                probs,
-                probs_scratch,
-                grad_scratch,
-                rng,
-            )
+            obs_next[0] = x2
+            obs_next[1] = v2
+            r = rk.reward(rp, x2)
+            lk.on_explore_step(update, memory, params, arrays, obs, a, b, r, obs_next, False, rng)
             overrides += override
         if record:
-            traj[t, 0] = x
-            traj[t, 1] = v
-            traj[t, 2] = a
-            traj[t, 3] = r
-            traj[t, 4] = override
-            traj[t, 5] = x2
-            traj[t, 6] = v2
+            _trajectory_row(traj, t, obs, a, r, override, x2, v2, rig_state)
         total += r
-        x = x2
-        v = v2
+        obs[0] = x2
+        obs[1] = v2
     return total, overrides, clips
 
 
 @kernel
-def greedy_rollout(theta, order, clip, rp, rig_state, rig_rng, n_steps, traj):
-    """Greedy policy, no learning (the control test, Fig. 6). Returns the summed reward.
-    ``clip``: the feature clip of AgentParams.feature_clip (1 = clip)."""
-    n_actions, n_feat = theta.shape
-    phi = np.empty(n_feat)
-    probs = np.empty(n_actions)
-    x = rig_state[rk.X_MEAS]
-    v = rig_state[rk.V_MEAS]
+def _trajectory_row(traj, t, obs, a, r, override, x2, v2, rig_state):
+    traj[t, 0] = obs[0]
+    traj[t, 1] = obs[1]
+    traj[t, 2] = a
+    traj[t, 3] = r
+    traj[t, 4] = override
+    traj[t, 5] = x2
+    traj[t, 6] = v2
+    traj[t, 7] = rig_state[rk.X]
+    traj[t, 8] = rig_state[rk.V]
+
+
+@kernel
+def explore_act(policy, obs, episode, rng):
+    """An exploration step's (action, b(A|S), override) for a learner without a record."""
+    return lk.explore_action(policy, obs, episode, rng)
+
+
+@kernel
+def greedy_rollout(rec, rp, rig_state, rig_rng, n_steps, traj):
+    """The learner's greedy policy, no learning (the control test, Fig. 6). Returns the summed
+    reward; ``traj`` gets the (n_steps, 9) trajectory."""
+    params, arrays = rec.params, rec.arrays
+    obs = np.empty(2)
+    obs[0] = rig_state[rk.X_MEAS]
+    obs[1] = rig_state[rk.V_MEAS]
     total = 0.0
     for t in range(n_steps):
-        fourier_features(rp, order, clip, x, v, phi)
-        softmax_policy(theta, phi, probs)
-        a = greedy(probs)
+        a = lk.greedy(params, arrays, obs)
         x2, v2 = rk.step(rig_state, rp, a, rig_rng)
         r = rk.reward(rp, x2)
-        traj[t, 0] = x
-        traj[t, 1] = v
-        traj[t, 2] = a
-        traj[t, 3] = r
-        traj[t, 4] = 0
-        traj[t, 5] = x2
-        traj[t, 6] = v2
+        _trajectory_row(traj, t, obs, a, r, 0, x2, v2, rig_state)
         total += r
-        x = x2
-        v = v2
+        obs[0] = x2
+        obs[1] = v2
     return total
 
 
@@ -442,13 +188,24 @@ class EpisodeRecord:
         }
 
 
+def observation_box(profile: RigProfile) -> tuple[np.ndarray, np.ndarray]:
+    """The air sled's state box (paper §3.3): x in [0, L], v in [-v_max, v_max]."""
+    return (
+        np.array([0.0, -profile.v_max]),
+        np.array([profile.track_length, profile.v_max]),
+    )
+
+
 class Run:
-    """One run of Algorithm 1: an (algorithm, variant, selection) learner, a seed, and a rig.
+    """One run of Algorithm 1: a learner of the registry (algorithm, variant, selection), a
+    seed, and a rig.
 
     ``rig`` defaults to a :class:`SimulatedRig` of ``profile`` resting at ``scheme.start_x``.
-    ``loop="compiled"`` runs each episode in one compiled call (simulated rigs only);
-    ``loop="python"`` drives every step from Python, as a physical rig requires. Random streams:
-    the agent's and the simulated rig's are independent children of ``SeedSequence(seed)``.
+    ``loop="compiled"`` runs each episode in one compiled call (simulated rigs and compiled
+    learners); ``loop="python"`` drives every step from Python, as a physical rig requires.
+    ``learner_params``: the learner's own parameters (its registry entry's params class), if it
+    has any. ``explore_policy``: a name of the exploration-policy registry. Random streams: the
+    agent's and the simulated rig's are independent children of ``SeedSequence(seed)``.
     """
 
     def __init__(
@@ -463,12 +220,14 @@ class Run:
         rig: Rig | None = None,
         loop: str = "compiled",
         record_trajectories: bool = False,
+        learner_params: Any = None,
+        explore_policy: str = "halves",
     ) -> None:
         self.algo, self.variant, self.selection, self.seed = algo, variant, selection, seed
         self.agent_params = agent or AgentParams()
         self.scheme = scheme or SchemeParams()
-        self.ap: AgentKernelParams = self.agent_params.kernel_params(algo, variant, selection)
-        self.sk = SchemeKernelParams.from_params(self.scheme)
+        if loop not in ("compiled", "python"):
+            raise ValueError(f"loop must be 'compiled' or 'python', got {loop!r}")
         agent_seq, rig_seq = np.random.SeedSequence(seed).spawn(2)
         self.rng = np.random.Generator(np.random.PCG64(agent_seq))
         if rig is None:
@@ -480,18 +239,26 @@ class Run:
         self.rig = rig
         self.profile = rig.profile
         self.rp: RigKernelParams = self.profile.kernel_params()
-        if loop not in ("compiled", "python"):
-            raise ValueError(f"loop must be 'compiled' or 'python', got {loop!r}")
-        if loop == "compiled" and not isinstance(rig, SimulatedRig):
-            loop = "python"  # a physical rig is driven step by step
+        low, high = observation_box(self.profile)
+        self.learner = make_learner(
+            algo,
+            variant,
+            selection,
+            low=low,
+            high=high,
+            n_actions=self.profile.n_actions,
+            rng=self.rng,
+            agent=self.agent_params,
+            scheme=self.scheme,
+            params=learner_params,
+        )
+        self.policy = make_exploration_policy(explore_policy, self.scheme, self.profile)
+        self.terminal_at_end = int(self.agent_params.episode_end == "terminal")
+        self._compiled = getattr(self.learner, "compiled", False)
+        if not (isinstance(rig, SimulatedRig) and self._compiled):
+            loop = "python"  # a physical rig (or a Python learner) is driven step by step
         self.loop = loop
         self.record_trajectories = record_trajectories
-        self.state = AgentState.zeros(
-            self.profile.n_actions,
-            self.agent_params.fourier_order,
-            self.scheme.replay_episodes * self.scheme.train_steps,
-            self.agent_params.init_weight,
-        )
         self.episode = 0
         self.records: list[EpisodeRecord] = []
         #: polled at every step of the Python-driven loop (Ctrl-C, rig faults)
@@ -522,38 +289,25 @@ class Run:
         kind_name = self.scheme.episode_kind(e)
         kind = EXPLORE if kind_name == "explore" else TRAIN
         n_steps = self.scheme.explore_steps if kind == EXPLORE else self.scheme.train_steps
-        half = self.explore_half(e) if kind == EXPLORE else LOW
-        traj = np.zeros((n_steps if self.record_trajectories else 0, len(TRAJECTORY_COLUMNS)))
+        rows = n_steps if self.record_trajectories else 0
+        traj = np.zeros((rows, len(TRAJECTORY_COLUMNS)))
         x0, v0 = self.rig.observe()
         if self.loop == "compiled":
             rig: SimulatedRig = self.rig  # type: ignore[assignment]
-            s = self.state
             ret, overrides, clips = episode_kernel(
                 kind,
-                half,
+                e,
                 n_steps,
-                self.ap,
-                self.sk,
+                self.terminal_at_end,
+                self.learner.record,
+                self.policy,
                 self.rp,
                 rig.state,
                 rig.rng,
-                self.rng,
-                s.theta,
-                s.w,
-                s.z_theta,
-                s.z_w,
-                s.transitions,
-                s.actions,
-                s.meta,
-                s.phi,
-                s.phi_next,
-                s.probs,
-                s.probs_scratch,
-                s.grad,
                 traj,
             )
         else:
-            ret, overrides, clips = self._python_episode(kind, half, n_steps, traj)
+            ret, overrides, clips = self._python_episode(kind_name, n_steps, traj)
         x1, v1 = self.rig.observe()
         rec = EpisodeRecord(
             e,
@@ -574,79 +328,41 @@ class Run:
         self.episode += 1
         return rec
 
-    def _python_episode(
-        self, kind: int, half: int, n_steps: int, traj: np.ndarray
-    ) -> tuple[float, int, int]:
-        """The same episode as :func:`episode_kernel`, one Python iteration per step."""
-        ap, sk, rp, s, rng = self.ap, self.sk, self.rp, self.state, self.rng
-        x, v = self.rig.observe()
-        if kind == TRAIN:
-            s.z_theta[:] = 0.0
-            s.z_w[:] = 0.0
+    def _python_episode(self, kind: str, n_steps: int, traj: np.ndarray) -> tuple[float, int, int]:
+        """The same episode as :func:`episode_kernel`, one Python iteration per step, through
+        the :class:`~airsled.learners.Learner` interface."""
+        learner, rp, e = self.learner, self.rp, self.episode
+        simulated = isinstance(self.rig, SimulatedRig)
+        obs = np.array(self.rig.observe(), dtype=np.float64)
+        learner.start_episode(kind)
         total, overrides, clips = 0.0, 0, 0
         record = traj.shape[0] > 0
         for t in range(n_steps):
             if self.should_stop is not None and self.should_stop():
                 raise EpisodeAborted(f"episode {self.episode} stopped at step {t}")
             override = 0
-            if kind == TRAIN:
-                a, weight = train_act(ap, rp, x, v, s.theta, s.phi, s.probs, rng)
+            if kind != "explore":
+                a, weight = learner.act(obs)
                 x2, v2 = self.rig.step(a)
-                terminal = ap.terminal_at_end == 1 and t == n_steps - 1
-                r, c = train_learn(
-                    ap,
-                    rp,
-                    x,
-                    v,
-                    a,
-                    weight,
-                    x2,
-                    v2,
-                    terminal,
-                    s.theta,
-                    s.w,
-                    s.z_theta,
-                    s.z_w,
-                    s.transitions,
-                    s.actions,
-                    s.meta,
-                    s.phi,
-                    s.phi_next,
-                    s.probs,
-                    s.probs_scratch,
-                    s.grad,
-                )
-                clips += c
+                obs_next = np.array((x2, v2))
+                r = float(rk.reward(rp, x2))
+                terminal = self.terminal_at_end == 1 and t == n_steps - 1
+                clips += int(learner.learn(obs, a, weight, r, obs_next, terminal) or 0)
             else:
-                a, b, override = explore_act(sk, rp, x, v, half, rng)
+                if self._compiled:
+                    a, b, override = lk.record_explore_action(self.policy, learner.record, obs, e)
+                else:
+                    a, b, override = explore_act(self.policy, obs, e, self.rng)
                 x2, v2 = self.rig.step(a)
-                r = explore_learn(
-                    ap,
-                    sk,
-                    rp,
-                    x,
-                    v,
-                    a,
-                    b,
-                    x2,
-                    v2,
-                    s.theta,
-                    s.w,
-                    s.transitions,
-                    s.actions,
-                    s.meta,
-                    s.phi,
-                    s.phi_next,
-                    s.probs,
-                    s.probs_scratch,
-                    s.grad,
-                    rng,
-                )
+                obs_next = np.array((x2, v2))
+                r = float(rk.reward(rp, x2))
+                learner.learn_explore(obs, a, b, r, obs_next, False)
                 overrides += override
             if record:
-                traj[t] = (x, v, a, r, override, x2, v2)
+                true_x, true_v = self.rig.true_state() if simulated else (math.nan, math.nan)
+                traj[t] = (obs[0], obs[1], a, r, override, x2, v2, true_x, true_v)
             total += r
-            x, v = x2, v2
+            obs = obs_next
         return total, overrides, clips
 
     # ---------------------------------------------------------------- results & state
@@ -654,27 +370,32 @@ class Run:
     def label(self) -> str:
         return f"{self.algo}/{self.variant}/{self.selection}/seed{self.seed}"
 
+    @property
+    def state(self) -> Any:
+        """The learner's arrays by name (``state.theta``, ``state.transitions``, ...)."""
+        return self.learner.state
+
     def test_returns(self) -> np.ndarray:
         return np.array([r.ret for r in self.records if r.kind == "test"])
 
     def weights(self) -> dict[str, np.ndarray]:
-        return {"theta": self.state.theta.copy(), "w": self.state.w.copy()}
+        return self.learner.weights()
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue this run bit for bit (for checkpoints)."""
         rig_state = self.rig.get_state() if hasattr(self.rig, "get_state") else None
+        learner = self.learner.get_state()
         return {
             "episode": self.episode,
-            "agent": self.state.arrays(),
-            "rng": self.rng.bit_generator.state,
+            "agent": learner["arrays"],
+            "rng": learner["rng"],
             "rig": rig_state,
             "records": [r.row() for r in self.records],
         }
 
     def set_state(self, saved: dict[str, Any]) -> None:
         self.episode = int(saved["episode"])
-        self.state.load_arrays(saved["agent"])
-        self.rng.bit_generator.state = saved["rng"]
+        self.learner.set_state({"arrays": saved["agent"], "rng": saved["rng"]})
         if saved.get("rig") is not None and hasattr(self.rig, "set_state"):
             self.rig.set_state(saved["rig"])
         self.records = [
@@ -694,6 +415,29 @@ class Run:
         ]
 
 
+def run_greedy(
+    learner: Any, profile: RigProfile, x0: float, steps: int, seed: int
+) -> tuple[float, np.ndarray]:
+    """``learner``'s greedy policy, no learning, ``steps`` steps from rest at ``x0`` on a
+    simulated rig of ``profile`` (noise stream ``default_rng(seed)``). Returns (summed reward,
+    trajectory (steps, 9) of :data:`TRAJECTORY_COLUMNS`)."""
+    rig = SimulatedRig(profile, np.random.default_rng(seed), start_x=x0)
+    traj = np.zeros((steps, len(TRAJECTORY_COLUMNS)))
+    if getattr(learner, "compiled", False):
+        total = greedy_rollout(learner.record, rig.kernel_params, rig.state, rig.rng, steps, traj)
+        return float(total), traj
+    total = 0.0
+    obs = np.array(rig.observe())
+    for t in range(steps):
+        a = learner.greedy(obs)
+        x2, v2 = rig.step(a)
+        r = float(rk.reward(rig.kernel_params, x2))
+        traj[t] = (obs[0], obs[1], a, r, 0, x2, v2, *rig.true_state())
+        total += r
+        obs = np.array((x2, v2))
+    return total, traj
+
+
 def run_control_test(
     theta: np.ndarray,
     profile: RigProfile | None = None,
@@ -703,14 +447,20 @@ def run_control_test(
     order: int = 3,
     feature_clip: bool = True,
 ) -> tuple[float, np.ndarray]:
-    """The paper's control test (Fig. 6): greedy policy, no learning, ``steps`` steps from rest
-    at ``x0`` on a simulated rig. Returns (summed reward, trajectory (steps, 7)).
-    ``feature_clip``: AgentParams.feature_clip == "clip" of the policy's learner."""
+    """The paper's control test (Fig. 6) of an actor-critic's actor ``theta``: greedy policy, no
+    learning, ``steps`` steps from rest at ``x0`` on a simulated rig. Returns (summed reward,
+    trajectory (steps, 9)). ``feature_clip``: AgentParams.feature_clip == "clip" of the policy's
+    learner. Any other learner: :func:`run_greedy`."""
     profile = profile or RigProfile()
-    rig = SimulatedRig(profile, np.random.default_rng(seed), start_x=x0)
-    traj = np.zeros((steps, len(TRAJECTORY_COLUMNS)))
-    theta = np.ascontiguousarray(theta, dtype=np.float64)
-    total = greedy_rollout(
-        theta, order, int(feature_clip), rig.kernel_params, rig.state, rig.rng, steps, traj
+    agent = AgentParams(fourier_order=order, feature_clip="clip" if feature_clip else "none")
+    low, high = observation_box(profile)
+    learner = make_learner(
+        "a2c",
+        low=low,
+        high=high,
+        n_actions=profile.n_actions,
+        rng=np.random.default_rng(0),
+        agent=agent,
     )
-    return float(total), traj
+    learner.set_weights({"theta": np.asarray(theta, dtype=np.float64), "w": learner.arrays.w})
+    return run_greedy(learner, profile, x0, steps, seed)

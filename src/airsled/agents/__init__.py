@@ -1,7 +1,4 @@
-"""Linear actor-critic agents of the paper: the policy, A2C, A2C(lambda), PPO, and the two
-exploration-episode updates (Off-PAC and experience replay). Every update is a compiled kernel
-over plain arrays; :class:`AgentState` holds the arrays of one learner."""
-
-from airsled.agents.state import AgentState
-
-__all__ = ["AgentState"]
+"""Linear actor-critic update rules of the paper, each a compiled kernel over plain arrays: the
+policy (softmax, selection, the eq. 12 ratio), A2C, A2C(lambda), PPO, and the two
+exploration-episode updates (Off-PAC and experience replay). The learners that compose them
+with the Fourier basis live in :mod:`airsled.learners`."""

@@ -5,15 +5,16 @@ episodes. At every exploration step ``replay_draws`` quadruples are drawn unifor
 replacement) and the actor is updated with importance ratio 1 (the actions came from the trained
 policy), using the current critic for delta. Algorithm 1 updates theta only; ``critic=1`` also
 updates w.
+
+The buffer is :class:`airsled.learners.kernels.Memory`; the draws and the schedule are the ER
+exploration-episode update's (:mod:`airsled.learners.explore.replay`), the update on one
+quadruple is :func:`replay_step`.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from airsled.agents.a2c import td_error
-from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
-from airsled.features import fourier_features, fourier_step_scale
+from airsled.agents.policy import add_grad_log_pi, add_scaled
 from airsled.jit import kernel
 
 # meta slots
@@ -21,23 +22,15 @@ COUNT = 0
 POSITION = 1
 
 
-def new_buffer(capacity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Empty buffer: transitions (capacity, 5) of (x, v, x', v', R), actions, meta [count, pos]."""
-    return (
-        np.zeros((capacity, 5), dtype=np.float64),
-        np.zeros(capacity, dtype=np.int64),
-        np.zeros(2, dtype=np.int64),
-    )
-
-
 @kernel
-def replay_push(transitions, actions, meta, x, v, action, x_next, v_next, reward):
+def replay_push(transitions, actions, meta, obs, action, obs_next, reward):
+    """Store (S, A, S', R) at the ring's next position: the row is (S, S', R) flattened."""
     pos = meta[POSITION]
-    transitions[pos, 0] = x
-    transitions[pos, 1] = v
-    transitions[pos, 2] = x_next
-    transitions[pos, 3] = v_next
-    transitions[pos, 4] = reward
+    d = obs.shape[0]
+    for j in range(d):
+        transitions[pos, j] = obs[j]
+        transitions[pos, d + j] = obs_next[j]
+    transitions[pos, 2 * d] = reward
     actions[pos] = action
     capacity = transitions.shape[0]
     meta[POSITION] = (pos + 1) % capacity
@@ -46,46 +39,27 @@ def replay_push(transitions, actions, meta, x, v, action, x_next, v_next, reward
 
 
 @kernel
-def replay_update(
-    theta,
-    w,
-    transitions,
-    actions,
-    meta,
-    draws,
-    alpha_er,
-    gamma,
-    critic,
-    rp,
-    order,
-    phi,
-    phi_next,
-    probs,
-    rng,
-    alpha_er_critic,
-    clip,
-    fourier_steps,
-    grad_scratch,
-):
-    """``draws`` replayed actor (and optionally critic) updates; returns the number applied.
-
-    The critic's rate is ``alpha_er_critic`` (ER's factor × the critic rate); ``clip`` is the
-    feature clip (AgentParams.feature_clip); with ``fourier_steps`` the steps follow the
-    gradient with per-feature step sizes (computed into ``grad_scratch``)."""
+def replay_draw(meta, rng):
+    """A uniform draw (with replacement) of a stored quadruple's row; -1 if the buffer is empty
+    (then no uniform is used)."""
     count = meta[COUNT]
     if count == 0:
-        return 0
-    for _ in range(draws):
-        k = min(int(rng.random() * count), count - 1)
-        fourier_features(rp, order, clip, transitions[k, 0], transitions[k, 1], phi)
-        fourier_features(rp, order, clip, transitions[k, 2], transitions[k, 3], phi_next)
-        softmax_policy(theta, phi, probs)
-        delta = td_error(w, phi, phi_next, transitions[k, 4], gamma)
-        grad = phi
-        if fourier_steps == 1:
-            fourier_step_scale(order, phi, grad_scratch)
-            grad = grad_scratch
-        add_grad_log_pi(theta, grad, probs, actions[k], alpha_er * delta)
-        if critic == 1:
-            add_scaled(w, grad, alpha_er_critic * delta)
-    return draws
+        return -1
+    return min(int(rng.random() * count), count - 1)
+
+
+@kernel
+def replay_step(
+    theta, w, phi, phi_next, reward, action, probs, alpha_er, gamma, critic, alpha_er_critic, grad
+):
+    """One replayed update; returns delta. ``probs`` is pi(.|S) under the current theta.
+
+    delta = R + gamma v(S') - v(S)              (eq. 4, the current critic)
+    Delta theta = alpha_ER delta grad ln pi(A|S)  (ratio 1: A came from the trained policy)
+    Delta w = alpha_ER_critic delta grad v(S)   (only with ``critic`` = 1; replay_critic)
+    ``grad`` as in :func:`~airsled.agents.a2c.a2c_update`."""
+    delta = td_error(w, phi, phi_next, reward, gamma)
+    add_grad_log_pi(theta, grad, probs, action, alpha_er * delta)
+    if critic == 1:
+        add_scaled(w, grad, alpha_er_critic * delta)
+    return delta

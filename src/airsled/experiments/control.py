@@ -13,39 +13,66 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from airsled.config import RunConfig, atomic_write_text
 from airsled.experiments import rundir
 from airsled.experiments.runner import RunSpec, grid
+from airsled.learners.registry import make_learner
 from airsled.metrics import settling_time, variant_label
 from airsled.params import RigProfile
-from airsled.scheme import run_control_test
+from airsled.scheme import observation_box, run_control_test, run_greedy
 
 CONTROL_STARTS = (0.2, 1.0)  # m, paper §5 (Fig. 6: ± 0.4 m from the target)
 CONTROL_STEPS = 400  # 20 s at 20 Hz, paper §5
 CONTROL_SEED = 0  # the rig-noise stream of every control test
 
 
+def learner_of(config: RunConfig, spec: RunSpec, weights: dict[str, Any]) -> Any:
+    """The learner of ``spec`` in a grid of ``config``, holding ``weights`` (those given of its
+    weights: an actor's theta alone is enough for the greedy policy)."""
+    low, high = observation_box(config.rig)
+    learner = make_learner(
+        spec.algo,
+        spec.variant,
+        config.selection,
+        low=low,
+        high=high,
+        n_actions=config.rig.n_actions,
+        rng=np.random.default_rng(CONTROL_SEED),
+        agent=config.agent,
+        scheme=config.scheme,
+        params=config.learner_params(spec.algo),
+    )
+    learner.set_weights(weights)
+    return learner
+
+
 def control_test_policy(
-    theta: Any,
+    policy: Any,
     profile: RigProfile,
     order: int = 3,
     steps: int = CONTROL_STEPS,
     feature_clip: bool = True,
 ) -> dict[str, Any]:
-    """Both starts of the control test for one actor; rewards, combined, settling times.
-    ``feature_clip``: the learner's AgentParams.feature_clip == "clip"."""
+    """Both starts of the control test for one policy (a learner, or an actor-critic's actor
+    theta); rewards, combined, settling times. ``order`` and ``feature_clip`` (the learner's
+    AgentParams.feature_clip == "clip") describe a theta's basis."""
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
-        total, traj = run_control_test(
-            theta,
-            profile,
-            x0=x0,
-            steps=steps,
-            seed=CONTROL_SEED,
-            order=order,
-            feature_clip=feature_clip,
-        )
+        if hasattr(policy, "greedy"):
+            total, traj = run_greedy(policy, profile, x0, steps, CONTROL_SEED)
+        else:
+            total, traj = run_control_test(
+                policy,
+                profile,
+                x0=x0,
+                steps=steps,
+                seed=CONTROL_SEED,
+                order=order,
+                feature_clip=feature_clip,
+            )
         xs = traj[:, 5]
         result[f"x0={x0:.1f}"] = {
             "reward": total,
@@ -67,13 +94,7 @@ def control_test_runs(
     is called after each run's policy is tested (progress)."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
-        res = control_test_policy(
-            w["theta"],
-            config.rig,
-            config.agent.fourier_order,
-            steps,
-            feature_clip=config.agent.feature_clip == "clip",
-        )
+        res = control_test_policy(learner_of(config, spec, w), config.rig, steps=steps)
         entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
         entry["seeds"][spec.seed] = res
         if on_policy is not None:
@@ -115,9 +136,10 @@ def control_test_dir(
     from airsled.experiments.figures import plot_control_test
 
     config = rundir.read_config(run_dir)
-    f = config.agent.n_features()
-    shapes = {"theta": (config.rig.n_actions, f), "w": (f,)}
-    weights = {spec: rundir.load_weights(run_dir, spec, shapes) for spec in grid(config)}
+    weights = {
+        spec: rundir.load_weights(run_dir, spec, learner_of(config, spec, {}).weight_shapes())
+        for spec in grid(config)
+    }
     results = control_test_runs(config, weights, steps, on_policy)
     doc = {
         f"{a}/{v}": {

@@ -240,10 +240,11 @@ def _episodes_problem(table: pa.Table) -> str:
             )
     if table.num_rows == 0:
         return "no episodes"
-    from airsled.params import ALGORITHMS, VARIANTS
+    from airsled.learners.registry import learner_names, variant_names
 
     d = table.select(["algo", "variant", "kind", "return", "seed", "episode"]).to_pydict()
-    if any(a not in ALGORITHMS for a in d["algo"]) or any(v not in VARIANTS for v in d["variant"]):
+    algos, variants = learner_names(), variant_names()
+    if any(a not in algos for a in d["algo"]) or any(v not in variants for v in d["variant"]):
         return "an unknown algorithm or variant"
     if any(k not in ("train", "test", "explore") for k in d["kind"]):
         return "a kind other than train, test or explore"
@@ -263,8 +264,9 @@ def read_config(out: Path) -> RunConfig:
 def load_weights(
     out: Path, spec: RunSpec, shapes: dict[str, tuple[int, ...]] | None = None
 ) -> dict[str, np.ndarray]:
-    """A run's learned weights, checked: readable, finite and (given ``shapes``) of the shapes
-    the run's settings give; anything else is a :class:`RunDirError`."""
+    """A run's learned weights, checked: readable, finite and (given ``shapes``) of the names
+    and shapes the run's learner gives (default: an actor-critic's theta and w); anything else
+    is a :class:`RunDirError`."""
     path = out / "weights" / f"{spec.label}.npz"
     if not path.exists():
         raise RunDirError(f"{path}: no weights for {spec.label}")
@@ -276,7 +278,7 @@ def load_weights(
         raise RunDirError(
             f"{path}: damaged weights file ({first}); restore it or retrain this run"
         ) from None
-    for name in ("theta", "w"):
+    for name in shapes if shapes is not None else ("theta", "w"):
         a = weights.get(name)
         if a is None or a.dtype.kind != "f" or not np.isfinite(a).all():
             raise RunDirError(f"{path}: weights {name} are missing or not finite numbers")

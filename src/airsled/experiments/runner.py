@@ -84,8 +84,8 @@ def check_finite(run: Run, rec: EpisodeRecord) -> str:
     """
     if not math.isfinite(rec.ret):
         return f"its return is {rec.ret!r}"
-    for name in ("theta", "w"):
-        if not np.isfinite(getattr(run.state, name)).all():
+    for name, weights in run.learner.weights().items():
+        if not np.isfinite(weights).all():
             return f"its weights {name} are not finite"
     return ""
 
@@ -123,6 +123,7 @@ def make_run(
         rig=rig,
         loop=config.loop,
         record_trajectories=record_trajectories,
+        learner_params=config.learner_params(spec.algo),
     )
 
 
@@ -289,7 +290,7 @@ COMPILED_STEPS_PER_S = 1_000_000.0
 PYTHON_STEPS_PER_S = 25_000.0
 _RECORD_BYTES_DISK = 240  # one episode record in a checkpoint (JSON), measured
 _RECORD_BYTES_MEMORY = 1_200  # an EpisodeRecord plus its row in the results table, about
-_STEP_BYTES = 56  # one trajectory step: seven float64
+_STEP_BYTES = 72  # one trajectory step: nine float64 (scheme.TRAJECTORY_COLUMNS)
 
 
 @dataclass(frozen=True)

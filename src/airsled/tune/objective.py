@@ -145,9 +145,7 @@ def variant_value(
 
 def _control(runs: list[Any], config: RunConfig) -> np.ndarray:
     order = config.agent.fourier_order
-    return np.array(
-        [control_test_policy(r.state.theta, config.rig, order)["combined"] for r in runs]
-    )
+    return np.array([control_test_policy(r.learner, config.rig, order)["combined"] for r in runs])
 
 
 def evaluate(

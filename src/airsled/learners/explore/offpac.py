@@ -1,0 +1,36 @@
+"""Off-PAC: learn from every exploration transition, off-policy (paper §3.2; Degris et al. 2012).
+
+The behaviour policy's probability b(A|S) of each exploration action comes from the exploration
+policy (1/6 for a draw from a half, 1 for a forced safety action); the learner's own
+``learn_off_policy`` makes the update (for the actor-critics the importance-weighted Off-PAC step
+of :mod:`airsled.agents.offpac`, at α_OP = 3α, Table 1).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from airsled.jit import kernel
+from airsled.learners import kernels as lk
+
+
+class OffPolicyUpdate(NamedTuple):
+    """Off-PAC's exploration-episode update (its rates are the learner's: alpha_op)."""
+
+
+@lk.implements(lk.on_train_step, OffPolicyUpdate)
+@kernel
+def offpac_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
+    pass
+
+
+@lk.implements(lk.on_explore_step, OffPolicyUpdate)
+@kernel
+def offpac_on_explore_step(
+    update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
+):
+    lk.learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal)
+
+
+def make(spec: Any) -> OffPolicyUpdate:
+    return OffPolicyUpdate()

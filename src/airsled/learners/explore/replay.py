@@ -1,0 +1,54 @@
+"""Experience replay: exploration time replays the training episodes (paper §3.2, Algorithm 1).
+
+Every training step stores its quadruple (S, A, S', R) in the scheme's memory, which holds the
+most recent ``replay_episodes`` training episodes; every exploration step draws
+``replay_draws`` quadruples uniformly (with replacement) and hands each to the learner's
+``learn_replayed`` (for the actor-critics :func:`airsled.agents.replay.replay_step`: ratio 1, at
+α_ER of Table 1). The exploration transition itself is not learned from.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from airsled.agents.replay import replay_draw, replay_push
+from airsled.jit import kernel
+from airsled.learners import kernels as lk
+
+
+class ReplayUpdate(NamedTuple):
+    """ER's exploration-episode update."""
+
+    draws: int  # quadruples replayed per exploration step (SchemeParams.replay_draws)
+    obs: np.ndarray  # scratch: the replayed S
+    obs_next: np.ndarray  # scratch: the replayed S'
+
+
+@lk.implements(lk.on_train_step, ReplayUpdate)
+@kernel
+def replay_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
+    replay_push(memory.transitions, memory.actions, memory.meta, obs, action, obs_next, reward)
+
+
+@lk.implements(lk.on_explore_step, ReplayUpdate)
+@kernel
+def replay_on_explore_step(
+    update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
+):
+    d = obs.shape[0]
+    s, s_next, stored = update.obs, update.obs_next, memory.transitions
+    for _ in range(update.draws):
+        k = replay_draw(memory.meta, rng)
+        if k < 0:
+            return
+        for j in range(d):
+            s[j] = stored[k, j]
+            s_next[j] = stored[k, d + j]
+        lk.learn_replayed(params, arrays, s, memory.actions[k], stored[k, 2 * d], s_next)
+
+
+def make(spec: Any) -> ReplayUpdate:
+    d = spec.obs_dim
+    return ReplayUpdate(int(spec.scheme.replay_draws), np.zeros(d), np.zeros(d))

@@ -1,0 +1,258 @@
+"""The compiled face of a learner: generic kernels that each learner implements for its own
+parameter type, and the one record that carries a learner through the scheme.
+
+A compiled learner is two named tuples, its *parameters* (scalars: rates, codes) and its
+*arrays* (weights, traces, scratch). Its file implements the generic kernels below for its
+parameter type with :func:`implements`; numba then picks the implementation by type when it
+compiles a caller, so one scheme kernel (:func:`airsled.scheme.episode_kernel`) serves every
+learner, and every specialisation is cached on disk like any other kernel. An exploration-episode
+update (the paper's variants: none, Off-PAC, ER) and an exploration policy (paper §3.1's
+alternating halves) are chosen the same way, by the type of their own parameters.
+
+The generic kernels, with the argument names an implementation must use:
+
+learner (dispatched on ``params``)
+    start_train(params, arrays)                            before a training episode
+    act(params, arrays, obs, rng) -> (action, weight)       a training step's action, eq. 12 weight
+    learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng) -> clipped
+    greedy(params, arrays, obs) -> action                   the deployed policy (Fig. 6)
+    learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal)
+    learn_replayed(params, arrays, obs, action, reward, obs_next)
+exploration-episode update (dispatched on ``update``)
+    on_train_step(update, memory, params, arrays, obs, action, reward, obs_next)
+    on_explore_step(update, memory, params, arrays, obs, action, behaviour_prob, reward,
+                    obs_next, terminal, rng)
+exploration policy (dispatched on ``policy``)
+    explore_action(policy, obs, episode, rng) -> (action, behaviour_prob, safety_override)
+
+``act`` leaves phi(S) and pi(.|S) in the learner's scratch for the ``learn`` of the same step
+(a learner checks that ``obs`` is the one it acted on). ``learn`` returns a count of clipped
+updates (PPO's clip, 0 for the others). ``memory`` is the scheme's memory of recent training
+transitions (:class:`Memory`; ER fills and replays it).
+
+:class:`LearnerRecord` bundles params, arrays, update, memory and the learner's random
+generator into one object: a single cheap argument for the per-step calls from Python (a numpy
+``Generator`` passed on its own costs tens of microseconds a call).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba.core import types
+from numba.experimental import structref
+from numba.extending import overload
+
+from airsled.jit import kernel
+
+__all__ = [
+    "LearnerRecord",
+    "Memory",
+    "act",
+    "explore_action",
+    "greedy",
+    "implements",
+    "learn",
+    "learn_off_policy",
+    "learn_replayed",
+    "new_memory",
+    "new_record",
+    "on_explore_step",
+    "on_train_step",
+    "record_act",
+    "record_explore_action",
+    "record_greedy",
+    "record_learn",
+    "record_learn_explore",
+    "record_start_train",
+    "same_observation",
+    "start_train",
+    "train_learn",
+]
+
+
+def _generic(name: str, doc: str, args: str) -> Callable[..., Any]:
+    params = [inspect.Parameter(a, inspect.Parameter.POSITIONAL_OR_KEYWORD) for a in args.split()]
+
+    def stub(*a: Any) -> Any:
+        raise TypeError(
+            f"{name} is a compiled generic kernel: call it from a kernel, on a type that "
+            "implements it (airsled.learners.kernels.implements)"
+        )
+
+    stub.__name__ = stub.__qualname__ = name
+    stub.__doc__ = doc
+    stub.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    return stub
+
+
+start_train = _generic("start_train", "Before a training episode (clear traces).", "params arrays")
+act = _generic("act", "(action, actor weight) of a training step.", "params arrays obs rng")
+learn = _generic(
+    "learn",
+    "One training-step update; returns the number of clipped updates.",
+    "params arrays obs action weight reward obs_next terminal rng",
+)
+greedy = _generic("greedy", "The greedy action (the control test).", "params arrays obs")
+learn_off_policy = _generic(
+    "learn_off_policy",
+    "One update on an exploration transition of behaviour probability b(A|S).",
+    "params arrays obs action behaviour_prob reward obs_next terminal",
+)
+learn_replayed = _generic(
+    "learn_replayed",
+    "One update on a replayed training quadruple (S, A, R, S').",
+    "params arrays obs action reward obs_next",
+)
+on_train_step = _generic(
+    "on_train_step",
+    "The exploration-episode update's part of a training step (ER: store the quadruple).",
+    "update memory params arrays obs action reward obs_next",
+)
+on_explore_step = _generic(
+    "on_explore_step",
+    "The exploration-episode update of one exploration step.",
+    "update memory params arrays obs action behaviour_prob reward obs_next terminal rng",
+)
+explore_action = _generic(
+    "explore_action",
+    "(action, b(A|S), safety override) of an exploration step of episode ``episode``.",
+    "policy obs episode rng",
+)
+
+
+def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any], Any]:
+    """Register a kernel as ``generic``'s implementation for arguments whose first parameter is
+    an instance of the named tuple ``params_class``. Use under ``@kernel``::
+
+        @implements(kernels.act, MyParams)
+        @kernel
+        def my_act(params, arrays, obs, rng): ...
+
+    The kernel's argument names must be the generic's (numba checks)."""
+
+    def register(impl: Any) -> Any:
+        py_func = getattr(impl, "py_func", impl)
+        wanted = list(inspect.signature(generic).parameters)
+        if list(inspect.signature(py_func).parameters) != wanted:
+            raise TypeError(
+                f"{py_func.__name__} must take ({', '.join(wanted)}) to implement "
+                f"{generic.__name__}"
+            )
+
+        def typing(*args: Any) -> Any:
+            if getattr(args[0], "instance_class", None) is params_class:
+                return py_func
+            return None
+
+        typing.__signature__ = inspect.signature(generic)  # type: ignore[attr-defined]
+        overload(generic, inline="always")(typing)
+        return impl
+
+    return register
+
+
+# ------------------------------------------------------------------------ memory
+class Memory(NamedTuple):
+    """The scheme's memory of recent training transitions, a ring buffer (paper §3.2): each row
+    of ``transitions`` is (S, S', R) flattened (for the air sled x, v, x', v', R), ``actions``
+    the actions, ``meta`` [count, next position]. ER stores into it and replays from it."""
+
+    transitions: np.ndarray
+    actions: np.ndarray
+    meta: np.ndarray
+
+
+def new_memory(capacity: int, obs_dim: int) -> Memory:
+    return Memory(
+        np.zeros((capacity, 2 * obs_dim + 1), dtype=np.float64),
+        np.zeros(capacity, dtype=np.int64),
+        np.zeros(2, dtype=np.int64),
+    )
+
+
+@kernel
+def same_observation(a, b):
+    """Whether two observations are equal element by element (NaN equals nothing)."""
+    for j in range(a.shape[0]):  # noqa: SIM110 (an explicit loop compiles to the tightest code)
+        if a[j] != b[j]:
+            return False
+    return True
+
+
+# ------------------------------------------------------------------------ the record
+@structref.register
+class LearnerRecordType(types.StructRef):
+    def preprocess_fields(self, fields: Any) -> Any:
+        return tuple((name, types.unliteral(t)) for name, t in fields)
+
+
+class LearnerRecord(structref.StructRefProxy):
+    """One compiled learner: ``params``, ``arrays``, its exploration-episode ``update``, the
+    scheme's ``memory`` and its random generator ``rng``, as one numba object."""
+
+
+structref.define_proxy(
+    LearnerRecord, LearnerRecordType, ["params", "arrays", "update", "memory", "rng"]
+)
+
+
+@kernel
+def new_record(params, arrays, update, memory, rng):
+    """The record of a learner (the arrays are shared, not copied)."""
+    return LearnerRecord(params, arrays, update, memory, rng)
+
+
+# The steps both loops call: the compiled episode unpacks the record once per episode and calls
+# these; the per-step calls from Python go through the ``record_*`` kernels, which unpack it.
+@kernel(inline="always")
+def train_learn(
+    update, memory, params, arrays, obs, action, weight, reward, obs_next, terminal, rng
+):
+    """A training step's learning: the learner's update, then the exploration-episode
+    update's part of it (ER stores the quadruple). Returns the clipped updates."""
+    clipped = learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng)
+    on_train_step(update, memory, params, arrays, obs, action, reward, obs_next)
+    return clipped
+
+
+@kernel
+def record_start_train(rec):
+    start_train(rec.params, rec.arrays)
+
+
+@kernel
+def record_act(rec, obs):
+    return act(rec.params, rec.arrays, obs, rec.rng)
+
+
+@kernel
+def record_learn(rec, obs, action, weight, reward, obs_next, terminal):
+    """:func:`train_learn` of the record's learner."""
+    return train_learn(
+        rec.update, rec.memory, rec.params, rec.arrays, obs, action, weight, reward, obs_next,
+        terminal, rec.rng,
+    )  # fmt: skip
+
+
+@kernel
+def record_learn_explore(rec, obs, action, behaviour_prob, reward, obs_next, terminal):
+    on_explore_step(
+        rec.update, rec.memory, rec.params, rec.arrays, obs, action, behaviour_prob, reward,
+        obs_next, terminal, rec.rng,
+    )  # fmt: skip
+
+
+@kernel
+def record_greedy(rec, obs):
+    return greedy(rec.params, rec.arrays, obs)
+
+
+@kernel
+def record_explore_action(policy, rec, obs, episode):
+    """An exploration step's action, drawn from the learner's own stream (as Algorithm 1 draws
+    every random choice of the agent from one stream)."""
+    return explore_action(policy, obs, episode, rec.rng)

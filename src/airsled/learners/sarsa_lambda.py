@@ -1,0 +1,287 @@
+"""Linear Sarsa(λ) on the paper's Fourier basis (Sutton & Barto 2018 §12.7), written as a user
+would add a learner: this file and one line of :mod:`airsled.learners.registry`.
+
+Action values q(s, a, w) = w[a] . phi(s) on the same Fourier basis as the actor-critics (paper
+§2.1); the policy is ε-greedy in them (S&B §10.1), with the paper's ε (AgentParams.epsilon).
+A training step is Sarsa(λ) with accumulating traces (S&B §12.7):
+
+    A' ~ ε-greedy(q(S', .))   (chosen now and taken at the next step)
+    delta = R + gamma q(S', A') - q(S, A)        (R - q(S, A) at a terminal S')
+    z <- gamma lambda z + grad q(S, A)           (grad q(S, A) = one-hot(A) (x) phi(S))
+    w <- w + alpha delta z
+
+Traces restart at zero with every training episode, as the actor-critics' do.
+
+Variants (exploration-episode updates). Sarsa is on-policy, so an exploration transition, drawn
+from the exploration policy b, cannot enter its λ-return. What it supports:
+
+* ``base``: exploration episodes only re-seed the start state.
+* ``offpac`` (labelled "off-policy" here): every exploration transition makes a one-step
+  Expected Sarsa update toward the ε-greedy target policy pi (S&B §6.6),
+      delta = R + gamma sum_b pi(b|S') q(S', b) - q(S, A),  w[A] <- w[A] + alpha_x delta phi(S),
+  which needs no importance ratio: the action A is given, and the expectation over the next
+  action is taken under pi itself (S&B §7.3). Traces are left alone.
+* ``er``: the same one-step Expected Sarsa update on replayed training quadruples (S, A, R, S').
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from airsled.agents.policy import greedy as argmax
+from airsled.features import box_features, divide_by_norms, fourier_norms, n_features
+from airsled.jit import kernel
+from airsled.learners import kernels as lk
+from airsled.learners.base import CompiledLearner
+from airsled.params import ParameterError
+
+__all__ = ["SarsaParams", "make"]
+
+
+def _p(default: Any, unit: str, source: str, doc: str) -> Any:
+    return field(default=default, metadata={"unit": unit, "source": source, "doc": doc})
+
+
+@dataclass(frozen=True)
+class SarsaParams:
+    """Sarsa(λ)'s own parameters (a config file's ``[learner.sarsa-lambda]`` table). The basis,
+    γ, ε and the initial weights are AgentParams' (fourier_order, feature_clip, step_scaling,
+    gamma, epsilon, init_weight)."""
+
+    alpha: float = _p(
+        0.05,
+        "-",
+        "project choice: the best of 0.01, 0.02, 0.05, 0.1 on the air sled (docs/algorithms.md)",
+        "step size α of the action-value weights",
+    )
+    trace_decay: float = _p(
+        0.9,
+        "-",
+        "Sutton & Barto 2018 §12.7, Fig. 12.10 (λ near 0.9 learns fastest on Mountain Car)",
+        "λ of the accumulating eligibility trace",
+    )
+    explore_factor: float = _p(
+        1.0,
+        "× α",
+        "project choice (docs/algorithms.md)",
+        "step size of the off-policy and replayed updates of exploration steps, × α",
+    )
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.alpha) and self.alpha > 0):
+            raise ParameterError(f"alpha must be a finite number > 0, got {self.alpha!r}")
+        if not 0.0 <= self.trace_decay <= 1.0:
+            raise ParameterError(f"trace_decay must be in [0, 1], got {self.trace_decay!r}")
+        if not (math.isfinite(self.explore_factor) and self.explore_factor >= 0):
+            raise ParameterError(f"explore_factor must be >= 0, got {self.explore_factor!r}")
+
+
+class SarsaKernelParams(NamedTuple):
+    alpha: float
+    alpha_explore: float
+    trace_decay: float
+    gamma: float
+    epsilon: float
+    fourier_order: int
+    clip_features: int
+    fourier_steps: int
+
+
+class SarsaArrays(NamedTuple):
+    w: np.ndarray  # action-value weights (n_actions, n_features)
+    z: np.ndarray  # eligibility trace, like w
+    next_action: np.ndarray  # [A'] chosen by the last update, -1 for none
+    next_obs: np.ndarray  # the S' it was chosen in
+    low: np.ndarray  # the observation box (d,)
+    span: np.ndarray
+    norms: np.ndarray  # ‖c_i‖ (step_scaling = fourier)
+    phi: np.ndarray  # scratch: phi(S)
+    phi_next: np.ndarray  # scratch: phi(S')
+    values: np.ndarray  # scratch: q(., .) of one state
+    grad: np.ndarray  # scratch: phi / ‖c‖
+    acted_on: np.ndarray  # the S whose phi act left in the scratch (NaN: none)
+
+
+# ------------------------------------------------------------------------ helpers
+@kernel
+def action_values(w, phi, out):
+    """q(s, b) = w[b] . phi(s) for every b."""
+    for b in range(w.shape[0]):
+        acc = 0.0
+        for i in range(phi.shape[0]):
+            acc += w[b, i] * phi[i]
+        out[b] = acc
+
+
+@kernel
+def epsilon_greedy(values, epsilon, rng):
+    """With probability ε a uniform action, else the greedy one (ties: the lowest index)."""
+    n = values.shape[0]
+    if rng.random() < epsilon:
+        return min(int(rng.random() * n), n - 1)
+    return argmax(values)
+
+
+@kernel
+def expected_value(values, epsilon):
+    """sum_b pi(b|s) q(s, b) under ε-greedy pi: ε mean(q) + (1 - ε) max(q)."""
+    n = values.shape[0]
+    total = 0.0
+    for b in range(n):
+        total += values[b]
+    return epsilon * total / n + (1.0 - epsilon) * values[argmax(values)]
+
+
+@kernel(inline="always")
+def _features(params, arrays, obs, out):
+    box_features(params.fourier_order, params.clip_features, arrays.low, arrays.span, obs, out)
+
+
+@kernel(inline="always")
+def _direction(params, arrays):
+    if params.fourier_steps == 1:
+        divide_by_norms(arrays.phi, arrays.norms, arrays.grad)
+        return arrays.grad
+    return arrays.phi
+
+
+@kernel
+def one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, terminal):
+    """w[A] += alpha_x (R + gamma E_pi q(S', .) - q(S, A)) phi(S); returns delta."""
+    arrays.acted_on[0] = math.nan
+    arrays.next_action[0] = -1
+    _features(params, arrays, obs, arrays.phi)
+    target = reward
+    if not terminal:
+        _features(params, arrays, obs_next, arrays.phi_next)
+        action_values(arrays.w, arrays.phi_next, arrays.values)
+        target += params.gamma * expected_value(arrays.values, params.epsilon)
+    q_sa = 0.0
+    for i in range(arrays.phi.shape[0]):
+        q_sa += arrays.w[action, i] * arrays.phi[i]
+    delta = target - q_sa
+    grad = _direction(params, arrays)
+    for i in range(grad.shape[0]):
+        arrays.w[action, i] += params.alpha_explore * delta * grad[i]
+    return delta
+
+
+# ------------------------------------------------------------------------ the interface
+@lk.implements(lk.start_train, SarsaKernelParams)
+@kernel
+def sarsa_start_train(params, arrays):
+    arrays.z[:] = 0.0
+    arrays.next_action[0] = -1
+
+
+@lk.implements(lk.act, SarsaKernelParams)
+@kernel
+def sarsa_act(params, arrays, obs, rng):
+    """A' of the last update if it was chosen in this S, else an ε-greedy draw; weight 1."""
+    _features(params, arrays, obs, arrays.phi)
+    for j in range(obs.shape[0]):
+        arrays.acted_on[j] = obs[j]
+    if arrays.next_action[0] >= 0 and lk.same_observation(arrays.next_obs, obs):
+        a = arrays.next_action[0]
+    else:
+        action_values(arrays.w, arrays.phi, arrays.values)
+        a = epsilon_greedy(arrays.values, params.epsilon, rng)
+    arrays.next_action[0] = -1
+    return a, 1.0
+
+
+@lk.implements(lk.learn, SarsaKernelParams)
+@kernel
+def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+    """One Sarsa(λ) step (S&B §12.7, accumulating traces); chooses A' for the next step."""
+    if not lk.same_observation(arrays.acted_on, obs):
+        _features(params, arrays, obs, arrays.phi)
+    arrays.acted_on[0] = math.nan
+    q_sa = 0.0
+    for i in range(arrays.phi.shape[0]):
+        q_sa += arrays.w[action, i] * arrays.phi[i]
+    target = reward
+    if terminal:
+        arrays.next_action[0] = -1
+    else:
+        _features(params, arrays, obs_next, arrays.phi_next)
+        action_values(arrays.w, arrays.phi_next, arrays.values)
+        a_next = epsilon_greedy(arrays.values, params.epsilon, rng)
+        target += params.gamma * arrays.values[a_next]
+        arrays.next_action[0] = a_next
+        for j in range(obs_next.shape[0]):
+            arrays.next_obs[j] = obs_next[j]
+    delta = target - q_sa
+    grad = _direction(params, arrays)
+    z, w = arrays.z, arrays.w
+    z *= params.gamma * params.trace_decay
+    for i in range(grad.shape[0]):
+        z[action, i] += grad[i]
+    step = params.alpha * delta
+    for b in range(w.shape[0]):
+        for i in range(w.shape[1]):
+            w[b, i] += step * z[b, i]
+    return 0
+
+
+@lk.implements(lk.greedy, SarsaKernelParams)
+@kernel
+def sarsa_greedy(params, arrays, obs):
+    arrays.acted_on[0] = math.nan
+    _features(params, arrays, obs, arrays.phi)
+    action_values(arrays.w, arrays.phi, arrays.values)
+    return argmax(arrays.values)
+
+
+@lk.implements(lk.learn_off_policy, SarsaKernelParams)
+@kernel
+def sarsa_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal):
+    one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, terminal)
+
+
+@lk.implements(lk.learn_replayed, SarsaKernelParams)
+@kernel
+def sarsa_learn_replayed(params, arrays, obs, action, reward, obs_next):
+    one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, False)
+
+
+# ------------------------------------------------------------------------ the factory
+def make(spec: Any) -> CompiledLearner:
+    """Sarsa(λ) of ``spec`` (registry entry ``sarsa-lambda``)."""
+    own: SarsaParams = spec.params if spec.params is not None else SarsaParams()
+    agent = spec.agent
+    params = SarsaKernelParams(
+        alpha=float(own.alpha),
+        alpha_explore=float(own.explore_factor * own.alpha),
+        trace_decay=float(own.trace_decay),
+        gamma=float(agent.gamma),
+        epsilon=float(agent.epsilon),
+        fourier_order=int(agent.fourier_order),
+        clip_features=int(agent.feature_clip == "clip"),
+        fourier_steps=int(agent.step_scaling == "fourier"),
+    )
+    low = np.asarray(spec.low, dtype=np.float64)
+    high = np.asarray(spec.high, dtype=np.float64)
+    d, n = low.shape[0], spec.n_actions
+    f = n_features(agent.fourier_order, d)
+    arrays = SarsaArrays(
+        w=np.full((n, f), float(agent.init_weight)),
+        z=np.zeros((n, f)),
+        next_action=np.full(1, -1, dtype=np.int64),
+        next_obs=np.zeros(d),
+        low=low.copy(),
+        span=high - low,
+        norms=fourier_norms(agent.fourier_order, d),
+        phi=np.zeros(f),
+        phi_next=np.zeros(f),
+        values=np.zeros(n),
+        grad=np.zeros(f),
+        acted_on=np.full(d, np.nan),
+    )
+    return CompiledLearner(
+        spec, params, arrays, ("w", "z", "next_action", "next_obs"), weights=("w",)
+    )
