@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.core import types
+from numba.extending import overload
 
 from airsled.jit import kernel
 from airsled.params import RigKernelParams, RigProfile
@@ -84,28 +86,49 @@ def fourier_2d(order, sx, sv, out):
         sxp, sx_ = sx_, 2.0 * c1x * sx_ - sxp
 
 
-@kernel
 def box_features(order, clip, low, span, obs, out):
     """The (order+1)^d Fourier features of an observation ``obs`` of the box [low, low + span]
-    (any dimension d) into ``out``; the scaled observation is clipped into [0, 1]^d when ``clip``
-    is 1. ``span`` is high - low. For d = 2 this is :func:`fourier_features` bit for bit."""
-    d = obs.shape[0]
-    if d == 2:
-        s0 = (obs[0] - low[0]) / span[0]
-        s1 = (obs[1] - low[1]) / span[1]
-        if clip == 1:
-            s0 = min(max(s0, 0.0), 1.0)
-            s1 = min(max(s1, 0.0), 1.0)
-        fourier_2d(order, s0, s1, out)
-    else:
-        _fourier_nd(order, clip, low, span, obs, out)
+    into ``out``; the scaled observation is clipped into [0, 1]^d when ``clip`` is 1. ``low``
+    and ``span`` (= high - low) are tuples of d floats, and d picks the implementation when a
+    kernel that calls this compiles: for d = 2 it is :func:`fourier_features` bit for bit
+    (a 2-D kernel apart from the d-dimensional one, so that neither slows the other).
+    From Python: :func:`box_basis`."""
+    raise TypeError("box_features is a compiled kernel: call it from a kernel, or box_basis")
+
+
+def _box_features_2d(order, clip, low, span, obs, out):
+    s0 = (obs[0] - low[0]) / span[0]
+    s1 = (obs[1] - low[1]) / span[1]
+    if clip == 1:
+        s0 = min(max(s0, 0.0), 1.0)
+        s1 = min(max(s1, 0.0), 1.0)
+    fourier_2d(order, s0, s1, out)
+
+
+def _box_features_nd(order, clip, low, span, obs, out):
+    _fourier_nd(order, clip, low, span, obs, out)
+
+
+@overload(box_features)
+def _box_features(order, clip, low, span, obs, out):
+    if isinstance(low, types.UniTuple) and low.count == 2:
+        return _box_features_2d
+    return _box_features_nd
+
+
+@kernel
+def learner_features(params, low, span, obs, out):
+    """:func:`box_features` in a learner's basis: ``params`` has ``fourier_order`` and
+    ``clip_features`` (AgentParams.fourier_order, feature_clip)."""
+    box_features(params.fourier_order, params.clip_features, low, span, obs, out)
 
 
 @kernel
 def _fourier_nd(order, clip, low, span, obs, out):
     """cos(pi c . s~) = Re prod_j exp(i pi c_j s~_j): per dimension the multiples k pi s~_j by
-    the Chebyshev recurrences (two trigonometric calls), then the products over c in
-    lexicographic order, each prefix product kept, so a feature costs about one complex product."""
+    the Chebyshev recurrences (two trigonometric calls), then the products of the first j
+    dimensions' factors built level by level (each level one complex product per entry), and
+    the real part of the last level's: about 4 floating-point operations a feature."""
     d = obs.shape[0]
     n = order + 1
     cos_k = np.empty((d, n))
@@ -121,26 +144,33 @@ def _fourier_nd(order, clip, low, span, obs, out):
             sin_k[j, k] = sn
             cp, c = c, 2.0 * c1 * c - cp
             sp, sn = sn, 2.0 * c1 * sn - sp
-    re = np.empty(d + 1)  # re[j], im[j]: the product over the first j digits
-    im = np.empty(d + 1)
-    digit = np.zeros(d, dtype=np.int64)
+    size = out.shape[0] // n  # the products over the first d - 1 dimensions
+    re = np.empty(size)
+    im = np.empty(size)
     re[0], im[0] = 1.0, 0.0
-    for j in range(d):
-        re[j + 1], im[j + 1] = re[j], im[j]  # digit 0: exp(0) = 1
-    total = out.shape[0]
-    for i in range(total):
-        out[i] = re[d]
-        j = d - 1
-        while j >= 0 and digit[j] == n - 1:
-            digit[j] = 0
-            j -= 1
-        if j < 0:
-            break
-        digit[j] += 1
-        for jj in range(j, d):
-            c, sn = cos_k[jj, digit[jj]], sin_k[jj, digit[jj]]
-            re[jj + 1] = re[jj] * c - im[jj] * sn
-            im[jj + 1] = re[jj] * sn + im[jj] * c
+    filled = 1
+    for j in range(d - 1):  # expand in place, from the back, so that no entry is read late
+        for p in range(filled - 1, -1, -1):
+            rp, ip = re[p], im[p]
+            for k in range(n - 1, -1, -1):
+                re[p * n + k] = rp * cos_k[j, k] - ip * sin_k[j, k]
+                im[p * n + k] = rp * sin_k[j, k] + ip * cos_k[j, k]
+        filled *= n
+    last = d - 1
+    for p in range(size):
+        rp, ip = re[p], im[p]
+        for k in range(n):
+            out[p * n + k] = rp * cos_k[last, k] - ip * sin_k[last, k]
+
+
+def box_low(low: np.ndarray) -> tuple[float, ...]:
+    """The low bounds of an observation box as :func:`box_features` takes them."""
+    return tuple(float(x) for x in low)
+
+
+def box_span(low: np.ndarray, high: np.ndarray) -> tuple[float, ...]:
+    """high - low of an observation box as :func:`box_features` takes it."""
+    return tuple(float(h) - float(lo) for lo, h in zip(low, high, strict=True))
 
 
 def fourier_norms(order: int, dim: int = 2) -> np.ndarray:
@@ -179,6 +209,34 @@ def fourier_step_scale(order, grad, out):
             out[i] = grad[i]
         else:
             out[i] = grad[i] / math.sqrt(cx * cx + cv * cv)
+
+
+@kernel
+def _box_many(order, clip, low, span, observations, out):
+    for k in range(observations.shape[0]):
+        box_features(order, clip, low, span, observations[k], out[k])
+
+
+def box_basis(
+    observations: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    order: int = 3,
+    clip: bool = True,
+) -> np.ndarray:
+    """Features of many observations of the box [low, high] at once: (N, d) -> (N, (order+1)^d)
+    (the basis of :func:`airsled.learners.make_linear_learner`)."""
+    low = np.asarray(low, dtype=np.float64)
+    high = np.asarray(high, dtype=np.float64)
+    d = low.shape[0]
+    if not 1 <= order <= MAX_ORDER or n_features(order, d) > MAX_FEATURES:
+        raise ValueError(f"order {order} in {d} dimensions is out of range")
+    observations = np.ascontiguousarray(np.atleast_2d(observations), dtype=np.float64)
+    if observations.shape[1] != d:
+        raise ValueError(f"observations must have shape (N, {d}), got {observations.shape}")
+    out = np.empty((observations.shape[0], n_features(order, d)))
+    _box_many(order, int(clip), box_low(low), box_span(low, high), observations, out)
+    return out
 
 
 def fourier_basis(

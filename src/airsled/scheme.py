@@ -95,9 +95,8 @@ def episode_kernel(
             obs_next[1] = v2
             r = rk.reward(rp, x2)
             terminal = terminal_at_end == 1 and t == n_steps - 1
-            clips += lk.train_learn(
-                update, memory, params, arrays, obs, a, weight, r, obs_next, terminal, rng
-            )
+            clips += lk.learn(params, arrays, obs, a, weight, r, obs_next, terminal, rng)
+            lk.on_train_step(update, memory, params, arrays, obs, a, r, obs_next)
         else:
             a, b, override = lk.explore_action(policy, obs, episode, rng)
             x2, v2 = rk.step(rig_state, rp, a, rig_rng)

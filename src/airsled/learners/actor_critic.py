@@ -23,7 +23,14 @@ from airsled.agents.policy import greedy as greedy_action
 from airsled.agents.policy import select_action, softmax_policy
 from airsled.agents.ppo import ppo_update
 from airsled.agents.replay import replay_step
-from airsled.features import box_features, divide_by_norms, fourier_norms, n_features
+from airsled.features import (
+    box_low,
+    box_span,
+    divide_by_norms,
+    fourier_norms,
+    learner_features,
+    n_features,
+)
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.base import CompiledLearner, LearnerSpec
@@ -41,8 +48,8 @@ class ActorCriticArrays(NamedTuple):
     w: np.ndarray  # critic weights (n_features,)
     z_theta: np.ndarray  # actor eligibility trace (A2C(λ))
     z_w: np.ndarray  # critic eligibility trace (A2C(λ))
-    low: np.ndarray  # the observation box: low bounds (d,)
-    span: np.ndarray  # and high - low (d,)
+    low: tuple[float, ...]  # the observation box: its low bounds (d of them)
+    span: tuple[float, ...]  # and high - low
     norms: np.ndarray  # ‖c_i‖ of each feature (step_scaling = fourier)
     phi: np.ndarray  # scratch: phi(S)
     phi_next: np.ndarray  # scratch: phi(S')
@@ -50,6 +57,7 @@ class ActorCriticArrays(NamedTuple):
     probs_scratch: np.ndarray  # scratch: pi during PPO passes and replay
     grad: np.ndarray  # scratch: phi with per-feature step sizes
     acted_on: np.ndarray  # the observation whose phi and pi act left in the scratch (NaN: none)
+    next_of: np.ndarray  # the observation whose phi the scratch phi_next holds (NaN: none)
 
 
 #: what a checkpoint keeps (the rest is derived or scratch)
@@ -59,15 +67,15 @@ PERSISTENT = ("theta", "w", "z_theta", "z_w")
 def new_arrays(
     n_actions: int, order: int, low: np.ndarray, high: np.ndarray, init: float = 0.0
 ) -> ActorCriticArrays:
-    d = low.shape[0]
+    d = len(low)
     f = n_features(order, d)
     return ActorCriticArrays(
         theta=np.full((n_actions, f), init),
         w=np.full(f, init),
         z_theta=np.zeros((n_actions, f)),
         z_w=np.zeros(f),
-        low=np.array(low, dtype=np.float64),
-        span=np.asarray(high, dtype=np.float64) - np.asarray(low, dtype=np.float64),
+        low=box_low(low),
+        span=box_span(low, high),
         norms=fourier_norms(order, d),
         phi=np.zeros(f),
         phi_next=np.zeros(f),
@@ -75,21 +83,17 @@ def new_arrays(
         probs_scratch=np.zeros(n_actions),
         grad=np.zeros(f),
         acted_on=np.full(d, np.nan),
+        next_of=np.full(d, np.nan),
     )
 
 
-@kernel(inline="always")
-def features(params, arrays, obs, out):
-    box_features(params.fourier_order, params.clip_features, arrays.low, arrays.span, obs, out)
-
-
-@kernel(inline="always")
-def step_direction(params, arrays):
-    """The vector the steps follow: phi, or phi / ‖c‖ (step_scaling = fourier)."""
-    if params.fourier_steps == 1:
-        divide_by_norms(arrays.phi, arrays.norms, arrays.grad)
-        return arrays.grad
-    return arrays.phi
+@kernel
+def step_direction(fourier_steps, phi, norms, grad):
+    """The vector the steps follow: phi, or phi / ‖c‖ into ``grad`` (step_scaling = fourier)."""
+    if fourier_steps == 1:
+        divide_by_norms(phi, norms, grad)
+        return grad
+    return phi
 
 
 # ------------------------------------------------------------------------ the interface
@@ -104,8 +108,12 @@ def ac_start_train(params, arrays):
 @lk.implements(lk.act, AgentKernelParams)
 @kernel
 def ac_act(params, arrays, obs, rng):
-    """Features of S, pi(.|S), the choice (§4.2); returns (action, actor weight)."""
-    features(params, arrays, obs, arrays.phi)
+    """Features of S, pi(.|S), the choice (§4.2); returns (action, actor weight). phi(S) is the
+    last update's phi(S') when S is that S' (the same numbers, computed once)."""
+    if lk.same_observation(arrays.next_of, obs):
+        arrays.phi[:] = arrays.phi_next
+    else:
+        learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     softmax_policy(arrays.theta, arrays.phi, arrays.probs)
     arrays.acted_on[:] = obs
     return select_action(
@@ -121,13 +129,16 @@ def ac_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rn
     ``terminal`` marks the last step of an episode treated as terminal (v(S') = 0 there;
     AgentParams.episode_end). The critic steps at ``alpha_critic`` (critic_step)."""
     if not lk.same_observation(arrays.acted_on, obs):  # not the S of the last act: afresh
-        features(params, arrays, obs, arrays.phi)
+        learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
         softmax_policy(arrays.theta, arrays.phi, arrays.probs)
     arrays.acted_on[0] = math.nan  # theta moves: the scratch no longer holds pi(.|S)
-    features(params, arrays, obs_next, arrays.phi_next)
+    learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
     if terminal:
         arrays.phi_next[:] = 0.0
-    grad = step_direction(params, arrays)
+        arrays.next_of[0] = math.nan
+    else:
+        arrays.next_of[:] = obs_next
+    grad = step_direction(params.fourier_steps, arrays.phi, arrays.norms, arrays.grad)
     theta, w, phi, phi_next, probs = (
         arrays.theta,
         arrays.w,
@@ -161,7 +172,7 @@ def ac_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rn
 def ac_greedy(params, arrays, obs):
     """The most probable action of pi(.|S) (the control test, Fig. 6)."""
     arrays.acted_on[0] = math.nan
-    features(params, arrays, obs, arrays.phi)
+    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     softmax_policy(arrays.theta, arrays.phi, arrays.probs)
     return greedy_action(arrays.probs)
 
@@ -171,12 +182,13 @@ def ac_greedy(params, arrays, obs):
 def ac_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal):
     """Off-PAC on an exploration transition (§3.2), importance-weighted by pi(A|S) / b(A|S)."""
     arrays.acted_on[0] = math.nan
-    features(params, arrays, obs, arrays.phi)
-    features(params, arrays, obs_next, arrays.phi_next)
+    arrays.next_of[0] = math.nan
+    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
+    learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
     if terminal:
         arrays.phi_next[:] = 0.0
     softmax_policy(arrays.theta, arrays.phi, arrays.probs)
-    grad = step_direction(params, arrays)
+    grad = step_direction(params.fourier_steps, arrays.phi, arrays.norms, arrays.grad)
     offpac_update(
         arrays.theta, arrays.w, arrays.phi, arrays.phi_next, reward, action, arrays.probs,
         behaviour_prob, params.alpha_op, params.gamma, params.alpha_op_critic, grad,
@@ -185,19 +197,25 @@ def ac_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs
 
 @lk.implements(lk.learn_replayed, AgentKernelParams)
 @kernel
-def ac_learn_replayed(params, arrays, obs, action, reward, obs_next):
-    """ER's update on one replayed quadruple (Algorithm 1): ratio 1, theta (and w with
+def ac_learn_replayed(params, arrays, transitions, actions, rows, n):
+    """ER's update on each replayed quadruple (Algorithm 1): ratio 1, theta (and w with
     replay_critic) at ER's rates."""
     arrays.acted_on[0] = math.nan
-    features(params, arrays, obs, arrays.phi)
-    features(params, arrays, obs_next, arrays.phi_next)
-    softmax_policy(arrays.theta, arrays.phi, arrays.probs_scratch)
-    grad = step_direction(params, arrays)
-    replay_step(
-        arrays.theta, arrays.w, arrays.phi, arrays.phi_next, reward, action,
-        arrays.probs_scratch, params.alpha_er, params.gamma, params.replay_critic,
-        params.alpha_er_critic, grad,
-    )  # fmt: skip
+    arrays.next_of[0] = math.nan
+    d = len(arrays.low)
+    for i in range(n):
+        k = rows[i]
+        learner_features(params, arrays.low, arrays.span, transitions[k, :d], arrays.phi)
+        learner_features(
+            params, arrays.low, arrays.span, transitions[k, d : 2 * d], arrays.phi_next
+        )
+        softmax_policy(arrays.theta, arrays.phi, arrays.probs_scratch)
+        grad = step_direction(params.fourier_steps, arrays.phi, arrays.norms, arrays.grad)
+        replay_step(
+            arrays.theta, arrays.w, arrays.phi, arrays.phi_next, transitions[k, 2 * d], actions[k],
+            arrays.probs_scratch, params.alpha_er, params.gamma, params.replay_critic,
+            params.alpha_er_critic, grad,
+        )  # fmt: skip
 
 
 # ------------------------------------------------------------------------ the factory

@@ -184,9 +184,11 @@ class CompiledLearner:
         self._forget_scratch()
 
     def _forget_scratch(self) -> None:
-        acted_on = getattr(self.arrays, "acted_on", None)
-        if acted_on is not None:
-            acted_on[:] = np.nan
+        """Mark the scratch as holding no observation's features (the weights changed)."""
+        for name in ("acted_on", "next_of"):
+            marker = getattr(self.arrays, name, None)
+            if marker is not None:
+                marker[:] = np.nan
 
     def weights(self) -> dict[str, np.ndarray]:
         return {name: getattr(self.arrays, name).copy() for name in self._weights}

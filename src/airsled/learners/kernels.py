@@ -17,7 +17,7 @@ learner (dispatched on ``params``)
     learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng) -> clipped
     greedy(params, arrays, obs) -> action                   the deployed policy (Fig. 6)
     learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal)
-    learn_replayed(params, arrays, obs, action, reward, obs_next)
+    learn_replayed(params, arrays, transitions, actions, rows, n)  ER's replayed quadruples
 exploration-episode update (dispatched on ``update``)
     on_train_step(update, memory, params, arrays, obs, action, reward, obs_next)
     on_explore_step(update, memory, params, arrays, obs, action, behaviour_prob, reward,
@@ -70,7 +70,6 @@ __all__ = [
     "record_start_train",
     "same_observation",
     "start_train",
-    "train_learn",
 ]
 
 
@@ -104,8 +103,10 @@ learn_off_policy = _generic(
 )
 learn_replayed = _generic(
     "learn_replayed",
-    "One update on a replayed training quadruple (S, A, R, S').",
-    "params arrays obs action reward obs_next",
+    "One update on each replayed training quadruple (S, A, R, S') of the memory's rows "
+    "``rows[:n]``, in order (one call for all of a step's draws, so that the loop over them "
+    "compiles into one function).",
+    "params arrays transitions actions rows n",
 )
 on_train_step = _generic(
     "on_train_step",
@@ -149,7 +150,7 @@ def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any
             return None
 
         typing.__signature__ = inspect.signature(generic)  # type: ignore[attr-defined]
-        overload(generic, inline="always")(typing)
+        overload(generic)(typing)
         return impl
 
     return register
@@ -184,6 +185,9 @@ def same_observation(a, b):
 
 
 # ------------------------------------------------------------------------ the record
+# The compiled episode (airsled.scheme.episode_kernel) unpacks the record once and calls the
+# generic kernels; the per-step calls from Python go through the ``record_*`` kernels below,
+# which unpack it and call the same generic kernels in the same order.
 @structref.register
 class LearnerRecordType(types.StructRef):
     def preprocess_fields(self, fields: Any) -> Any:
@@ -206,19 +210,6 @@ def new_record(params, arrays, update, memory, rng):
     return LearnerRecord(params, arrays, update, memory, rng)
 
 
-# The steps both loops call: the compiled episode unpacks the record once per episode and calls
-# these; the per-step calls from Python go through the ``record_*`` kernels, which unpack it.
-@kernel(inline="always")
-def train_learn(
-    update, memory, params, arrays, obs, action, weight, reward, obs_next, terminal, rng
-):
-    """A training step's learning: the learner's update, then the exploration-episode
-    update's part of it (ER stores the quadruple). Returns the clipped updates."""
-    clipped = learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng)
-    on_train_step(update, memory, params, arrays, obs, action, reward, obs_next)
-    return clipped
-
-
 @kernel
 def record_start_train(rec):
     start_train(rec.params, rec.arrays)
@@ -231,11 +222,12 @@ def record_act(rec, obs):
 
 @kernel
 def record_learn(rec, obs, action, weight, reward, obs_next, terminal):
-    """:func:`train_learn` of the record's learner."""
-    return train_learn(
-        rec.update, rec.memory, rec.params, rec.arrays, obs, action, weight, reward, obs_next,
-        terminal, rec.rng,
-    )  # fmt: skip
+    """A training step's learning: the learner's update, then the exploration-episode update's
+    part of it (ER stores the quadruple). Returns the clipped updates."""
+    params, arrays = rec.params, rec.arrays
+    clipped = learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rec.rng)
+    on_train_step(rec.update, rec.memory, params, arrays, obs, action, reward, obs_next)
+    return clipped
 
 
 @kernel

@@ -33,7 +33,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from airsled.agents.policy import greedy as argmax
-from airsled.features import box_features, divide_by_norms, fourier_norms, n_features
+from airsled.features import (
+    box_low,
+    box_span,
+    divide_by_norms,
+    fourier_norms,
+    learner_features,
+    n_features,
+)
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.base import CompiledLearner
@@ -53,9 +60,10 @@ class SarsaParams:
     gamma, epsilon, init_weight)."""
 
     alpha: float = _p(
-        0.05,
+        0.005,
         "-",
-        "project choice: the best of 0.01, 0.02, 0.05, 0.1 on the air sled (docs/algorithms.md)",
+        "project choice: the best final return of 0.002, 0.003, 0.005, 0.007, 0.01, 0.02, 0.05 "
+        "and 0.1 on the air sled, base variant, 5 seeds (docs/algorithms.md)",
         "step size α of the action-value weights",
     )
     trace_decay: float = _p(
@@ -96,8 +104,8 @@ class SarsaArrays(NamedTuple):
     z: np.ndarray  # eligibility trace, like w
     next_action: np.ndarray  # [A'] chosen by the last update, -1 for none
     next_obs: np.ndarray  # the S' it was chosen in
-    low: np.ndarray  # the observation box (d,)
-    span: np.ndarray
+    low: tuple[float, ...]  # the observation box: its low bounds (d of them)
+    span: tuple[float, ...]  # and high - low
     norms: np.ndarray  # ‖c_i‖ (step_scaling = fourier)
     phi: np.ndarray  # scratch: phi(S)
     phi_next: np.ndarray  # scratch: phi(S')
@@ -136,17 +144,13 @@ def expected_value(values, epsilon):
     return epsilon * total / n + (1.0 - epsilon) * values[argmax(values)]
 
 
-@kernel(inline="always")
-def _features(params, arrays, obs, out):
-    box_features(params.fourier_order, params.clip_features, arrays.low, arrays.span, obs, out)
-
-
-@kernel(inline="always")
-def _direction(params, arrays):
+@kernel
+def _direction(params, phi, norms, grad):
+    """phi, or phi / ‖c‖ into ``grad`` (step_scaling = fourier)."""
     if params.fourier_steps == 1:
-        divide_by_norms(arrays.phi, arrays.norms, arrays.grad)
-        return arrays.grad
-    return arrays.phi
+        divide_by_norms(phi, norms, grad)
+        return grad
+    return phi
 
 
 @kernel
@@ -154,17 +158,17 @@ def one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, termi
     """w[A] += alpha_x (R + gamma E_pi q(S', .) - q(S, A)) phi(S); returns delta."""
     arrays.acted_on[0] = math.nan
     arrays.next_action[0] = -1
-    _features(params, arrays, obs, arrays.phi)
+    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     target = reward
     if not terminal:
-        _features(params, arrays, obs_next, arrays.phi_next)
+        learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
         action_values(arrays.w, arrays.phi_next, arrays.values)
         target += params.gamma * expected_value(arrays.values, params.epsilon)
     q_sa = 0.0
     for i in range(arrays.phi.shape[0]):
         q_sa += arrays.w[action, i] * arrays.phi[i]
     delta = target - q_sa
-    grad = _direction(params, arrays)
+    grad = _direction(params, arrays.phi, arrays.norms, arrays.grad)
     for i in range(grad.shape[0]):
         arrays.w[action, i] += params.alpha_explore * delta * grad[i]
     return delta
@@ -182,7 +186,7 @@ def sarsa_start_train(params, arrays):
 @kernel
 def sarsa_act(params, arrays, obs, rng):
     """A' of the last update if it was chosen in this S, else an ε-greedy draw; weight 1."""
-    _features(params, arrays, obs, arrays.phi)
+    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     for j in range(obs.shape[0]):
         arrays.acted_on[j] = obs[j]
     if arrays.next_action[0] >= 0 and lk.same_observation(arrays.next_obs, obs):
@@ -199,7 +203,7 @@ def sarsa_act(params, arrays, obs, rng):
 def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
     """One Sarsa(λ) step (S&B §12.7, accumulating traces); chooses A' for the next step."""
     if not lk.same_observation(arrays.acted_on, obs):
-        _features(params, arrays, obs, arrays.phi)
+        learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     arrays.acted_on[0] = math.nan
     q_sa = 0.0
     for i in range(arrays.phi.shape[0]):
@@ -208,7 +212,7 @@ def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal,
     if terminal:
         arrays.next_action[0] = -1
     else:
-        _features(params, arrays, obs_next, arrays.phi_next)
+        learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
         action_values(arrays.w, arrays.phi_next, arrays.values)
         a_next = epsilon_greedy(arrays.values, params.epsilon, rng)
         target += params.gamma * arrays.values[a_next]
@@ -216,7 +220,7 @@ def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal,
         for j in range(obs_next.shape[0]):
             arrays.next_obs[j] = obs_next[j]
     delta = target - q_sa
-    grad = _direction(params, arrays)
+    grad = _direction(params, arrays.phi, arrays.norms, arrays.grad)
     z, w = arrays.z, arrays.w
     z *= params.gamma * params.trace_decay
     for i in range(grad.shape[0]):
@@ -232,7 +236,7 @@ def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal,
 @kernel
 def sarsa_greedy(params, arrays, obs):
     arrays.acted_on[0] = math.nan
-    _features(params, arrays, obs, arrays.phi)
+    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     action_values(arrays.w, arrays.phi, arrays.values)
     return argmax(arrays.values)
 
@@ -245,8 +249,14 @@ def sarsa_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, 
 
 @lk.implements(lk.learn_replayed, SarsaKernelParams)
 @kernel
-def sarsa_learn_replayed(params, arrays, obs, action, reward, obs_next):
-    one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, False)
+def sarsa_learn_replayed(params, arrays, transitions, actions, rows, n):
+    d = len(arrays.low)
+    for i in range(n):
+        k = rows[i]
+        one_step_expected_sarsa(
+            params, arrays, transitions[k, :d], actions[k], transitions[k, 2 * d],
+            transitions[k, d : 2 * d], False,
+        )  # fmt: skip
 
 
 # ------------------------------------------------------------------------ the factory
@@ -273,8 +283,8 @@ def make(spec: Any) -> CompiledLearner:
         z=np.zeros((n, f)),
         next_action=np.full(1, -1, dtype=np.int64),
         next_obs=np.zeros(d),
-        low=low.copy(),
-        span=high - low,
+        low=box_low(low),
+        span=box_span(low, high),
         norms=fourier_norms(agent.fourier_order, d),
         phi=np.zeros(f),
         phi_next=np.zeros(f),

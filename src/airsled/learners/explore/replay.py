@@ -2,9 +2,11 @@
 
 Every training step stores its quadruple (S, A, S', R) in the scheme's memory, which holds the
 most recent ``replay_episodes`` training episodes; every exploration step draws
-``replay_draws`` quadruples uniformly (with replacement) and hands each to the learner's
-``learn_replayed`` (for the actor-critics :func:`airsled.agents.replay.replay_step`: ratio 1, at
-α_ER of Table 1). The exploration transition itself is not learned from.
+``replay_draws`` quadruples uniformly (with replacement) and hands them, in draw order, to the
+learner's ``learn_replayed`` (for the actor-critics :func:`airsled.agents.replay.replay_step`:
+ratio 1, at α_ER of Table 1). The exploration transition itself is not learned from. (The draws
+use no other random number in between, so drawing all of them first draws what drawing each
+before its update would.)
 """
 
 from __future__ import annotations
@@ -22,8 +24,7 @@ class ReplayUpdate(NamedTuple):
     """ER's exploration-episode update."""
 
     draws: int  # quadruples replayed per exploration step (SchemeParams.replay_draws)
-    obs: np.ndarray  # scratch: the replayed S
-    obs_next: np.ndarray  # scratch: the replayed S'
+    rows: np.ndarray  # scratch: the rows drawn
 
 
 @lk.implements(lk.on_train_step, ReplayUpdate)
@@ -37,18 +38,17 @@ def replay_on_train_step(update, memory, params, arrays, obs, action, reward, ob
 def replay_on_explore_step(
     update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
 ):
-    d = obs.shape[0]
-    s, s_next, stored = update.obs, update.obs_next, memory.transitions
-    for _ in range(update.draws):
+    n = 0
+    for i in range(update.draws):
         k = replay_draw(memory.meta, rng)
-        if k < 0:
-            return
-        for j in range(d):
-            s[j] = stored[k, j]
-            s_next[j] = stored[k, d + j]
-        lk.learn_replayed(params, arrays, s, memory.actions[k], stored[k, 2 * d], s_next)
+        if k < 0:  # an empty memory: nothing to replay
+            break
+        update.rows[i] = k
+        n += 1
+    if n > 0:
+        lk.learn_replayed(params, arrays, memory.transitions, memory.actions, update.rows, n)
 
 
 def make(spec: Any) -> ReplayUpdate:
-    d = spec.obs_dim
-    return ReplayUpdate(int(spec.scheme.replay_draws), np.zeros(d), np.zeros(d))
+    draws = int(spec.scheme.replay_draws)
+    return ReplayUpdate(draws, np.zeros(draws, dtype=np.int64))

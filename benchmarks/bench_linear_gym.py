@@ -1,0 +1,108 @@
+"""Speed of the paper's linear learners on Gymnasium envs: the env's raw step rate against the
+env and a learner together (``airsled.learners.make_linear_learner``), one step at a time from
+Python as any Gymnasium loop drives them. Figures go to docs/performance.md.
+
+    python benchmarks/bench_linear_gym.py            # 20,000 steps per measure, best of 5
+    python benchmarks/bench_linear_gym.py --quick    # 5,000 steps, best of 3
+
+Target: env + learner at >= 50 % of the env's raw step rate on MountainCar-v0 and Acrobot-v1.
+Each measure drives the same env through the same number of steps; the raw loop takes actions
+from a seeded generator, the learner loop takes the learner's and updates it at every step
+(``learn`` on training steps; with ``--explore`` also an exploration-step update through
+``learn_explore`` on every step, as an exploration episode would).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from airsled.learners import make_linear_learner
+from airsled.params import AgentParams
+
+ENVS = ("MountainCar-v0", "Acrobot-v1")
+LEARNERS = (("a2c", "base"), ("ppo", "offpac"), ("sarsa-lambda", "base"), ("a2c", "er"))
+
+
+def raw_rate(env_id: str, steps: int, seed: int = 0) -> float:
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    actions = np.random.default_rng(seed).integers(env.action_space.n, size=steps).tolist()
+    t = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - t)
+
+
+def learner_rate(env_id: str, algo: str, variant: str, steps: int, explore: bool) -> float:
+    env = gym.make(env_id)
+    learner = make_linear_learner(
+        env.observation_space,
+        env.action_space,
+        algo,
+        variant,
+        params=AgentParams(),
+        rng=np.random.default_rng(0),
+    )
+    obs, _ = env.reset(seed=0)
+    learner.start_episode("train")
+    learner.learn(obs, *learner.act(obs), 0.0, obs, False)  # compile or load before the clock
+    t = time.perf_counter()
+    for _ in range(steps):
+        a, weight = learner.act(obs)
+        obs_next, r, terminated, truncated, _ = env.step(a)
+        learner.learn(obs, a, weight, r, obs_next, terminated)
+        if explore:
+            learner.learn_explore(obs, a, 1.0 / env.action_space.n, r, obs_next, terminated)
+        obs = obs_next
+        if terminated or truncated:
+            obs, _ = env.reset()
+            learner.start_episode("train")
+    return steps / (time.perf_counter() - t)
+
+
+def best(fn: Any, repeats: int, *args: Any) -> float:
+    return max(fn(*args) for _ in range(repeats))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    args = ap.parse_args()
+    steps, repeats = (5_000, 3) if args.quick else (20_000, 5)
+    res: dict[str, Any] = {
+        "machine": f"{platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"gymnasium {gym.__version__}",
+        "steps": steps,
+        "envs": {},
+    }
+    print(f"machine: {res['machine']}; {steps:,} steps per measure, best of {repeats}")
+    for env_id in ENVS:
+        raw = best(raw_rate, repeats, env_id, steps)
+        row: dict[str, Any] = {"raw_steps_per_s": raw}
+        print(f"{env_id}: raw {raw:,.0f} steps/s")
+        for algo, variant in LEARNERS:
+            explore = variant != "base"
+            rate = best(learner_rate, repeats, env_id, algo, variant, steps, explore)
+            key = f"{algo}/{variant}" + (" +explore" if explore else "")
+            row[key] = {"steps_per_s": rate, "share_of_raw": rate / raw}
+            print(f"  + {key:<24} {rate:>10,.0f} steps/s  {100 * rate / raw:5.1f} % of raw")
+        res["envs"][env_id] = row
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
