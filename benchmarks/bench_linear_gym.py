@@ -8,8 +8,10 @@ Python as any Gymnasium loop drives them. Figures go to docs/performance.md.
 Target: env + learner at >= 50 % of the env's raw step rate on MountainCar-v0 and Acrobot-v1.
 Each measure drives the same env through the same number of steps; the raw loop takes actions
 from a seeded generator, the learner loop takes the learner's and updates it at every step
-(``learn`` on training steps; with ``--explore`` also an exploration-step update through
-``learn_explore`` on every step, as an exploration episode would).
+(``learn``; for the Off-PAC and ER variants also an exploration-step update through
+``learn_explore`` at every step, as an exploration episode would add). The raw and learner
+measures alternate within each repeat and each keeps its best, so that a load that comes and
+goes on a shared machine weighs on both alike.
 """
 
 from __future__ import annotations
@@ -70,10 +72,6 @@ def learner_rate(env_id: str, algo: str, variant: str, steps: int, explore: bool
     return steps / (time.perf_counter() - t)
 
 
-def best(fn: Any, repeats: int, *args: Any) -> float:
-    return max(fn(*args) for _ in range(repeats))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -89,13 +87,17 @@ def main() -> None:
     }
     print(f"machine: {res['machine']}; {steps:,} steps per measure, best of {repeats}")
     for env_id in ENVS:
-        raw = best(raw_rate, repeats, env_id, steps)
+        rates: dict[str, float] = {}
+        for _ in range(repeats):
+            rates["raw"] = max(rates.get("raw", 0.0), raw_rate(env_id, steps))
+            for algo, variant in LEARNERS:
+                key = f"{algo}/{variant}" + ("" if variant == "base" else " +explore")
+                rate = learner_rate(env_id, algo, variant, steps, variant != "base")
+                rates[key] = max(rates.get(key, 0.0), rate)
+        raw = rates.pop("raw")
         row: dict[str, Any] = {"raw_steps_per_s": raw}
         print(f"{env_id}: raw {raw:,.0f} steps/s")
-        for algo, variant in LEARNERS:
-            explore = variant != "base"
-            rate = best(learner_rate, repeats, env_id, algo, variant, steps, explore)
-            key = f"{algo}/{variant}" + (" +explore" if explore else "")
+        for key, rate in rates.items():
             row[key] = {"steps_per_s": rate, "share_of_raw": rate / raw}
             print(f"  + {key:<24} {rate:>10,.0f} steps/s  {100 * rate / raw:5.1f} % of raw")
         res["envs"][env_id] = row

@@ -245,8 +245,9 @@ def test_a_checkpoint_continues_the_run_bit_for_bit(tmp_path, variant) -> None:
 
 def test_it_learns_to_hold_the_sled_near_the_target() -> None:
     """Base Sarsa(λ), defaults, 5 seeds: the mean of the last five test returns beats the first
-    test episode by at least 15. Measured on seeds 0-9 (docs/algorithms.md): mean first test
-    −57.2, last five −17.6; every 5-seed subset gains at least 21.8 (median 39.5)."""
+    test episode by at least 15. Measured (docs/algorithms.md): seeds 0-9, mean first test −53.9,
+    last five −12.0, every 5-seed subset gains at least 36.8; held-out seeds 10-19, −50.4 →
+    −17.0, every 5-seed subset gains at least 22.7."""
     returns = np.array([Run("sarsa-lambda", "base", seed=s).run().test_returns() for s in range(5)])
     mean = returns.mean(axis=0)
     assert np.isfinite(returns).all()

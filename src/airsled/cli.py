@@ -151,17 +151,21 @@ def _build_config(
 def _check_rig_spec(spec: str | None) -> None:
     if spec is None or spec == "sim":
         return
-    if not spec.startswith("serial:"):
-        fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
-    if not spec[len("serial:") :].strip():
-        fail("--rig serial: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
+    from airsled.hardware.rigs import RIGS
+
+    kind, colon, address = spec.partition(":")
+    if kind not in RIGS or not colon:
+        kinds = " or ".join(f"'{k}:{'PORT' if k == 'serial' else 'ADDRESS'}'" for k in RIGS)
+        fail(f"--rig must be 'sim' or {kinds} (e.g. serial:/dev/ttyUSB0), got {spec!r}")
+    if not address.strip():
+        fail(f"--rig {kind}: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
 
 
 def _open_rig(spec: str | None, profile: Any) -> Any:
     _check_rig_spec(spec)
     if spec is None or spec == "sim":
         return None
-    from airsled.hardware.serial_rig import open_rig
+    from airsled.hardware.rigs import open_rig
 
     return open_rig(spec, profile)
 

@@ -36,6 +36,9 @@ __all__ = [
 ]
 
 MODELS = ("ideal", "realistic")
+#: The paper's three learners and three variants (its studies and tables run these nine). Every
+#: learner, variant and exploration policy, these and any other, is an entry of
+#: airsled.learners.registry; AgentKernelParams.algo indexes ALGORITHMS.
 ALGORITHMS = ("a2c", "a2c-lambda", "ppo")
 VARIANTS = ("base", "offpac", "er")
 SELECTIONS = ("stochastic", "deterministic")
@@ -434,6 +437,9 @@ class AgentParams:
         return (self.fourier_order + 1) ** state_dim
 
     def kernel_params(self, algo: str, variant: str, selection: str) -> AgentKernelParams:
+        """The parameters of the actor-critic ``algo`` (one of the paper's ALGORITHMS) with
+        exploration-episode update ``variant``, resolved for its kernels
+        (airsled.learners.actor_critic)."""
         if algo not in ALGORITHMS:
             raise ParameterError(
                 f"unknown algorithm {algo!r}; choose one of {', '.join(ALGORITHMS)}"
@@ -478,10 +484,11 @@ class AgentParams:
 
 
 class AgentKernelParams(NamedTuple):
-    """AgentParams resolved for one (algorithm, variant, selection), flattened for numba."""
+    """AgentParams resolved for one actor-critic (algorithm, variant, selection), flattened for
+    numba: the type that selects the actor-critic's kernels (airsled.learners.actor_critic)."""
 
-    algo: int  # index into ALGORITHMS
-    variant: int  # index into VARIANTS
+    algo: int  # index into ALGORITHMS: the update of a training step
+    variant: int  # index into VARIANTS (the exploration-episode update has its own type)
     deterministic: int
     alpha: float
     alpha_op: float

@@ -5,6 +5,11 @@ state-action features x(s, a) = one-hot(a) (x) phi(s), eq. 3 becomes
     grad ln pi(a|s) = (e_a - pi(.|s)) (x) phi(s),
 so ``theta[b] += c * (1[b = a] - pi(b|s)) * phi`` applies ``c * grad ln pi(a|s)``.
 Critic: v(s) = w . phi(s), grad v = phi(s).
+
+Dot products of up to :data:`IN_ORDER_MAX` features are summed in order (the air sled's 16, and
+every basis of its 2-D state up to order 12, so its results stay the same to the last bit);
+longer ones (a Fourier basis of a Gymnasium env's 6-D observation has 4,096 features) are summed
+in four interleaved partial sums, which rounds differently and runs about four times faster.
 """
 
 from __future__ import annotations
@@ -13,25 +18,44 @@ import math
 
 from airsled.jit import kernel
 
+#: the longest feature vector whose dot products are summed in order
+IN_ORDER_MAX = 256
+
+
+@kernel
+def dot(a, b):
+    """a . b: in order for up to IN_ORDER_MAX entries, else in four interleaved partial sums."""
+    n = b.shape[0]
+    if n <= IN_ORDER_MAX:
+        acc = 0.0
+        for i in range(n):
+            acc += a[i] * b[i]
+        return acc
+    s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+    m = n - n % 4
+    for i in range(0, m, 4):
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+    for i in range(m, n):
+        s0 += a[i] * b[i]
+    return (s0 + s1) + (s2 + s3)
+
 
 @kernel
 def value(w, phi):
     """v(s, w) = w . phi(s)."""
-    acc = 0.0
-    for i in range(phi.shape[0]):
-        acc += w[i] * phi[i]
-    return acc
+    return dot(w, phi)
 
 
 @kernel
 def softmax_policy(theta, phi, probs):
     """pi(.|s) into ``probs``: softmax of the linear preferences (max-shifted for stability)."""
-    n_actions, n_feat = theta.shape
+    n_actions = theta.shape[0]
     hmax = -math.inf
     for b in range(n_actions):
-        h = 0.0
-        for i in range(n_feat):
-            h += theta[b, i] * phi[i]
+        h = dot(theta[b], phi)
         probs[b] = h
         if h > hmax:
             hmax = h

@@ -213,4 +213,8 @@ class CompiledLearner:
 
 
 def _f64(obs: Any) -> np.ndarray:
+    """An observation as the kernels take it: a float array as it comes (a Gymnasium env's
+    float32 too: the kernels compute in float64 either way), anything else as float64."""
+    if isinstance(obs, np.ndarray) and obs.dtype.kind == "f" and obs.ndim == 1:
+        return obs
     return np.asarray(obs, dtype=np.float64)

@@ -32,6 +32,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from airsled.agents.policy import dot
 from airsled.agents.policy import greedy as argmax
 from airsled.features import (
     box_low,
@@ -60,10 +61,10 @@ class SarsaParams:
     gamma, epsilon, init_weight)."""
 
     alpha: float = _p(
-        0.005,
+        0.007,
         "-",
-        "project choice: the best final return of 0.002, 0.003, 0.005, 0.007, 0.01, 0.02, 0.05 "
-        "and 0.1 on the air sled, base variant, 5 seeds (docs/algorithms.md)",
+        "project choice: the best final test return of 0.003, 0.005, 0.007, 0.01 and 0.015 on "
+        "the air sled (base variant, λ = 0.9, seeds 0-9; docs/algorithms.md)",
         "step size α of the action-value weights",
     )
     trace_decay: float = _p(
@@ -119,10 +120,7 @@ class SarsaArrays(NamedTuple):
 def action_values(w, phi, out):
     """q(s, b) = w[b] . phi(s) for every b."""
     for b in range(w.shape[0]):
-        acc = 0.0
-        for i in range(phi.shape[0]):
-            acc += w[b, i] * phi[i]
-        out[b] = acc
+        out[b] = dot(w[b], phi)
 
 
 @kernel
@@ -164,10 +162,7 @@ def one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, termi
         learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
         action_values(arrays.w, arrays.phi_next, arrays.values)
         target += params.gamma * expected_value(arrays.values, params.epsilon)
-    q_sa = 0.0
-    for i in range(arrays.phi.shape[0]):
-        q_sa += arrays.w[action, i] * arrays.phi[i]
-    delta = target - q_sa
+    delta = target - dot(arrays.w[action], arrays.phi)
     grad = _direction(params, arrays.phi, arrays.norms, arrays.grad)
     for i in range(grad.shape[0]):
         arrays.w[action, i] += params.alpha_explore * delta * grad[i]
@@ -205,9 +200,7 @@ def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal,
     if not lk.same_observation(arrays.acted_on, obs):
         learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
     arrays.acted_on[0] = math.nan
-    q_sa = 0.0
-    for i in range(arrays.phi.shape[0]):
-        q_sa += arrays.w[action, i] * arrays.phi[i]
+    q_sa = dot(arrays.w[action], arrays.phi)
     target = reward
     if terminal:
         arrays.next_action[0] = -1

@@ -243,6 +243,12 @@ def tune_command(
     )
     if base.loop != "compiled":
         fail("airsled tune trains in simulation only: drop loop = 'python' from --config")
+    own = [a for a in base.algos if base.learner_params(a) is not None]
+    if own:  # its parameters are not the [agent] ones the search space holds
+        fail(
+            f"airsled tune searches the [agent]/[scheme] parameters of the paper's learners; "
+            f"{own[0]} has its own ([learner.{own[0]}]): tune a2c, a2c-lambda or ppo"
+        )
     try:
         space = load_space(space_file, base) if space_file is not None else default_space(base)
     except SpaceError as exc:
