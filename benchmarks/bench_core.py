@@ -22,6 +22,7 @@ import time
 
 from airsled.config import RunConfig
 from airsled.experiments.runner import execute
+from airsled.learners.registry import learner_entry, learner_names
 from airsled.params import ALGORITHMS, VARIANTS
 from airsled.scheme import Run
 
@@ -92,6 +93,12 @@ def main() -> None:
     res["steps_per_s"] = {
         f"{a}/{v}": steps_per_second(a, v, repeats) for a in ALGORITHMS for v in VARIANTS
     }
+    res["other_learners_steps_per_s"] = {
+        f"{a}/{v}": steps_per_second(a, v, repeats)
+        for a in learner_names()
+        if a not in ALGORITHMS
+        for v in learner_entry(a).variants
+    }
     res["python_loop_steps_per_s"] = {
         f"{a}/{v}": python_loop_steps_per_second(a, v) for a, v in (("a2c", "base"), ("ppo", "er"))
     }
@@ -100,6 +107,9 @@ def main() -> None:
     print(f"one-time compile (empty numba cache, all kernels): {res['compile_s']:.1f} s")
     print("agent-steps per second, one core, compiled loop (best of repeats):")
     for k, v in res["steps_per_s"].items():
+        print(f"  {k:<18} {v:>12,.0f}")
+    print("the registry's other learners, compiled loop:")
+    for k, v in res["other_learners_steps_per_s"].items():
         print(f"  {k:<18} {v:>12,.0f}")
     print("agent-steps per second, Python-driven loop (the physical rig's):")
     for k, v in res["python_loop_steps_per_s"].items():

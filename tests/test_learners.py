@@ -248,3 +248,39 @@ def test_a2c_learns_mountain_car() -> None:
     returns, weights = _mountain_car("a2c", AgentParams(alpha=0.01), 40)
     assert all(np.isfinite(w).all() for w in weights.values())
     assert returns[-10:].mean() > -190.0, returns
+
+
+# --------------------------------------------------------------------------------------
+# the nine built-in variants behind the interface: the numbers of the code before it
+# --------------------------------------------------------------------------------------
+#: (sum |theta|, sum w, sum of the returns) of a short run of each variant (realistic model,
+#: seed 5, 7 episodes of 50/30 steps), computed by the scheme as it was before the learner
+#: interface (its own episode and step kernels). The compiled kernels of the learners are
+#: inlined into the scheme's loop; numba's inliner has miscompiled code before (numba issue
+#: 7365), so this pins every variant's numbers to the bit, independently of both loops.
+BEFORE_THE_INTERFACE = {
+    "a2c/base/stochastic": (1.1496720723617988, -0.256135868449403, -53.131806447329396),
+    "a2c/offpac/deterministic": (0.5944388846515674, -0.16236484056504905, -33.77530852308805),
+    "a2c/er/deterministic": (0.5387293819604323, -0.03973553768809959, -35.250560758656924),
+    "a2c-lambda/base/stochastic": (1.8541641434025595, -0.41160949568687955, -54.097962661461146),
+    "a2c-lambda/offpac/deterministic": (1.008507673920142, -0.265545714909017, -45.68442791891483),
+    "a2c-lambda/er/deterministic": (0.8978215952043128, 0.06588853121621346, -36.18714132783623),
+    "ppo/base/stochastic": (5.698537082710402, -0.16952314465189128, -56.14867407901734),
+    "ppo/offpac/deterministic": (0.9222593079889043, -0.023586069398799037, -34.864871842629924),
+    "ppo/er/deterministic": (1.2812020584941521, -0.2061483500230455, -32.0515719001922),
+}
+
+
+@pytest.mark.parametrize("key", list(BEFORE_THE_INTERFACE))
+def test_every_built_in_variant_gives_the_numbers_it_gave_before_the_interface(key) -> None:
+    algo, variant, selection = key.split("/")
+    scheme = SchemeParams(n_episodes=7, train_steps=50, explore_steps=30)
+    for loop in ("compiled", "python"):
+        run = Run(algo, variant, selection, 5, scheme=scheme, loop=loop,
+                  profile=RigProfile(model="realistic")).run()  # fmt: skip
+        got = (
+            float(np.abs(run.state.theta).sum()),
+            float(run.state.w.sum()),
+            float(sum(r.ret for r in run.records)),
+        )
+        assert got == BEFORE_THE_INTERFACE[key], loop

@@ -166,3 +166,50 @@ def test_learning_raises_the_test_return_well_above_the_untrained_start():
 def test_agent_params_reject_ppo_without_a_pass():
     with pytest.raises(ValueError, match="ppo_epochs"):
         AgentParams(ppo_epochs=0)
+
+
+class _MeasuredOnly:
+    """A rig seen only through its measurements, as a physical one is (no true state)."""
+
+    def __init__(self, profile: RigProfile, seed: int) -> None:
+        from airsled.rig import SimulatedRig
+
+        self._sim = SimulatedRig(profile, np.random.default_rng(seed))
+        self.profile = profile
+
+    def observe(self):
+        return self._sim.observe()
+
+    def step(self, action):
+        return self._sim.step(action)
+
+    def place(self, x, v=0.0):
+        self._sim.place(x, v)
+
+    def safe(self):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_trajectories_carry_the_true_state_after_each_step_on_a_simulated_rig():
+    """true_x_next, true_v_next: the model's state after the step (what identifying a rig model
+    needs), the same from both loops; on the realistic model it differs from the measured
+    x_next, v_next. A rig that only measures cannot know it: NaN."""
+    from airsled.scheme import TRAJECTORY_COLUMNS
+
+    assert TRAJECTORY_COLUMNS[-2:] == ("true_x_next", "true_v_next")
+    profile = RigProfile(model="realistic")
+    a = _run(profile=profile, record_trajectories=True)
+    b = _run(profile=profile, record_trajectories=True, loop="python")
+    for ra, rb in zip(a.records, b.records, strict=True):
+        np.testing.assert_array_equal(ra.trajectory, rb.trajectory)
+    traj = a.records[-1].trajectory
+    assert not np.array_equal(traj[:, 7], traj[:, 5])  # true x after the step vs measured
+    assert (a.records[-1].end_true_x, a.records[-1].end_true_v) == tuple(traj[-1, 7:9])
+    measured = Run("a2c", "base", scheme=SHORT, rig=_MeasuredOnly(profile, 0))
+    measured.record_trajectories = True
+    measured.run()
+    assert measured.loop == "python"
+    assert np.isnan(measured.records[0].trajectory[:, 7:9]).all()

@@ -96,12 +96,18 @@ def box_features(order, clip, low, span, obs, out):
     raise TypeError("box_features is a compiled kernel: call it from a kernel, or box_basis")
 
 
-def _box_features_2d(order, clip, low, span, obs, out):
-    s0 = (obs[0] - low[0]) / span[0]
-    s1 = (obs[1] - low[1]) / span[1]
+@kernel
+def unit_coordinate(value, low, span, clip):
+    """(value - low) / span, clipped into [0, 1] when ``clip`` is 1."""
+    s = (value - low) / span
     if clip == 1:
-        s0 = min(max(s0, 0.0), 1.0)
-        s1 = min(max(s1, 0.0), 1.0)
+        return min(max(s, 0.0), 1.0)
+    return s
+
+
+def _box_features_2d(order, clip, low, span, obs, out):
+    s0 = unit_coordinate(obs[0], low[0], span[0], clip)
+    s1 = unit_coordinate(obs[1], low[1], span[1], clip)
     fourier_2d(order, s0, s1, out)
 
 
@@ -109,14 +115,14 @@ def _box_features_nd(order, clip, low, span, obs, out):
     _fourier_nd(order, clip, low, span, obs, out)
 
 
-@overload(box_features)
+@overload(box_features, inline="always")  # straight-line: its kernels take the arrays
 def _box_features(order, clip, low, span, obs, out):
     if isinstance(low, types.UniTuple) and low.count == 2:
         return _box_features_2d
     return _box_features_nd
 
 
-@kernel
+@kernel(inline="always")
 def learner_features(params, low, span, obs, out):
     """:func:`box_features` in a learner's basis: ``params`` has ``fourier_order`` and
     ``clip_features`` (AgentParams.fourier_order, feature_clip)."""

@@ -44,6 +44,27 @@ def dot(a, b):
 
 
 @kernel
+def row_dot(m, r, b):
+    """m[r] . b, summed as :func:`dot` sums (without making a view of the row)."""
+    n = b.shape[0]
+    if n <= IN_ORDER_MAX:
+        acc = 0.0
+        for i in range(n):
+            acc += m[r, i] * b[i]
+        return acc
+    s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+    k = n - n % 4
+    for i in range(0, k, 4):
+        s0 += m[r, i] * b[i]
+        s1 += m[r, i + 1] * b[i + 1]
+        s2 += m[r, i + 2] * b[i + 2]
+        s3 += m[r, i + 3] * b[i + 3]
+    for i in range(k, n):
+        s0 += m[r, i] * b[i]
+    return (s0 + s1) + (s2 + s3)
+
+
+@kernel
 def value(w, phi):
     """v(s, w) = w . phi(s)."""
     return dot(w, phi)
@@ -52,10 +73,15 @@ def value(w, phi):
 @kernel
 def softmax_policy(theta, phi, probs):
     """pi(.|s) into ``probs``: softmax of the linear preferences (max-shifted for stability)."""
-    n_actions = theta.shape[0]
+    n_actions, n_feat = theta.shape
     hmax = -math.inf
     for b in range(n_actions):
-        h = dot(theta[b], phi)
+        if n_feat <= IN_ORDER_MAX:
+            h = 0.0
+            for i in range(n_feat):
+                h += theta[b, i] * phi[i]
+        else:
+            h = row_dot(theta, b, phi)
         probs[b] = h
         if h > hmax:
             hmax = h

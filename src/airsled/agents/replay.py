@@ -48,7 +48,7 @@ def replay_draw(meta, rng):
     return min(int(rng.random() * count), count - 1)
 
 
-@kernel
+@kernel(inline="always")  # in the replay loop (a call per draw costs its arrays' refcounts)
 def replay_step(
     theta, w, phi, phi_next, reward, action, probs, alpha_er, gamma, critic, alpha_er_critic, grad
 ):

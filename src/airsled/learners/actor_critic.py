@@ -58,6 +58,8 @@ class ActorCriticArrays(NamedTuple):
     grad: np.ndarray  # scratch: phi with per-feature step sizes
     acted_on: np.ndarray  # the observation whose phi and pi act left in the scratch (NaN: none)
     next_of: np.ndarray  # the observation whose phi the scratch phi_next holds (NaN: none)
+    row_obs: np.ndarray  # scratch: a replayed S
+    row_obs_next: np.ndarray  # scratch: a replayed S'
 
 
 #: what a checkpoint keeps (the rest is derived or scratch)
@@ -84,138 +86,189 @@ def new_arrays(
         grad=np.zeros(f),
         acted_on=np.full(d, np.nan),
         next_of=np.full(d, np.nan),
+        row_obs=np.zeros(d),
+        row_obs_next=np.zeros(d),
     )
 
 
 @kernel
-def step_direction(fourier_steps, phi, norms, grad):
-    """The vector the steps follow: phi, or phi / ‖c‖ into ``grad`` (step_scaling = fourier)."""
-    if fourier_steps == 1:
-        divide_by_norms(phi, norms, grad)
-        return grad
-    return phi
+def copy_into(source, target):
+    for i in range(source.shape[0]):
+        target[i] = source[i]
 
 
-# ------------------------------------------------------------------------ the interface
-@lk.implements(lk.start_train, AgentKernelParams)
-@kernel
-def ac_start_train(params, arrays):
-    """A2C(λ)'s traces restart at zero at each training episode."""
-    arrays.z_theta[:] = 0.0
-    arrays.z_w[:] = 0.0
-
-
-@lk.implements(lk.act, AgentKernelParams)
-@kernel
-def ac_act(params, arrays, obs, rng):
+# ------------------------------------------------------------------------ the steps
+# Each takes its arrays one by one (see learners.kernels.implements); the interface below only
+# takes them out of the named tuple.
+@kernel(inline="always")
+def act_step(params, low, span, theta, phi, phi_next, probs, acted_on, next_of, obs, rng):
     """Features of S, pi(.|S), the choice (§4.2); returns (action, actor weight). phi(S) is the
     last update's phi(S') when S is that S' (the same numbers, computed once)."""
-    if lk.same_observation(arrays.next_of, obs):
-        arrays.phi[:] = arrays.phi_next
+    if lk.same_observation(next_of, obs):
+        copy_into(phi_next, phi)
     else:
-        learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-    softmax_policy(arrays.theta, arrays.phi, arrays.probs)
-    arrays.acted_on[:] = obs
-    return select_action(
-        arrays.probs, params.deterministic, params.epsilon, params.mixture_ratio, rng
-    )
+        learner_features(params, low, span, obs, phi)
+    softmax_policy(theta, phi, probs)
+    copy_into(obs, acted_on)
+    return select_action(probs, params.deterministic, params.epsilon, params.mixture_ratio, rng)
 
 
-@lk.implements(lk.learn, AgentKernelParams)
-@kernel
-def ac_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+@kernel(inline="always")
+def learn_step(
+    params, low, span, theta, w, z_theta, z_w, norms, phi, phi_next, probs, probs_scratch, grad,
+    acted_on, next_of, obs, action, weight, reward, obs_next, terminal,
+):  # fmt: skip
     """The base algorithm's update of a training step; returns 1 if PPO's clip stopped it.
 
     ``terminal`` marks the last step of an episode treated as terminal (v(S') = 0 there;
     AgentParams.episode_end). The critic steps at ``alpha_critic`` (critic_step)."""
-    if not lk.same_observation(arrays.acted_on, obs):  # not the S of the last act: afresh
-        learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-        softmax_policy(arrays.theta, arrays.phi, arrays.probs)
-    arrays.acted_on[0] = math.nan  # theta moves: the scratch no longer holds pi(.|S)
-    learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
+    if not lk.same_observation(acted_on, obs):  # not the S of the last act: afresh
+        learner_features(params, low, span, obs, phi)
+        softmax_policy(theta, phi, probs)
+    acted_on[0] = math.nan  # theta moves: the scratch no longer holds pi(.|S)
+    learner_features(params, low, span, obs_next, phi_next)
     if terminal:
-        arrays.phi_next[:] = 0.0
-        arrays.next_of[0] = math.nan
+        phi_next[:] = 0.0
+        next_of[0] = math.nan
     else:
-        arrays.next_of[:] = obs_next
-    grad = step_direction(params.fourier_steps, arrays.phi, arrays.norms, arrays.grad)
-    theta, w, phi, phi_next, probs = (
-        arrays.theta,
-        arrays.w,
-        arrays.phi,
-        arrays.phi_next,
-        arrays.probs,
-    )
+        copy_into(obs_next, next_of)
+    g = phi
+    if params.fourier_steps == 1:  # step_scaling = fourier: the steps follow phi / ‖c‖
+        divide_by_norms(phi, norms, grad)
+        g = grad
     clipped = 0
     if params.algo == A2C:
         a2c_update(
             theta, w, phi, phi_next, reward, action, probs, weight, params.alpha, params.gamma,
-            params.alpha_critic, grad,
+            params.alpha_critic, g,
         )  # fmt: skip
     elif params.algo == A2C_LAMBDA:
         a2c_lambda_update(
-            theta, w, arrays.z_theta, arrays.z_w, phi, phi_next, reward, action, probs, weight,
-            params.alpha, params.gamma, params.lambda_w, params.lambda_theta,
-            params.alpha_critic, grad,
+            theta, w, z_theta, z_w, phi, phi_next, reward, action, probs, weight, params.alpha,
+            params.gamma, params.lambda_w, params.lambda_theta, params.alpha_critic, g,
         )  # fmt: skip
     else:
         _, _, clipped = ppo_update(
             theta, w, phi, phi_next, reward, action, probs, weight, params.alpha, params.gamma,
-            params.clip_epsilon, params.ppo_epochs, arrays.probs_scratch, params.alpha_critic,
-            grad,
+            params.clip_epsilon, params.ppo_epochs, probs_scratch, params.alpha_critic, g,
         )  # fmt: skip
     return clipped
 
 
-@lk.implements(lk.greedy, AgentKernelParams)
-@kernel
-def ac_greedy(params, arrays, obs):
+@kernel(inline="always")
+def greedy_step(params, low, span, theta, phi, probs, acted_on, obs):
     """The most probable action of pi(.|S) (the control test, Fig. 6)."""
-    arrays.acted_on[0] = math.nan
-    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-    softmax_policy(arrays.theta, arrays.phi, arrays.probs)
-    return greedy_action(arrays.probs)
+    acted_on[0] = math.nan
+    learner_features(params, low, span, obs, phi)
+    softmax_policy(theta, phi, probs)
+    return greedy_action(probs)
+
+
+@kernel(inline="always")
+def off_policy_step(
+    params, low, span, theta, w, norms, phi, phi_next, probs, grad, acted_on, next_of, obs,
+    action, behaviour_prob, reward, obs_next, terminal,
+):  # fmt: skip
+    """Off-PAC on an exploration transition (§3.2), importance-weighted by pi(A|S) / b(A|S)."""
+    acted_on[0] = math.nan
+    next_of[0] = math.nan
+    learner_features(params, low, span, obs, phi)
+    learner_features(params, low, span, obs_next, phi_next)
+    if terminal:
+        phi_next[:] = 0.0
+    softmax_policy(theta, phi, probs)
+    g = phi
+    if params.fourier_steps == 1:
+        divide_by_norms(phi, norms, grad)
+        g = grad
+    offpac_update(
+        theta, w, phi, phi_next, reward, action, probs, behaviour_prob, params.alpha_op,
+        params.gamma, params.alpha_op_critic, g,
+    )  # fmt: skip
+
+
+@kernel(inline="always")
+def replayed_steps(
+    params, low, span, theta, w, norms, phi, phi_next, probs, grad, acted_on, next_of, s,
+    s_next, transitions, actions, rows, n,
+):  # fmt: skip
+    """ER's update on each replayed quadruple (Algorithm 1): ratio 1, theta (and w with
+    replay_critic) at ER's rates. ``s``, ``s_next``: scratch for the rows' S and S'."""
+    acted_on[0] = math.nan
+    next_of[0] = math.nan
+    d = s.shape[0]
+    for i in range(n):
+        k = rows[i]
+        for j in range(d):
+            s[j] = transitions[k, j]
+            s_next[j] = transitions[k, d + j]
+        learner_features(params, low, span, s, phi)
+        learner_features(params, low, span, s_next, phi_next)
+        softmax_policy(theta, phi, probs)
+        g = phi
+        if params.fourier_steps == 1:
+            divide_by_norms(phi, norms, grad)
+            g = grad
+        replay_step(
+            theta, w, phi, phi_next, transitions[k, 2 * d], actions[k], probs, params.alpha_er,
+            params.gamma, params.replay_critic, params.alpha_er_critic, g,
+        )  # fmt: skip
+
+
+@kernel
+def clear_traces(z_theta, z_w):
+    """A2C(λ)'s traces restart at zero at each training episode."""
+    z_theta[:] = 0.0
+    z_w[:] = 0.0
+
+
+# ------------------------------------------------------------------------ the interface
+@lk.implements(lk.start_train, AgentKernelParams)
+def ac_start_train(params, arrays):
+    clear_traces(arrays.z_theta, arrays.z_w)
+
+
+@lk.implements(lk.act, AgentKernelParams)
+def ac_act(params, arrays, obs, rng):
+    a = arrays
+    return act_step(
+        params, a.low, a.span, a.theta, a.phi, a.phi_next, a.probs, a.acted_on, a.next_of, obs,
+        rng,
+    )  # fmt: skip
+
+
+@lk.implements(lk.learn, AgentKernelParams)
+def ac_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+    a = arrays
+    return learn_step(
+        params, a.low, a.span, a.theta, a.w, a.z_theta, a.z_w, a.norms, a.phi, a.phi_next,
+        a.probs, a.probs_scratch, a.grad, a.acted_on, a.next_of, obs, action, weight, reward,
+        obs_next, terminal,
+    )  # fmt: skip
+
+
+@lk.implements(lk.greedy, AgentKernelParams)
+def ac_greedy(params, arrays, obs):
+    a = arrays
+    return greedy_step(params, a.low, a.span, a.theta, a.phi, a.probs, a.acted_on, obs)
 
 
 @lk.implements(lk.learn_off_policy, AgentKernelParams)
-@kernel
 def ac_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal):
-    """Off-PAC on an exploration transition (§3.2), importance-weighted by pi(A|S) / b(A|S)."""
-    arrays.acted_on[0] = math.nan
-    arrays.next_of[0] = math.nan
-    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-    learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
-    if terminal:
-        arrays.phi_next[:] = 0.0
-    softmax_policy(arrays.theta, arrays.phi, arrays.probs)
-    grad = step_direction(params.fourier_steps, arrays.phi, arrays.norms, arrays.grad)
-    offpac_update(
-        arrays.theta, arrays.w, arrays.phi, arrays.phi_next, reward, action, arrays.probs,
-        behaviour_prob, params.alpha_op, params.gamma, params.alpha_op_critic, grad,
+    a = arrays
+    off_policy_step(
+        params, a.low, a.span, a.theta, a.w, a.norms, a.phi, a.phi_next, a.probs, a.grad,
+        a.acted_on, a.next_of, obs, action, behaviour_prob, reward, obs_next, terminal,
     )  # fmt: skip
 
 
 @lk.implements(lk.learn_replayed, AgentKernelParams)
-@kernel
 def ac_learn_replayed(params, arrays, transitions, actions, rows, n):
-    """ER's update on each replayed quadruple (Algorithm 1): ratio 1, theta (and w with
-    replay_critic) at ER's rates."""
-    arrays.acted_on[0] = math.nan
-    arrays.next_of[0] = math.nan
-    d = len(arrays.low)
-    for i in range(n):
-        k = rows[i]
-        learner_features(params, arrays.low, arrays.span, transitions[k, :d], arrays.phi)
-        learner_features(
-            params, arrays.low, arrays.span, transitions[k, d : 2 * d], arrays.phi_next
-        )
-        softmax_policy(arrays.theta, arrays.phi, arrays.probs_scratch)
-        grad = step_direction(params.fourier_steps, arrays.phi, arrays.norms, arrays.grad)
-        replay_step(
-            arrays.theta, arrays.w, arrays.phi, arrays.phi_next, transitions[k, 2 * d], actions[k],
-            arrays.probs_scratch, params.alpha_er, params.gamma, params.replay_critic,
-            params.alpha_er_critic, grad,
-        )  # fmt: skip
+    a = arrays
+    replayed_steps(
+        params, a.low, a.span, a.theta, a.w, a.norms, a.phi, a.phi_next, a.probs_scratch,
+        a.grad, a.acted_on, a.next_of, a.row_obs, a.row_obs_next, transitions, actions, rows, n,
+    )  # fmt: skip
 
 
 # ------------------------------------------------------------------------ the factory

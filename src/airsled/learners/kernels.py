@@ -126,16 +126,27 @@ explore_action = _generic(
 
 
 def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any], Any]:
-    """Register a kernel as ``generic``'s implementation for arguments whose first parameter is
-    an instance of the named tuple ``params_class``. Use under ``@kernel``::
+    """Register ``generic``'s implementation for arguments whose first parameter is an instance
+    of the named tuple ``params_class``. Two forms, with the generic's argument names:
 
-        @implements(kernels.act, MyParams)
-        @kernel
-        def my_act(params, arrays, obs, rng): ...
+    * a plain function, **inlined** where the generic is called: keep it one straight block
+      that takes the arrays out of the named tuples and calls a ``@kernel`` that takes them one
+      by one (fast: a named tuple of arrays passed through a call costs about 0.2 µs, a third
+      of a step; the built-in learners are written so)::
 
-    The kernel's argument names must be the generic's (numba checks)."""
+          @implements(kernels.act, MyParams)
+          def my_act(params, arrays, obs, rng):
+              return my_act_step(arrays.w, arrays.phi, obs, params.epsilon, rng)
+
+    * a ``@kernel``, called as it is (simplest; any body)::
+
+          @implements(kernels.act, MyParams)
+          @kernel
+          def my_act(params, arrays, obs, rng): ...
+    """
 
     def register(impl: Any) -> Any:
+        inline = "never" if hasattr(impl, "py_func") else "always"
         py_func = getattr(impl, "py_func", impl)
         wanted = list(inspect.signature(generic).parameters)
         if list(inspect.signature(py_func).parameters) != wanted:
@@ -150,7 +161,7 @@ def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any
             return None
 
         typing.__signature__ = inspect.signature(generic)  # type: ignore[attr-defined]
-        overload(generic)(typing)
+        overload(generic, inline=inline)(typing)
         return impl
 
     return register

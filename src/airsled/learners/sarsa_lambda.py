@@ -32,8 +32,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from airsled.agents.policy import dot
 from airsled.agents.policy import greedy as argmax
+from airsled.agents.policy import row_dot
 from airsled.features import (
     box_low,
     box_span,
@@ -113,6 +113,8 @@ class SarsaArrays(NamedTuple):
     values: np.ndarray  # scratch: q(., .) of one state
     grad: np.ndarray  # scratch: phi / ‖c‖
     acted_on: np.ndarray  # the S whose phi act left in the scratch (NaN: none)
+    row_obs: np.ndarray  # scratch: a replayed S
+    row_obs_next: np.ndarray  # scratch: a replayed S'
 
 
 # ------------------------------------------------------------------------ helpers
@@ -120,7 +122,7 @@ class SarsaArrays(NamedTuple):
 def action_values(w, phi, out):
     """q(s, b) = w[b] . phi(s) for every b."""
     for b in range(w.shape[0]):
-        out[b] = dot(w[b], phi)
+        out[b] = row_dot(w, b, phi)
 
 
 @kernel
@@ -152,104 +154,156 @@ def _direction(params, phi, norms, grad):
 
 
 @kernel
-def one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, terminal):
-    """w[A] += alpha_x (R + gamma E_pi q(S', .) - q(S, A)) phi(S); returns delta."""
-    arrays.acted_on[0] = math.nan
-    arrays.next_action[0] = -1
-    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
+def expected_sarsa_step(params, low, span, w, norms, phi, phi_next, values, grad, obs, action,
+                        reward, obs_next, terminal):  # fmt: skip
+    """w[A] += alpha_x (R + gamma E_pi q(S', .) - q(S, A)) phi(S) (S&B §6.6); returns delta."""
+    learner_features(params, low, span, obs, phi)
     target = reward
     if not terminal:
-        learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
-        action_values(arrays.w, arrays.phi_next, arrays.values)
-        target += params.gamma * expected_value(arrays.values, params.epsilon)
-    delta = target - dot(arrays.w[action], arrays.phi)
-    grad = _direction(params, arrays.phi, arrays.norms, arrays.grad)
-    for i in range(grad.shape[0]):
-        arrays.w[action, i] += params.alpha_explore * delta * grad[i]
+        learner_features(params, low, span, obs_next, phi_next)
+        action_values(w, phi_next, values)
+        target += params.gamma * expected_value(values, params.epsilon)
+    delta = target - row_dot(w, action, phi)
+    g = _direction(params, phi, norms, grad)
+    for i in range(g.shape[0]):
+        w[action, i] += params.alpha_explore * delta * g[i]
     return delta
 
 
-# ------------------------------------------------------------------------ the interface
-@lk.implements(lk.start_train, SarsaKernelParams)
-@kernel
-def sarsa_start_train(params, arrays):
-    arrays.z[:] = 0.0
-    arrays.next_action[0] = -1
-
-
-@lk.implements(lk.act, SarsaKernelParams)
-@kernel
-def sarsa_act(params, arrays, obs, rng):
+# ------------------------------------------------------------------------ the steps
+# Each takes its arrays one by one; the interface below only takes them out of the named tuple
+# (a named tuple of arrays passed through a call costs about 0.2 µs: learners.kernels.implements).
+@kernel(inline="always")
+def act_step(params, low, span, w, phi, values, next_action, next_obs, acted_on, obs, rng):
     """A' of the last update if it was chosen in this S, else an ε-greedy draw; weight 1."""
-    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-    for j in range(obs.shape[0]):
-        arrays.acted_on[j] = obs[j]
-    if arrays.next_action[0] >= 0 and lk.same_observation(arrays.next_obs, obs):
-        a = arrays.next_action[0]
+    learner_features(params, low, span, obs, phi)
+    acted_on[:] = obs
+    if next_action[0] >= 0 and lk.same_observation(next_obs, obs):
+        a = next_action[0]
     else:
-        action_values(arrays.w, arrays.phi, arrays.values)
-        a = epsilon_greedy(arrays.values, params.epsilon, rng)
-    arrays.next_action[0] = -1
+        action_values(w, phi, values)
+        a = epsilon_greedy(values, params.epsilon, rng)
+    next_action[0] = -1
     return a, 1.0
 
 
-@lk.implements(lk.learn, SarsaKernelParams)
-@kernel
-def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+@kernel(inline="always")
+def learn_step(params, low, span, w, z, norms, phi, phi_next, values, grad, next_action,
+               next_obs, acted_on, obs, action, reward, obs_next, terminal, rng):  # fmt: skip
     """One Sarsa(λ) step (S&B §12.7, accumulating traces); chooses A' for the next step."""
-    if not lk.same_observation(arrays.acted_on, obs):
-        learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-    arrays.acted_on[0] = math.nan
-    q_sa = dot(arrays.w[action], arrays.phi)
+    if not lk.same_observation(acted_on, obs):
+        learner_features(params, low, span, obs, phi)
+    acted_on[0] = math.nan
+    q_sa = row_dot(w, action, phi)
     target = reward
-    if terminal:
-        arrays.next_action[0] = -1
-    else:
-        learner_features(params, arrays.low, arrays.span, obs_next, arrays.phi_next)
-        action_values(arrays.w, arrays.phi_next, arrays.values)
-        a_next = epsilon_greedy(arrays.values, params.epsilon, rng)
-        target += params.gamma * arrays.values[a_next]
-        arrays.next_action[0] = a_next
-        for j in range(obs_next.shape[0]):
-            arrays.next_obs[j] = obs_next[j]
+    next_action[0] = -1
+    if not terminal:
+        learner_features(params, low, span, obs_next, phi_next)
+        action_values(w, phi_next, values)
+        a_next = epsilon_greedy(values, params.epsilon, rng)  # A' ~ ε-greedy(q(S', .))
+        target += params.gamma * values[a_next]  # R + γ q(S', A')
+        next_action[0] = a_next
+        next_obs[:] = obs_next
     delta = target - q_sa
-    grad = _direction(params, arrays.phi, arrays.norms, arrays.grad)
-    z, w = arrays.z, arrays.w
-    z *= params.gamma * params.trace_decay
-    for i in range(grad.shape[0]):
-        z[action, i] += grad[i]
-    step = params.alpha * delta
+    g = _direction(params, phi, norms, grad)
+    z *= params.gamma * params.trace_decay  # z <- γ λ z + ∇q(S, A)
+    for i in range(g.shape[0]):
+        z[action, i] += g[i]
+    step = params.alpha * delta  # w <- w + α δ z
     for b in range(w.shape[0]):
         for i in range(w.shape[1]):
             w[b, i] += step * z[b, i]
     return 0
 
 
-@lk.implements(lk.greedy, SarsaKernelParams)
+@kernel(inline="always")
+def greedy_step(params, low, span, w, phi, values, acted_on, obs):
+    acted_on[0] = math.nan
+    learner_features(params, low, span, obs, phi)
+    action_values(w, phi, values)
+    return argmax(values)
+
+
+@kernel(inline="always")
+def off_policy_step(params, low, span, w, norms, phi, phi_next, values, grad, next_action,
+                    acted_on, obs, action, reward, obs_next, terminal):  # fmt: skip
+    acted_on[0] = math.nan
+    next_action[0] = -1
+    expected_sarsa_step(
+        params, low, span, w, norms, phi, phi_next, values, grad, obs, action, reward, obs_next,
+        terminal,
+    )  # fmt: skip
+
+
+@kernel(inline="always")
+def replayed_steps(params, low, span, w, norms, phi, phi_next, values, grad, next_action,
+                   acted_on, s, s_next, transitions, actions, rows, n):  # fmt: skip
+    acted_on[0] = math.nan
+    next_action[0] = -1
+    d = s.shape[0]
+    for i in range(n):
+        k = rows[i]
+        for j in range(d):
+            s[j] = transitions[k, j]
+            s_next[j] = transitions[k, d + j]
+        expected_sarsa_step(
+            params, low, span, w, norms, phi, phi_next, values, grad, s, actions[k],
+            transitions[k, 2 * d], s_next, False,
+        )  # fmt: skip
+
+
 @kernel
+def clear_trace(z, next_action):
+    z[:] = 0.0
+    next_action[0] = -1
+
+
+# ------------------------------------------------------------------------ the interface
+@lk.implements(lk.start_train, SarsaKernelParams)
+def sarsa_start_train(params, arrays):
+    clear_trace(arrays.z, arrays.next_action)
+
+
+@lk.implements(lk.act, SarsaKernelParams)
+def sarsa_act(params, arrays, obs, rng):
+    a = arrays
+    return act_step(
+        params, a.low, a.span, a.w, a.phi, a.values, a.next_action, a.next_obs, a.acted_on, obs,
+        rng,
+    )  # fmt: skip
+
+
+@lk.implements(lk.learn, SarsaKernelParams)
+def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+    a = arrays
+    return learn_step(
+        params, a.low, a.span, a.w, a.z, a.norms, a.phi, a.phi_next, a.values, a.grad,
+        a.next_action, a.next_obs, a.acted_on, obs, action, reward, obs_next, terminal, rng,
+    )  # fmt: skip
+
+
+@lk.implements(lk.greedy, SarsaKernelParams)
 def sarsa_greedy(params, arrays, obs):
-    arrays.acted_on[0] = math.nan
-    learner_features(params, arrays.low, arrays.span, obs, arrays.phi)
-    action_values(arrays.w, arrays.phi, arrays.values)
-    return argmax(arrays.values)
+    a = arrays
+    return greedy_step(params, a.low, a.span, a.w, a.phi, a.values, a.acted_on, obs)
 
 
 @lk.implements(lk.learn_off_policy, SarsaKernelParams)
-@kernel
 def sarsa_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal):
-    one_step_expected_sarsa(params, arrays, obs, action, reward, obs_next, terminal)
+    a = arrays
+    off_policy_step(
+        params, a.low, a.span, a.w, a.norms, a.phi, a.phi_next, a.values, a.grad, a.next_action,
+        a.acted_on, obs, action, reward, obs_next, terminal,
+    )  # fmt: skip
 
 
 @lk.implements(lk.learn_replayed, SarsaKernelParams)
-@kernel
 def sarsa_learn_replayed(params, arrays, transitions, actions, rows, n):
-    d = len(arrays.low)
-    for i in range(n):
-        k = rows[i]
-        one_step_expected_sarsa(
-            params, arrays, transitions[k, :d], actions[k], transitions[k, 2 * d],
-            transitions[k, d : 2 * d], False,
-        )  # fmt: skip
+    a = arrays
+    replayed_steps(
+        params, a.low, a.span, a.w, a.norms, a.phi, a.phi_next, a.values, a.grad, a.next_action,
+        a.acted_on, a.row_obs, a.row_obs_next, transitions, actions, rows, n,
+    )  # fmt: skip
 
 
 # ------------------------------------------------------------------------ the factory
@@ -284,6 +338,8 @@ def make(spec: Any) -> CompiledLearner:
         values=np.zeros(n),
         grad=np.zeros(f),
         acted_on=np.full(d, np.nan),
+        row_obs=np.zeros(d),
+        row_obs_next=np.zeros(d),
     )
     return CompiledLearner(
         spec, params, arrays, ("w", "z", "next_action", "next_obs"), weights=("w",)

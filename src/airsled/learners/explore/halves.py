@@ -40,12 +40,6 @@ def make(scheme: Any, profile: Any) -> HalvesPolicy:
     )
 
 
-def explore_half(policy: Any, episode: int) -> int:
-    """Exploration episodes 1, 3, 5, ... alternate the halves, starting with ``first_half``."""
-    k = (episode - 1) // 2
-    return policy.first_half if k % 2 == 0 else 1 - policy.first_half
-
-
 @kernel
 def half_action(policy, x, v, half, rng):
     """Random action from the active half, or the safety action; returns (A, b(A|S), override)."""
@@ -60,9 +54,13 @@ def half_action(policy, x, v, half, rng):
     return a, 1.0 / size, 0
 
 
-@lk.implements(lk.explore_action, HalvesPolicy)
 @kernel
-def halves_explore_action(policy, obs, episode, rng):
+def half_of(policy, episode):
+    """Exploration episodes 1, 3, 5, ... alternate the halves, starting with ``first_half``."""
     k = (episode - 1) // 2
-    half = policy.first_half if k % 2 == 0 else 1 - policy.first_half
-    return half_action(policy, obs[0], obs[1], half, rng)
+    return policy.first_half if k % 2 == 0 else 1 - policy.first_half
+
+
+@lk.implements(lk.explore_action, HalvesPolicy)
+def halves_explore_action(policy, obs, episode, rng):
+    return half_action(policy, obs[0], obs[1], half_of(policy, episode), rng)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from airsled.jit import kernel
+from airsled.jit import kernel  # noqa: F401 (its code is compiled into kernels: jit.py's fingerprint)
 from airsled.learners import kernels as lk
 
 
@@ -14,13 +14,11 @@ class NoUpdate(NamedTuple):
 
 
 @lk.implements(lk.on_train_step, NoUpdate)
-@kernel
 def none_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
     pass
 
 
 @lk.implements(lk.on_explore_step, NoUpdate)
-@kernel
 def none_on_explore_step(
     update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
 ):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from airsled.jit import kernel
+from airsled.jit import kernel  # noqa: F401 (its code is compiled into kernels: jit.py's fingerprint)
 from airsled.learners import kernels as lk
 
 
@@ -19,13 +19,11 @@ class OffPolicyUpdate(NamedTuple):
 
 
 @lk.implements(lk.on_train_step, OffPolicyUpdate)
-@kernel
 def offpac_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
     pass
 
 
 @lk.implements(lk.on_explore_step, OffPolicyUpdate)
-@kernel
 def offpac_on_explore_step(
     update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
 ):

@@ -27,26 +27,29 @@ class ReplayUpdate(NamedTuple):
     rows: np.ndarray  # scratch: the rows drawn
 
 
-@lk.implements(lk.on_train_step, ReplayUpdate)
 @kernel
+def draw_rows(meta, rows, draws, rng):
+    """``draws`` uniform draws of stored rows into ``rows``; returns how many (0 when the memory
+    is empty)."""
+    for i in range(draws):
+        k = replay_draw(meta, rng)
+        if k < 0:
+            return 0
+        rows[i] = k
+    return draws
+
+
+@lk.implements(lk.on_train_step, ReplayUpdate)
 def replay_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
     replay_push(memory.transitions, memory.actions, memory.meta, obs, action, obs_next, reward)
 
 
 @lk.implements(lk.on_explore_step, ReplayUpdate)
-@kernel
 def replay_on_explore_step(
     update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
 ):
-    n = 0
-    for i in range(update.draws):
-        k = replay_draw(memory.meta, rng)
-        if k < 0:  # an empty memory: nothing to replay
-            break
-        update.rows[i] = k
-        n += 1
-    if n > 0:
-        lk.learn_replayed(params, arrays, memory.transitions, memory.actions, update.rows, n)
+    n = draw_rows(memory.meta, update.rows, update.draws, rng)
+    lk.learn_replayed(params, arrays, memory.transitions, memory.actions, update.rows, n)
 
 
 def make(spec: Any) -> ReplayUpdate:
