@@ -344,3 +344,15 @@ def test_an_unsupported_selection_is_one_line_exit_2(tmp_path) -> None:
         "airsled: error: sarsa-lambda has no selection 'deterministic'; it supports stochastic"
     ]
     assert not (tmp_path / "x").exists()
+
+
+def test_tune_refuses_a_learner_with_parameters_of_its_own(tmp_path) -> None:
+    """airsled tune searches [agent]/[scheme]; Sarsa(λ)'s step size is [learner.sarsa-lambda]."""
+    proc = subprocess.run(
+        cli_argv("tune", "--algo", "sarsa-lambda", "--trials", "1", "--out", str(tmp_path / "t")),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "sarsa-lambda" in proc.stderr
+    assert not (tmp_path / "t").exists()
