@@ -22,7 +22,18 @@ SRC = Path(__file__).parents[1] / "src"
 PACKAGE = SRC / "airsled"
 
 #: The learning core: the paper's system, learners and measures.
-CORE = {"params", "jit", "rig", "features", "agents", "scheme", "metrics", "env", "_gym"}
+CORE = {
+    "params",
+    "jit",
+    "rig",
+    "features",
+    "agents",
+    "learners",
+    "scheme",
+    "metrics",
+    "env",
+    "_gym",
+}
 #: Files and configuration (``io`` holds the atomic writes and the folder lock).
 FILES = {"io", "config"}
 #: Tools every long command shares.
@@ -39,12 +50,14 @@ MAY_IMPORT: dict[str, set[str]] = {
     "rig": {"params", "jit"},
     "features": {"params", "jit"},
     "agents": {"params", "jit", "features"},
-    "scheme": {"params", "jit", "rig", "features", "agents"},
-    "metrics": {"params"},
+    # a learner is one file and one registry line (docs/extending.md); the paper's nine wrap agents
+    "learners": {"params", "jit", "features", "agents"},
+    "scheme": {"params", "jit", "rig", "features", "agents", "learners"},
+    "metrics": {"params", "learners"},  # the labels of every registered learner
     "_gym": set(),
     "env": {"params", "jit", "rig", "_gym"},
     "io": set(),
-    "config": {"airsled", "params", "io"},
+    "config": {"airsled", "params", "io", "learners"},
     "progress": CORE | FILES,
     "tensorboard": CORE | FILES,
     "hardware": CORE | FILES | {"airsled"},

@@ -151,10 +151,14 @@ _ARGV: list[str] = sys.argv[1:]  # the arguments of this invocation (main(argv) 
 def _check_rig_spec(spec: str | None) -> None:
     if spec is None or spec == "sim":
         return
-    if not spec.startswith("serial:"):
-        fail(f"--rig must be 'sim' or 'serial:PORT' (e.g. serial:/dev/ttyUSB0), got {spec!r}")
-    if not spec[len("serial:") :].strip():
-        fail("--rig serial: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
+    from airsled.hardware.rigs import RIGS
+
+    kind, colon, address = spec.partition(":")
+    if kind not in RIGS or not colon:
+        kinds = " or ".join(f"'{k}:{'PORT' if k == 'serial' else 'ADDRESS'}'" for k in RIGS)
+        fail(f"--rig must be 'sim' or {kinds} (e.g. serial:/dev/ttyUSB0), got {spec!r}")
+    if not address.strip():
+        fail(f"--rig {kind}: needs a port after the colon, e.g. serial:/dev/ttyUSB0")
 
 
 # ----------------------------------------------------------------------------- train
@@ -433,6 +437,8 @@ _USER_ERRORS = (
     ("airsled.studies.options", "StudyError"),
     ("airsled.experiments.steplog", "StepLogError"),
     ("airsled.params", "ParameterError"),
+    ("airsled.learners.registry", "RegistryError"),
+    ("airsled.learners.spaces", "UnsupportedSpace"),
     ("airsled.hardware.simavr", "FirmwareRigError"),
     ("airsled.hardware.serial_rig", "RigSpecError"),
     ("airsled.tensorboard", "TensorBoardError"),

@@ -12,6 +12,8 @@ from typing import Annotated, Any
 
 import typer
 
+from airsled.learners.registry import learner_names, variant_names
+
 __all__ = [
     "AlgoOption",
     "EpisodesOption",
@@ -31,10 +33,19 @@ __all__ = [
 ]
 
 AlgoOption = Annotated[
-    list[str] | None, typer.Option("--algo", help="a2c, a2c-lambda, ppo or all (repeatable).")
+    list[str] | None,
+    typer.Option(
+        "--algo",
+        help=f"{', '.join(learner_names())} or all (the paper's A2C, A2C(λ), PPO); repeatable. "
+        "docs/extending.md adds one.",
+    ),
 ]
 VariantOption = Annotated[
-    list[str] | None, typer.Option("--variant", help="base, offpac, er or all (repeatable).")
+    list[str] | None,
+    typer.Option(
+        "--variant",
+        help=f"{', '.join(variant_names())} or all (exploration-episode update; repeatable).",
+    ),
 ]
 EpisodesOption = Annotated[int | None, typer.Option(help="Episodes per run (paper: 101).")]
 ModelOption = Annotated[str | None, typer.Option(help="Rig model: ideal or realistic.")]
@@ -110,6 +121,7 @@ def build_config(
         parse_choices,
         parse_seeds,
     )
+    from airsled.learners import registry
     from airsled.params import ALGORITHMS, MODELS, VARIANTS
 
     cfg = load_config(config_file) if config_file is not None else RunConfig()
@@ -118,9 +130,9 @@ def build_config(
         rig = dataclasses.replace(load_profile(rig_profile), model=rig.model)
     changes: dict[str, Any] = {}
     if algo:
-        changes["algos"] = parse_choices(algo, ALGORITHMS, "algorithm")
+        changes["algos"] = parse_choices(algo, registry.learner_names(), "algorithm", ALGORITHMS)
     if variant:
-        changes["variants"] = parse_choices(variant, VARIANTS, "variant")
+        changes["variants"] = parse_choices(variant, registry.variant_names(), "variant", VARIANTS)
     if selection is not None:
         changes["selection"] = selection
     if seeds is not None:

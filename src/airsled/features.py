@@ -3,6 +3,12 @@
 phi_i(s) = cos(pi * c_i . s~), c_i in {0..n}^2, with s~ = (x / L, (v + v_max) / (2 v_max)).
 Order n = 3 gives 16 features (paper). Feature i has c_i = (i // (n+1), i % (n+1)).
 
+The same basis over any bounded observation box (:func:`box_features`): s~_j = (o_j - low_j) /
+(high_j - low_j), c_i in {0..n}^d, feature i's c_i the d digits of i in base n + 1 (most
+significant first), so for d = 2 it is the layout above, and on the air sled's box
+[0, L] × [-v_max, v_max] it gives the same features to the last bit (x - 0 = x, v - (-v_max) =
+v + v_max and v_max - (-v_max) = 2 v_max are exact).
+
 Inputs outside the state box (a velocity beyond ±v_max, a noisy measured position just past an
 end) are clipped into [0, 1] before the basis is taken: the features of an out-of-range state
 are those of the nearest state on the box's edge. The basis is even and periodic, so without
@@ -18,15 +24,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.core import types
+from numba.extending import overload
 
 from airsled.jit import kernel
 from airsled.params import RigKernelParams, RigProfile
 
 MAX_ORDER = 12
+#: The most features a learner's basis may have, (order + 1)^d <= MAX_FEATURES: every step costs
+#: O(features × actions) and the actor holds features × actions weights (project limit: order 3
+#: in 8 dimensions, or order 12 in 4).
+MAX_FEATURES = 65_536
 
 
-def n_features(order: int = 3) -> int:
-    return (order + 1) ** 2
+def n_features(order: int = 3, dim: int = 2) -> int:
+    """(order + 1)^dim: the size of the full Fourier basis over a dim-dimensional box."""
+    return (order + 1) ** dim
 
 
 @kernel
@@ -51,6 +64,12 @@ def fourier_features(p, order, clip, x, v, out):
     """:func:`fourier` with the scaled state clipped into the box (``clip`` = 1, the default
     reading; AgentParams.feature_clip) or not (0)."""
     sx, sv = scale_state(p, x, v, clip)
+    fourier_2d(order, sx, sv, out)
+
+
+@kernel
+def fourier_2d(order, sx, sv, out):
+    """The (order+1)^2 features of a scaled 2-D state (sx, sv) into ``out``."""
     c1x, s1x = math.cos(math.pi * sx), math.sin(math.pi * sx)
     c1v, s1v = math.cos(math.pi * sv), math.sin(math.pi * sv)
     n = order + 1
@@ -65,6 +84,116 @@ def fourier_features(p, order, clip, x, v, out):
             svp, sv_ = sv_, 2.0 * c1v * sv_ - svp
         cxp, cx = cx, 2.0 * c1x * cx - cxp
         sxp, sx_ = sx_, 2.0 * c1x * sx_ - sxp
+
+
+def box_features(order, clip, low, span, obs, out):
+    """The (order+1)^d Fourier features of an observation ``obs`` of the box [low, low + span]
+    into ``out``; the scaled observation is clipped into [0, 1]^d when ``clip`` is 1. ``low``
+    and ``span`` (= high - low) are tuples of d floats, and d picks the implementation when a
+    kernel that calls this compiles: for d = 2 it is :func:`fourier_features` bit for bit
+    (a 2-D kernel apart from the d-dimensional one, so that neither slows the other).
+    From Python: :func:`box_basis`."""
+    raise TypeError("box_features is a compiled kernel: call it from a kernel, or box_basis")
+
+
+@kernel
+def unit_coordinate(value, low, span, clip):
+    """(value - low) / span, clipped into [0, 1] when ``clip`` is 1."""
+    s = (value - low) / span
+    if clip == 1:
+        return min(max(s, 0.0), 1.0)
+    return s
+
+
+def _box_features_2d(order, clip, low, span, obs, out):
+    s0 = unit_coordinate(obs[0], low[0], span[0], clip)
+    s1 = unit_coordinate(obs[1], low[1], span[1], clip)
+    fourier_2d(order, s0, s1, out)
+
+
+def _box_features_nd(order, clip, low, span, obs, out):
+    _fourier_nd(order, clip, low, span, obs, out)
+
+
+@overload(box_features, inline="always")  # straight-line: its kernels take the arrays
+def _box_features(order, clip, low, span, obs, out):
+    if isinstance(low, types.UniTuple) and low.count == 2:
+        return _box_features_2d
+    return _box_features_nd
+
+
+@kernel(inline="always")
+def learner_features(params, low, span, obs, out):
+    """:func:`box_features` in a learner's basis: ``params`` has ``fourier_order`` and
+    ``clip_features`` (AgentParams.fourier_order, feature_clip)."""
+    box_features(params.fourier_order, params.clip_features, low, span, obs, out)
+
+
+@kernel
+def _fourier_nd(order, clip, low, span, obs, out):
+    """cos(pi c . s~) = Re prod_j exp(i pi c_j s~_j): per dimension the multiples k pi s~_j by
+    the Chebyshev recurrences (two trigonometric calls), then the products of the first j
+    dimensions' factors built level by level (each level one complex product per entry), and
+    the real part of the last level's: about 4 floating-point operations a feature."""
+    d = obs.shape[0]
+    n = order + 1
+    cos_k = np.empty((d, n))
+    sin_k = np.empty((d, n))
+    for j in range(d):
+        s = (obs[j] - low[j]) / span[j]
+        if clip == 1:
+            s = min(max(s, 0.0), 1.0)
+        c1, s1 = math.cos(math.pi * s), math.sin(math.pi * s)
+        cp, c, sp, sn = c1, 1.0, -s1, 0.0
+        for k in range(n):
+            cos_k[j, k] = c
+            sin_k[j, k] = sn
+            cp, c = c, 2.0 * c1 * c - cp
+            sp, sn = sn, 2.0 * c1 * sn - sp
+    size = out.shape[0] // n  # the products over the first d - 1 dimensions
+    re = np.empty(size)
+    im = np.empty(size)
+    re[0], im[0] = 1.0, 0.0
+    filled = 1
+    for j in range(d - 1):  # expand in place, from the back, so that no entry is read late
+        for p in range(filled - 1, -1, -1):
+            rp, ip = re[p], im[p]
+            for k in range(n - 1, -1, -1):
+                re[p * n + k] = rp * cos_k[j, k] - ip * sin_k[j, k]
+                im[p * n + k] = rp * sin_k[j, k] + ip * cos_k[j, k]
+        filled *= n
+    last = d - 1
+    for p in range(size):
+        rp, ip = re[p], im[p]
+        for k in range(n):
+            out[p * n + k] = rp * cos_k[last, k] - ip * sin_k[last, k]
+
+
+def box_low(low: np.ndarray) -> tuple[float, ...]:
+    """The low bounds of an observation box as :func:`box_features` takes them."""
+    return tuple(float(x) for x in low)
+
+
+def box_span(low: np.ndarray, high: np.ndarray) -> tuple[float, ...]:
+    """high - low of an observation box as :func:`box_features` takes it."""
+    return tuple(float(h) - float(lo) for lo, h in zip(low, high, strict=True))
+
+
+def fourier_norms(order: int, dim: int = 2) -> np.ndarray:
+    """‖c_i‖ of every feature (1 for c = 0): the divisors of Konidaris et al. (2011)'s
+    per-feature step sizes α_i = α/‖c_i‖ (AgentParams.step_scaling = fourier)."""
+    digits = np.array(np.unravel_index(np.arange(n_features(order, dim)), (order + 1,) * dim))
+    norms = np.sqrt((digits.astype(np.float64) ** 2).sum(axis=0))
+    norms[0] = 1.0
+    return norms
+
+
+@kernel
+def divide_by_norms(grad, norms, out):
+    """out = grad / ‖c_i‖ per feature: :func:`fourier_step_scale` with the divisors of
+    :func:`fourier_norms` computed once (the same quotient, bit for bit)."""
+    for i in range(grad.shape[0]):
+        out[i] = grad[i] / norms[i]
 
 
 @kernel
@@ -86,6 +215,34 @@ def fourier_step_scale(order, grad, out):
             out[i] = grad[i]
         else:
             out[i] = grad[i] / math.sqrt(cx * cx + cv * cv)
+
+
+@kernel
+def _box_many(order, clip, low, span, observations, out):
+    for k in range(observations.shape[0]):
+        box_features(order, clip, low, span, observations[k], out[k])
+
+
+def box_basis(
+    observations: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    order: int = 3,
+    clip: bool = True,
+) -> np.ndarray:
+    """Features of many observations of the box [low, high] at once: (N, d) -> (N, (order+1)^d)
+    (the basis of :func:`airsled.learners.make_linear_learner`)."""
+    low = np.asarray(low, dtype=np.float64)
+    high = np.asarray(high, dtype=np.float64)
+    d = low.shape[0]
+    if not 1 <= order <= MAX_ORDER or n_features(order, d) > MAX_FEATURES:
+        raise ValueError(f"order {order} in {d} dimensions is out of range")
+    observations = np.ascontiguousarray(np.atleast_2d(observations), dtype=np.float64)
+    if observations.shape[1] != d:
+        raise ValueError(f"observations must have shape (N, {d}), got {observations.shape}")
+    out = np.empty((observations.shape[0], n_features(order, d)))
+    _box_many(order, int(clip), box_low(low), box_span(low, high), observations, out)
+    return out
 
 
 def fourier_basis(

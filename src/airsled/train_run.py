@@ -75,7 +75,7 @@ def config_digest(config: Any) -> str:
 
 
 def rig_kind(spec: str | None) -> str:
-    """``sim`` or ``serial``: what a run ran on (``--rig``)."""
+    """``sim`` or ``serial`` (any physical rig of airsled.hardware.rigs): what a run ran on."""
     return "sim" if spec is None or spec == "sim" else "serial"
 
 
@@ -160,7 +160,7 @@ def _estimate(req: TrainRequest, n_jobs: int) -> Any:
 def _open_rig(spec: str | None, profile: Any) -> Any:
     if rig_kind(spec) == "sim":
         return None
-    from airsled.hardware.serial_rig import open_rig
+    from airsled.hardware.rigs import open_rig
     from airsled.rig import RigError
 
     try:
