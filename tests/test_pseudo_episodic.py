@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-import airsled  # noqa: F401  (registers airsled/AirSled-v0)
+import airsled.env  # noqa: F401  (registers airsled/AirSled-v0)
 from airsled.pseudo_episodic import (
     BoxRange,
     DiscreteRange,
@@ -325,16 +325,16 @@ def test_the_same_seed_gives_the_same_exploration_and_the_streams_are_independen
 # ----------------------------------------------------------------------------- safety (§3.1)
 def test_the_end_zone_rule_is_the_compiled_schemes_own() -> None:
     """end_zone_safety() decides exactly as the compiled scheme's exploration kernel."""
+    from airsled.learners.explore import halves
     from airsled.params import RigProfile, SchemeParams
-    from airsled.scheme import LOW, SchemeKernelParams, explore_act
 
     profile, scheme = RigProfile(), SchemeParams()
     rule = end_zone_safety(profile, scheme)
-    sk, rp = SchemeKernelParams.from_params(scheme), profile.kernel_params()
+    policy = halves.make(scheme, profile)
     rng = np.random.default_rng(0)
     for x in np.linspace(0.0, 1.2, 49):
         for v in np.linspace(-1.0, 1.0, 41):
-            a, b, override = explore_act(sk, rp, float(x), float(v), LOW, rng)
+            a, b, override = halves.half_action(policy, float(x), float(v), halves.LOW, rng)
             ours = rule(np.array([x, v]))
             assert (ours is not None) == bool(override), (x, v)
             if override:
