@@ -389,7 +389,7 @@ def params(
     ),
 ) -> None:
     """List every parameter with its default, unit, allowed range and source (paper section or
-    SPEC default)."""
+    project default)."""
     from rich.markup import escape
 
     from airsled.params import AgentParams, RigProfile, SchemeParams, describe

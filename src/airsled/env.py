@@ -35,22 +35,26 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
 
         x' = x + (T − G)/2 · Δt² + v·Δt,    v' = v + (T − G)·Δt
 
-    with T(m) = a_max (1 − e^(−m/τ)), a_max = 0.85 m/s², τ = 100/ln 10 (SPEC §1 default for the
-    paper's Fig. 2), so that m = 100 gives 90 % of a_max and hover is near m ≈ 40. The ends are
-    padded: by default x is held in [0, 1.2] m and the velocity into an end becomes 0 (SPEC §1;
-    ``profile.track_ends = "stop"``; ``"bounce"`` and ``"clip"`` are the other readings).
+    with T(m) = a_max (1 − e^(−m/τ)), a_max = 0.85 m/s², τ = 100/ln 10 (the project's curve
+    for the paper's Fig. 2, docs/algorithms.md), so that m = 100 gives 90 % of a_max and hover is
+    near m ≈ 40. The ends are padded (paper §4.1); how the paper's simulation treated them is not
+    stated, and by default they return the sled: ``profile.track_ends = "bounce"`` reverses the
+    velocity into an end scaled by the restitution (``restitution`` = 1.0 on the ideal model,
+    ``rig_restitution`` = 0.5 on the realistic one) and limits the speed to 1 m/s (paper §3.3).
+    ``"stop"`` (x held in [0, 1.2] m, the velocity into an end set to 0) and ``"clip"`` are the
+    other readings (chosen by the readings study, docs/readings.md).
     Every number comes from :class:`~airsled.params.RigProfile`, which names its source.
 
     Two models (``model``):
 
     - ``"ideal"``: the paper's simulator. Thrust noise: each step averages 50 force samples
-      drawn from a triangular distribution of std 0.005 N (paper §3.3, SPEC §1). The
+      drawn from a triangular distribution of std 0.005 N (paper §3.3). The
       observation is the true state.
-    - ``"realistic"`` (SPEC §6): what a real rig adds — one step of actuation latency, hanging
-      wires that push the sled toward the centre near either end (with extra variance), and
-      the measurement chain (Sharp IR sensor with output noise, 10-bit ADC, the Nano's pair
-      averages, the host's average of the newest two; velocity is the change of measured
-      position over the step).
+    - ``"realistic"`` (docs/algorithms.md): what a real rig adds — one step of actuation
+      latency, hanging wires that push the sled toward the centre near either end (with extra
+      variance), and the measurement chain (Sharp IR sensor with output noise, 10-bit ADC, the
+      Nano's pair averages, the host's average of the newest two; velocity is the change of
+      measured position over the step).
 
     ## Action Space
 
@@ -90,7 +94,7 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
     ## Starting State
 
     ``start="rest"`` (default): at rest at ``x = start_x`` (0 by default: the first episode of a
-    run starts at rest at the bottom end, SPEC §1). ``start="uniform"``: x uniform on
+    run starts at rest at the bottom end, a project default). ``start="uniform"``: x uniform on
     [0, 1.2] m, v = 0. ``reset(options={"x": ..., "v": ...})`` overrides either coordinate.
     A reset settles the realistic model's sensor buffers at the new state and clears its
     pending (latent) action to motor value 0.
@@ -138,7 +142,7 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
 
     ## Version History
 
-    - v0: initial version (eq. 10–11 with SPEC §1 defaults; ideal and realistic models).
+    - v0: initial version (eq. 10–11 with the project's defaults; ideal and realistic models).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}

@@ -505,7 +505,7 @@ class Table2Row(NamedTuple):
         return variant_label(self.algorithm, self.variant)
 
 
-#: Table 2 of the paper (rig, 5 seeds), as printed (paper p. 11; SPEC §5). A2C's σ<4 is
+#: Table 2 of the paper (rig, 5 seeds), as printed (paper §5, p. 11). A2C's σ<4 is
 #: printed "(4)" only: its std never stays below 4, hence None.
 PAPER_TABLE2: tuple[Table2Row, ...] = (
     Table2Row("a2c", "base", -10.7, 22, None, 4),

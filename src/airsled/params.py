@@ -1,12 +1,14 @@
-"""Every number of the paper and every default SPEC.md names, in one place.
+"""Every number of the paper and every default the project takes, in one place.
 
 Each field carries its unit and its source in ``metadata``; ``describe()`` prints them and
 ``docs/parameters.md`` is generated from them. Nothing else in the package hard-codes one of
 these numbers: kernels receive them through :func:`RigProfile.kernel_params` and
 :func:`AgentParams.kernel_params`.
 
-Sources are cited as ``paper §x`` (Haughn et al. 2022), ``SPEC §x`` (a default the project
-takes where the paper is silent), or ``datasheet`` (Sharp GP2Y0A02YK0F, ATmega328P).
+Sources are cited as ``paper §x`` / ``eq. n`` / ``Table n`` / ``Fig. n`` (Haughn et al. 2022;
+docs/paper.md), ``project default`` or ``assumed`` (a choice the project makes where the paper
+is silent, with the docs page that explains it), or ``datasheet`` (Sharp GP2Y0A02YK0F,
+ATmega328P).
 """
 
 from __future__ import annotations
@@ -115,11 +117,12 @@ def _set_ranges(cls: type, ranges: dict[str, Range]) -> None:
 
 
 # --------------------------------------------------------------------------------------
-# The rig: everything physical. One profile describes one rig (issue: rig profiles).
+# The rig: everything physical. One profile describes one rig (docs/calibration.md).
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RigProfile:
-    """Physical parameters of the air-sled rig and its simulation models (SPEC §1, §6)."""
+    """Physical parameters of the air-sled rig and its simulation models (paper §3.3, §4.1;
+    the realistic model: docs/algorithms.md)."""
 
     # Track and task ---------------------------------------------------------------
     track_length: float = _p(1.2, "m", "paper §3.3", "usable track, x in [0, track_length]")
@@ -166,11 +169,13 @@ class RigProfile:
     )
 
     # Thrust curve a(m) = a_max (1 - exp(-m / tau)) ----------------------------------
-    thrust_a_max: float = _p(0.85, "m/s^2", "SPEC §1 default (Fig. 2 shape)", "asymptotic thrust")
+    thrust_a_max: float = _p(
+        0.85, "m/s^2", "project default: Fig. 2's shape (docs/algorithms.md)", "asymptotic thrust"
+    )
     thrust_tau: float = _p(
         100.0 / math.log(10.0),
         "motor units",
-        "SPEC §1 default: 90 % of a_max at m = 100",
+        "project default: 90 % of a_max at m = 100 (paper §3.3, Fig. 2)",
         "thrust-curve scale",
     )
 
@@ -178,7 +183,7 @@ class RigProfile:
     thrust_noise: str = _p(
         "triangular",
         "-",
-        "paper §3.3; SPEC §1",
+        "paper §3.3",
         "per-sample distribution: triangular (paper), gaussian (the CLT limit), none",
         choices=THRUST_NOISE,
     )
@@ -186,7 +191,10 @@ class RigProfile:
         0.005, "N", "paper §3.3 (units not printed, read as N)", "std of one raw force sample"
     )
     thrust_noise_mode: float = _p(
-        0.5, "-", "SPEC §1 default (symmetric)", "triangular shape c in [0, 1] (scipy.stats.triang)"
+        0.5,
+        "-",
+        "project default (symmetric; paper §3.3 gives no shape)",
+        "triangular shape c in [0, 1] (scipy.stats.triang)",
     )
     thrust_sample_rate: float = _p(
         1000.0, "Hz", "paper §3.3", "force sampling rate: one step averages dt*rate samples"
@@ -194,23 +202,33 @@ class RigProfile:
 
     # Model selection ----------------------------------------------------------------
     model: str = _p(
-        "ideal", "-", "issue #2", "ideal (paper's simulator) or realistic", choices=MODELS
+        "ideal",
+        "-",
+        "project choice (docs/algorithms.md, the rig models)",
+        "ideal (paper's simulator) or realistic",
+        choices=MODELS,
     )
 
-    # Realistic model: the infrared sensor (SPEC §6) --------------------------------
+    # Realistic model: the infrared sensor (docs/algorithms.md) ----------------------
     sensor_k: float = _p(
         0.4846, "V*m", "datasheet fit: 2.5 V at 0.2 m, 0.4 V at 1.5 m", "V(d) = k/d + V0"
     )
     sensor_v0: float = _p(0.077, "V", "datasheet fit (same two points)", "offset V0 of V(d)")
     sensor_offset: float = _p(
-        0.20, "m", "SPEC §6 (x = 0 at least 20 cm from the sensor)", "distance d = x + offset"
+        0.20,
+        "m",
+        "datasheet range 20-150 cm: x = 0 at least 20 cm from the sensor",
+        "distance d = x + offset",
     )
     sensor_noise_std: float = _p(
-        0.005, "V", "assumed: ~1 ADC step with a supply capacitor (SPEC §6)", "output noise"
+        0.005, "V", "assumed: ~1 ADC step with a supply capacitor", "output noise"
     )
     sensor_period: float = _p(0.038, "s", "datasheet timing chart (38 ± 10 ms)", "update period")
     adc_period: float = _p(
-        0.010, "s", "firmware default (issue #4)", "Nano samples the sensor every adc_period"
+        0.010,
+        "s",
+        "firmware default (docs/firmware.md)",
+        "Nano samples the sensor every adc_period",
     )
     adc_vref: float = _p(5.0, "V", "ATmega328P datasheet (AVCC reference)", "ADC reference")
     adc_bits: int = _p(10, "bit", "ATmega328P datasheet", "ADC resolution")
@@ -219,7 +237,7 @@ class RigProfile:
     max_bad_step_share: float = _p(
         0.01,
         "fraction of steps",
-        "project default (issue #11): 1 step in 100, where the paper reports none lost",
+        "project default: 1 step in 100, where the paper reports none lost (docs/protocol.md)",
         "a physical-rig run with more missing or over-run steps than this is flagged degraded",
     )
 
@@ -244,7 +262,10 @@ class RigProfile:
 
     # Realistic model: actuation latency -------------------------------------------
     latency_steps: int = _p(
-        1, "steps", "issue #2 (serial + motor board)", "an action takes effect this many steps late"
+        1,
+        "steps",
+        "assumed: the serial link and motor board (paper §4.1; docs/algorithms.md)",
+        "an action takes effect this many steps late",
     )
 
     def __post_init__(self) -> None:
@@ -273,7 +294,7 @@ class RigProfile:
         return tuple(i * step for i in range(self.n_actions))
 
     def thrust(self, motor: float) -> float:
-        """Mean propeller acceleration a(m) in m/s^2 (SPEC §1 thrust curve)."""
+        """Mean propeller acceleration a(m) in m/s^2 (the project's curve for Fig. 2)."""
         return self.thrust_a_max * (1.0 - math.exp(-motor / self.thrust_tau))
 
     def kernel_params(self) -> RigKernelParams:
@@ -403,11 +424,11 @@ class RigKernelParams(NamedTuple):
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AgentParams:
-    """Learner hyper-parameters (Table 1 as read in SPEC §4)."""
+    """Learner hyper-parameters (Table 1, as read in docs/paper.md)."""
 
     alpha: float = _p(0.01, "-", "Table 1 (simulation)", "common learning rate α")
     alpha_rig: float = _p(
-        1e-3, "-", "Table 1 footnote b ('10e-4' read as 1e-3), SPEC §4", "α on the rig study"
+        1e-3, "-", "Table 1 footnote b and paper §5 ('10e-4' read as 1e-3)", "α on the rig study"
     )
     alpha_op_factor: float = _p(3.0, "× α", "Table 1", "Off-PAC rate α_OP = factor × α")
     alpha_er_factor_a2c: float = _p(0.2, "× α", "Table 1", "ER rate for A2C and A2C(λ)")
@@ -602,7 +623,12 @@ class SchemeParams:
     safety_velocity: float = _p(0.1, "m/s", "paper §3.1", "speed toward the centre that exempts")
     replay_episodes: int = _p(5, "episodes", "paper §3.2", "replay buffer holds this many episodes")
     replay_draws: int = _p(10, "samples", "paper §3.2", "replayed quadruples per exploration step")
-    start_x: float = _p(0.0, "m", "issue #2", "the first episode of a run starts at rest here")
+    start_x: float = _p(
+        0.0,
+        "m",
+        "project default (paper §3.1 gives no start; at rest at the bottom end)",
+        "the first episode of a run starts at rest here",
+    )
 
     def __post_init__(self) -> None:
         _check_choices(self)  # every field's type, finiteness and range (SCHEME_RANGES)

@@ -1,4 +1,4 @@
-"""TensorBoard event files for runs of the scheme (``--tensorboard DIR``; issue #12).
+"""TensorBoard event files for runs of the scheme (``--tensorboard DIR``; docs/performance.md).
 
 One TensorBoard run (a folder of event files) per algorithm × variant × seed, named like the
 run's checkpoint (``ppo-er-seed3``; under ``STUDY/`` for ``airsled reproduce``). Each holds:

@@ -1,4 +1,5 @@
-"""Calibration: fit a rig profile to measurements from a real rig (paper §3.3, Fig. 2; issue #5).
+"""Calibration: fit a rig profile to measurements from a real rig (paper §3.3, Fig. 2;
+docs/calibration.md).
 
 * :mod:`~airsled.calibration.thrust`: propeller force samples -> thrust curve and noise.
 * :mod:`~airsled.calibration.sensor`: IR sensor readings -> V(d) = k / d + V0 and a C header.

@@ -212,7 +212,10 @@ def thrust_command(
     out: Annotated[Path, typer.Option("--out", help="rig profile to write (TOML)")],
     base_profile: Annotated[
         Path | None,
-        typer.Option("--base-profile", help="profile whose other fields to keep (default: SPEC's)"),
+        typer.Option(
+            "--base-profile",
+            help="profile whose other fields to keep (default: the default profile)",
+        ),
     ] = None,
     figure: Annotated[
         Path | None, typer.Option("--figure", help="write a Fig. 2-like plot (.png, .pdf, .svg)")
@@ -313,7 +316,10 @@ def sensor_command(
     out: Annotated[Path, typer.Option("--out", help="rig profile to write (TOML)")],
     base_profile: Annotated[
         Path | None,
-        typer.Option("--base-profile", help="profile whose other fields to keep (default: SPEC's)"),
+        typer.Option(
+            "--base-profile",
+            help="profile whose other fields to keep (default: the default profile)",
+        ),
     ] = None,
     header: Annotated[
         Path | None,

@@ -1,9 +1,9 @@
 """Synthetic calibration data drawn from a rig profile, and the example files shipped with airsled.
 
 The shipped files in ``airsled/data/`` are **synthetic**: drawn from the default
-:class:`~airsled.params.RigProfile` (SPEC §1 thrust curve and noise, SPEC §6 sensor), not measured
-on a rig. They show the file formats and let a test check that calibration recovers the numbers
-that generated them. Regenerate them with::
+:class:`~airsled.params.RigProfile` (its thrust curve, noise and sensor: docs/algorithms.md),
+not measured on a rig. They show the file formats and let a test check that calibration
+recovers the numbers that generated them. Regenerate them with::
 
     python -m airsled.calibration.data            # into the package's data folder
     python -m airsled.calibration.data --out-dir DIR --seconds 5

@@ -9,7 +9,7 @@ for motor values up to 100" (0.005) set the simulated noise.
 The fitted numbers go into the :class:`~airsled.params.RigProfile` fields the simulator reads:
 
 * ``thrust_a_max``, ``thrust_tau``: a(m) = a_max (1 - exp(-m / tau)) fitted by least squares
-  (``scipy.optimize.curve_fit``) to the mean acceleration per motor value (SPEC §1 family).
+  (``scipy.optimize.curve_fit``) to the mean acceleration per motor value (the default's family).
 * ``thrust_noise_std``: the raw (one-sample) force std in N, averaged over motor values
   <= ``motor_max`` (paper §3.3).
 * ``thrust_noise_mode``: the triangular shape c of ``scipy.stats.triang.fit``, averaged over the
@@ -58,7 +58,7 @@ _MIN_BLOCKS = 10
 
 
 def thrust_curve(motor: np.ndarray | float, a_max: float, tau: float) -> np.ndarray | float:
-    """a(m) = a_max (1 - exp(-m / tau)) in m/s^2: the SPEC §1 family fitted to Fig. 2."""
+    """a(m) = a_max (1 - exp(-m / tau)) in m/s^2: the default profile's family fitted to Fig. 2."""
     return a_max * (1.0 - np.exp(-np.asarray(motor, dtype=np.float64) / tau))
 
 

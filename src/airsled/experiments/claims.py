@@ -572,7 +572,7 @@ def _label(algo: str) -> str:
 
 
 def simulation_claims(algorithms: Sequence[str] = ALGORITHMS) -> list[ClaimSpec]:
-    """Paper §3.3 on Fig. 3 (SPEC §5), measured on the simulation study."""
+    """Paper §3.3 on Fig. 3, measured on the simulation study."""
     src = "paper §3.3, Fig. 3"
     fast = [a for a in ("a2c", "ppo") if a in algorithms]
     return [

@@ -5,7 +5,7 @@ x = 0.2 m and x = 1.0 m and sums the rewards r = -(x' - x*)^2. For the noise-fre
 model that sum has a best possible value, and this module computes it by finite-horizon dynamic
 programming, so that a report can state a learned controller's reward as a ratio of the optimal.
 
-Problem (SPEC §1). State s = (x, v); 11 motor values; one step is eq. 10-11 with the *mean*
+Problem (paper §3.3). State s = (x, v); 11 motor values; one step is eq. 10-11 with the *mean*
 thrust a(m) of the profile's thrust curve, followed by the padded ends. The physics is not
 copied here: every successor comes from :mod:`airsled.rig.kernels` (``motor_value``,
 ``mean_thrust``, ``kinematics``, ``track_ends``, ``reward``).
@@ -27,10 +27,10 @@ from the noise-free one by less than the grid error (``benchmarks/bench_optimal.
 the noisy rollouts).
 
 Velocity range (:func:`reachable_speed`). Under the default ends (``track_ends`` bounce, or
-clip) every step clamps |v| to ``speed_limit`` (1 m/s, SPEC §1), which bounds the grid. Under
+clip) every step clamps |v| to ``speed_limit`` (1 m/s, paper §3.3), which bounds the grid. Under
 ``stop`` the ends zero the velocity into them, so energy bounds every speed reachable from rest
 by sqrt(2 a L), a the larger of G (falling) and a(m_max) - G (climbing): 1.12 m/s for the
-default rig, wider than the state range [-1, 1] of SPEC §1, which a free fall from the top of
+default rig, wider than the state range [-1, 1] of paper §3.3, which a free fall from the top of
 the track would leave. The grid spans the bound times :data:`SPEED_MARGIN`.
 """
 

@@ -93,7 +93,7 @@ def check_finite(run: Run, rec: EpisodeRecord) -> str:
 
     Called once per episode, outside the compiled kernels: 192 weights and one return. Measured
     15 us against 2.1 ms for a 400-step A2C episode (0.7 %, on the busy 2-core machine; the
-    command is in CHANGELOG.md's issue #11 entry).
+    command is in docs/performance.md, hardware tests on a busy machine).
     """
     if not math.isfinite(rec.ret):
         return f"its return is {rec.ret!r}"

@@ -3,7 +3,7 @@
 The virtual rig behaves like this device; the serial rig checks what a device announces in its
 :class:`~airsled.hardware.protocol.Hello` against it. ``tests/test_hardware_firmware.py`` reads
 ``config.h`` and checks that every value here matches it and that the calibration matches the
-simulator's :class:`~airsled.params.RigProfile` (SPEC §6).
+simulator's :class:`~airsled.params.RigProfile` (docs/algorithms.md).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ class DeviceConfig:
     control_period_us: int = 50_000
     """The host's step period the firmware is built for (paper §3.3, 20 Hz)."""
     failsafe_timeout_us: int = 250_000
-    """Motor to 0 when no valid MOTOR command arrives for this long (issue #4)."""
+    """Motor to 0 when no valid MOTOR command arrives for this long (docs/protocol.md)."""
     status_period_us: int = 250_000
     """STATUS is sent at least this often."""
     samples_per_reading: int = 2

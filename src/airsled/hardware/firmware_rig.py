@@ -145,7 +145,7 @@ class _Plant:
 
     def sensor_held_until(self) -> float:
         """When the IR sensor next refreshes its output (s): until then it holds its value
-        (SPEC §6, one measurement every ``sensor_period``), whatever the sled does."""
+        (docs/algorithms.md, one measurement every ``sensor_period``), whatever the sled does."""
         return self.t + self.p.sensor_period - self.state[kernels.SENSOR_PHASE]
 
 

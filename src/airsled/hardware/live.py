@@ -1,4 +1,4 @@
-"""The live view of a rig run (``airsled train --rig serial:PORT --live``; issue #12).
+"""The live view of a rig run (``airsled train --rig serial:PORT --live``; docs/performance.md).
 
 A full-terminal rich display, refreshed a few times a second, of what the sled and the learner
 are doing: the track with the sled, the target and the safety zones; the run, the episode, its

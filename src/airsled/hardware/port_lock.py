@@ -1,8 +1,8 @@
 """One host per serial port: a second program opening a rig's port fails at once, by name.
 
 Two hosts on one port both "work" for a while: each takes some of the device's frames and both
-send motor commands, so each sees a silently degraded run (issue #11). :func:`lock_port` takes
-two locks before a :class:`~airsled.hardware.serial_rig.SerialRig` opens its port:
+send motor commands, so each sees a silently degraded run (docs/protocol.md). :func:`lock_port`
+takes two locks before a :class:`~airsled.hardware.serial_rig.SerialRig` opens its port:
 
 * a lock file named after the port's real path (``/run/lock/airsled-dev_ttyUSB0.lock``, or in
   the temporary folder where ``/run/lock`` is not writable) holding the owner's PID under an

@@ -52,7 +52,7 @@ from airsled.rig.base import RigError
 __all__ = ["RigSpecError", "SerialRig", "flag_run_quality", "open_rig", "parse_rig_spec"]
 
 SAFE_MOTOR = 0
-"""The rig's safe motor value: off, the sled slides to the padded bottom end (SPEC §6)."""
+"""The rig's safe motor value: off, the sled slides to the padded bottom end (docs/protocol.md)."""
 
 
 class RigSpecError(ValueError):

@@ -144,7 +144,7 @@ def adc_millivolts(code: int, vref_mv: int = 5000) -> int:
 
 def motor_from_duty(duty: float, motor_max: float = 100.0) -> float:
     """The motor board: a PWM input high a fraction ``duty`` of the time means motor value
-    ``duty * motor_max`` (linear; the board is not named by the paper, SPEC §1).
+    ``duty * motor_max`` (linear; the board is not named by the paper, §4.1).
 
     The firmware writes ``(value * 255 + 50) / 100`` with ``analogWrite``; Timer0's fast PWM
     keeps the pin high (OCR + 1) / 256 of each period, so a command of 50 drives 50.4 and 10

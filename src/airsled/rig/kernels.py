@@ -46,7 +46,7 @@ def motor_value(p, action):
 
 @kernel
 def mean_thrust(p, motor):
-    """a(m) = a_max (1 - exp(-m / tau)), m/s^2 (SPEC §1 default for Fig. 2)."""
+    """a(m) = a_max (1 - exp(-m / tau)), m/s^2 (our curve for Fig. 2, docs/algorithms.md)."""
     return p.thrust_a_max * (1.0 - math.exp(-motor / p.thrust_tau))
 
 
@@ -150,7 +150,8 @@ def kinematics(x, v, a, h):
 
 @kernel
 def hold_in_track(p, x, v):
-    """track_ends = stop: x is held in [0, L] and the velocity into an end becomes 0 (SPEC §1).
+    """track_ends = stop: x is held in [0, L] and the velocity into an end becomes 0
+    (docs/algorithms.md).
     No speed limit."""
     if x < 0.0:
         x = 0.0
@@ -212,7 +213,7 @@ def track_ends(p, x, v):
 
 @kernel
 def sensor_voltage(p, x):
-    """Noise-free IR sensor output V(d) = k / d + V0 at d = x + offset (SPEC §6)."""
+    """Noise-free IR sensor output V(d) = k / d + V0 at d = x + offset (docs/algorithms.md)."""
     return p.sensor_k / (x + p.sensor_offset) + p.sensor_v0
 
 

@@ -66,8 +66,8 @@ __all__ = [
 
 SIM_SEEDS = 10  # paper §3.3: seeds 0-9 in simulation
 RIG_SEEDS = 5  # paper §5: seeds 0-4 on the rig
-#: Seeds of the powered verdicts (issue #9): every study runs at least this many, and each claim
-#: gets a verdict at the paper's count (the first seeds) and at this count.
+#: Seeds of the powered verdicts (docs/reproduction.md): every study runs at least this many,
+#: and each claim gets a verdict at the paper's count (the first seeds) and at this count.
 POWERED_SEEDS = 30
 QUICK_POWERED_SEEDS = 5  # --quick: the powered count (machinery only)
 DP_GRID = 241  # default (x, v) grid of the optimal controller (docs/optimal.md)
@@ -75,7 +75,8 @@ DP_GRID_QUICK = 121  # --quick: 4x fewer nodes, ceiling 0.5 % lower (docs/optima
 
 #: An episode *ends pinned* at an end of the track when its last true position is within
 #: PIN_X_TOL of 0 or of track_length and the sled is not moving away from that end faster than
-#: PIN_V_TOL: it rests against the end or presses into it (project definitions, issue #9). The
+#: PIN_V_TOL: it rests against the end or presses into it (project definitions, docs/readings.md).
+#: The
 #: direction matters: under the ``clip`` reading x is held at an end while the velocity into
 #: it is kept, and a bounce leaving the end zone is not pinned.
 PIN_X_TOL = 0.01  # m

@@ -1,6 +1,6 @@
-"""The readings of the paper that ``airsled readings`` varies (issue #9): each ambiguity of the
-paper as a named option with its alternatives and the config keys they set (:data:`REGISTRY`),
-and the pre-issue-#9 readings (:data:`TODAY`). docs/readings.md describes every one.
+"""The readings of the paper that ``airsled readings`` varies: each ambiguity of the paper as a
+named option with its alternatives and the config keys they set (:data:`REGISTRY`), and the
+readings in force before the readings study (:data:`TODAY`). docs/readings.md describes every one.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def _alt(value: str, meaning: str, **settings: Any) -> Alternative:
     )
 
 
-#: The readings of issue #9 (docs/readings.md); each alternative's settings are dotted keys of
+#: The readings the study varies (docs/readings.md); each alternative's settings are dotted keys of
 #: [rig], [agent] or [scheme]. A reading whose keys or values this build lacks is skipped.
 REGISTRY: tuple[Reading, ...] = (
     Reading(
@@ -186,7 +186,8 @@ REGISTRY: tuple[Reading, ...] = (
     ),
 )  # fmt: skip
 
-#: The pre-issue-#9 readings (today's report): for regenerating it and for the golden test.
+#: The readings before the readings study (the `stop` report): for regenerating it and for the
+#: golden test.
 TODAY: tuple[tuple[str, Any], ...] = (
     ("rig.track_ends", "stop"),
     ("agent.episode_end", "terminal"),

@@ -2,11 +2,11 @@
 
 * **relational** (``--storage postgresql://…``, also ``sqlite:///…``): Optuna's ``RDBStorage``
   with a heartbeat. Optuna creates its tables when a storage is first opened, and several
-  workers that open a new database at once race to create them (Optuna's issue #1092: "duplicate
-  key value violates unique constraint pg_type_typname_nsp_index"). On PostgreSQL the creation
-  therefore runs under a database advisory lock (:func:`_schema_lock`), so that any number of
-  machines can start together on a fresh database; any storage retries a creation that lost
-  such a race (:data:`CREATE_RETRIES`).
+  workers that open a new database at once race to create them (GitHub optuna/optuna#1092:
+  "duplicate key value violates unique constraint pg_type_typname_nsp_index"). On PostgreSQL the
+  creation therefore runs under a database advisory lock (:func:`_schema_lock`), so that any
+  number of machines can start together on a fresh database; any storage retries a creation
+  that lost such a race (:data:`CREATE_RETRIES`).
 * **embedded** (no ``--storage``): Optuna's journal file ``DIR/study.journal``, one JSON record a
   line. :class:`StudyJournal` appends whole records only: a write that fails (a full disk)
   truncates the file back to where it was and raises :class:`JournalWriteError`. A record torn

@@ -326,7 +326,7 @@ def render(study: ReadingsStudy, summary: Sequence[Mapping[str, Any]]) -> str:
         "avg.: means over the nine variants of the final "
         f"return and the max avg. reward at {n} seeds. *Min gain*: the simulation study's "
         "smallest final return minus test-episode-0 return over the nine variants (≥ 20 is "
-        "issue #9's bar for 'every variant learns').",
+        "the project's bar for 'every variant learns', docs/readings.md).",
         "",
     ]
     rows = []

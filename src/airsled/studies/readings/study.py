@@ -1,4 +1,4 @@
-"""``airsled readings``: which readings of the paper its results depend on (issue #9).
+"""``airsled readings``: which readings of the paper its results depend on (docs/readings.md).
 
 Where the paper is ambiguous, airsled makes the reading a named option (docs/algorithms.md).
 :data:`~airsled.studies.registry.REGISTRY` lists those readings: each is a name,
@@ -93,7 +93,9 @@ __all__ = [
 
 MARKER = "readings.toml"  # marks a directory as written by airsled readings
 DEFAULT_OUT = Path("readings")
-READINGS_SEEDS = 30  # seeds per variant in every study (issue #9: at least 30)
+READINGS_SEEDS = (
+    30  # seeds per variant in every study (project choice: at least 30, docs/readings.md)
+)
 STUDY_CHOICES = ("simulation", "rig")  # --studies; "rig" brings the selection study's arm
 #: The studies of plan_studies that the readings study runs (the selection study's
 #: deterministic arm is the rig study's PPO base: the same runs).

@@ -301,7 +301,12 @@ def render_report(rep: Reproduction) -> str:
     L += [
         "Haughn et al., *Autonomous Learning in a Pseudo-Episodic Physical Environment*, "
         "J Intell Robot Syst 104:32 (2022), regenerated in simulation by airsled. The paper's "
-        "rig is physical; here its studies run on the `realistic` model of it (SPEC §6).",
+        "rig is physical; here its studies run on the `realistic` model of it "
+        "(docs/algorithms.md). The paper's measures (§5, Table 2): **TTBM**, the number of "
+        "test episodes a variant needs for its mean over seeds to surpass its base "
+        "algorithm's max avg. reward; **σ<4**, the first test episode after which the std of "
+        "the return across seeds stays below 4 to the end of training (in parentheses, how "
+        "many test episodes have it below 4). docs/paper.md maps the paper to the code.",
         "",
         "## Summary",
         "",

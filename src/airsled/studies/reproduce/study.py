@@ -1,6 +1,6 @@
 """``airsled reproduce``: the paper's studies regenerated in one command, each claim checked.
 
-Studies (all simulated; parameters from SPEC.md, readings in docs/reproduction.md):
+Studies (all simulated; parameters from the paper and params.py, readings in docs/reproduction.md):
 
 ``simulation``  Fig. 3. The 9 variants, 10 seeds (0-9), α = 0.01, ``ideal`` model, 101
                 episodes; *stochastic* selection by default (the paper brings in ε-greedy only

@@ -3,8 +3,8 @@ the unmeasured ones to the paper's published Table 2.
 
 The rig study of ``airsled reproduce`` (Fig. 5, Table 2: the nine variants, deterministic
 ε-greedy selection, α = ``AgentParams.alpha_rig``, 101 episodes) runs on the ``realistic``
-model, whose sensor noise, wires and latency are assumptions (SPEC §6, ``params.py``: sources
-"assumed"). This command measures them against Table 2 in three stages:
+model, whose sensor noise, wires and latency are assumptions (docs/algorithms.md; ``params.py``
+sources "assumed"). This command measures them against Table 2 in three stages:
 
 ``sensitivity``  each assumed value changed alone to a low and a high value around the default
                  (:data:`FACTORS`), every variant on the same seeds (common random numbers), the
