@@ -1,4 +1,4 @@
-"""Start-up time of the command line (issue #12): ``airsled --help``, a command's ``--help``,
+"""Start-up time of the command line: ``airsled --help``, a command's ``--help``,
 ``airsled params`` and a bad-input error, against a bare ``python -c "import typer"``.
 
     python benchmarks/bench_cli_startup.py              # 21 rounds, medians

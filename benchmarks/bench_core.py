@@ -1,4 +1,4 @@
-"""Speed of the core (issue #2 part 10): agent-steps per second, the paper's simulation grid,
+"""Speed of the core: agent-steps per second, the paper's simulation grid,
 and the one-time compile cost. Figures go to docs/performance.md.
 
     python benchmarks/bench_core.py            # full

@@ -1,4 +1,4 @@
-"""Speed of the host's control loop on a rig (issue #4): compute per step, period jitter and
+"""Speed of the host's control loop on a rig (docs/protocol.md): compute per step, period jitter and
 over-runs at real time (20 Hz), over the virtual rig. Figures go to docs/performance.md.
 
     python benchmarks/bench_hardware_loop.py                 # 2,000 steps at 20 Hz (~100 s)
@@ -6,7 +6,7 @@ over-runs at real time (20 Hz), over the virtual rig. Figures go to docs/perform
     python benchmarks/bench_hardware_loop.py --realtime-priority 20   # SCHED_FIFO (Linux)
     python benchmarks/bench_hardware_loop.py --live          # with the live view drawing
     python benchmarks/bench_hardware_loop.py --sweep 1,2,3,5,7,10 --steps 1000
-        # the largest virtual-rig --speed this machine sustains (issue #11)
+        # the largest virtual-rig --speed this machine sustains (docs/performance.md)
 
 The virtual rig runs in its own process (as the Nano is its own hardware), at --speed 1. The
 host runs the real scheme (Algorithm 1, PPO with experience replay, deterministic selection:

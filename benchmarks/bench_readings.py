@@ -1,4 +1,4 @@
-"""Speed of ``airsled readings`` (issue #9): the full study and ``--quick`` once compiled.
+"""Speed of ``airsled readings`` (docs/readings.md): the full study and ``--quick`` once compiled.
 Figures go to docs/performance.md ("## Readings study").
 
     python benchmarks/bench_readings.py            # --quick, then the full study (one run each)

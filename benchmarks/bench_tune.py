@@ -1,4 +1,4 @@
-"""Speed of ``airsled tune`` (issue #10). Figures go to docs/performance.md and docs/tuning.md.
+"""Speed of ``airsled tune``. Figures go to docs/performance.md and docs/tuning.md.
 
     python benchmarks/bench_tune.py                       # embedded storage only
     python benchmarks/bench_tune.py --pg postgresql://... # and PostgreSQL

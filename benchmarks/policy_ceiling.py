@@ -1,4 +1,4 @@
-"""How good can the learners' policy class be on the control test? (issue #10, docs/tuning.md)
+"""How good can the learners' policy class be on the control test? (docs/tuning.md)
 
 The learners' greedy policy is argmax_a θ_a·φ(s), φ the Fourier basis of order k. This asks
 whether that class can come near the optimal controller (:mod:`airsled.experiments.optimal`),

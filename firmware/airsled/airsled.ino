@@ -1,7 +1,7 @@
 /*
  * airsled -- firmware for the air-sled rig's Arduino Nano (ATmega328P, 16 MHz).
  *
- * What it does (paper §4.1, SPEC §6, docs/protocol.md):
+ * What it does (paper §4.1, docs/algorithms.md, docs/protocol.md):
  *   - samples the IR distance sensor on A0 every 10 ms, converts the 10-bit ADC code to a
  *     track position (calibration.c), averages pairs of samples and streams each pair as a
  *     READING frame: the host reads the two newest and averages them again;

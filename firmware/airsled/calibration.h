@@ -1,5 +1,5 @@
 /*
- * ADC code -> track position, the firmware's calibration (SPEC §6). Plain C.
+ * ADC code -> track position, the firmware's calibration (docs/calibration.md). Plain C.
  *
  * The same model as the simulator (airsled.rig.kernels.code_to_position): the centre of the
  * code's voltage bin, V(d) inverted, d = x + offset; codes at or below the far end of the

@@ -18,9 +18,9 @@
 #define AIRSLED_BAUD 115200UL
 
 /* Timing (microseconds). */
-#define AIRSLED_SAMPLE_PERIOD_US 10000UL    /* ADC sampling period (issue #4; RigProfile.adc_period) */
+#define AIRSLED_SAMPLE_PERIOD_US 10000UL    /* ADC sampling period (RigProfile.adc_period) */
 #define AIRSLED_CONTROL_PERIOD_US 50000UL   /* host step period, advertised (paper §3.3, 20 Hz) */
-#define AIRSLED_FAILSAFE_TIMEOUT_US 250000UL /* motor to 0 without a valid MOTOR (issue #4) */
+#define AIRSLED_FAILSAFE_TIMEOUT_US 250000UL /* motor to 0 without a valid MOTOR (docs/protocol.md) */
 #define AIRSLED_STATUS_PERIOD_US 250000UL   /* STATUS at least this often */
 #define AIRSLED_SAMPLES_PER_READING 2       /* the Nano averages pairs (paper §4.1) */
 
@@ -33,7 +33,7 @@
 #endif
 #endif
 
-/* IR sensor calibration (SPEC §6, Sharp GP2Y0A02YK0F fit; RigProfile.sensor_*):
+/* IR sensor calibration (docs/algorithms.md, Sharp GP2Y0A02YK0F fit; RigProfile.sensor_*):
  * V(d) = K / d + V0 with d = x + OFFSET. */
 #ifndef AIRSLED_SENSOR_K_VM
 #define AIRSLED_SENSOR_K_VM 0.4846f  /* V*m: 2.5 V at 0.2 m, 0.4 V at 1.5 m (datasheet fit) */
