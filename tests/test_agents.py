@@ -382,8 +382,8 @@ def test_ppo_clip_idle_when_the_ratio_stays_inside(case, weight: float) -> None:
 
 @pytest.mark.parametrize("reward", [-1.0, -0.3, -0.05, 0.05, 0.3])
 def test_ppo_never_silently_reduces_to_a2c(case, reward: float) -> None:
-    """SPEC §2: with ppo_epochs >= 2 and a delta large enough to matter, PPO's actor step is not
-    A2C's (the first pass has r = 1 and is A2C's; the later passes are PPO's own)."""
+    """docs/algorithms.md: with ppo_epochs >= 2 and a delta large enough to matter, PPO's actor
+    step is not A2C's (the first pass has r = 1 and is A2C's; the later passes are PPO's own)."""
     theta, w, phi, phi_next = case
     a = 9
     one_a2c_step, *_ = a2c_expected(theta, w, phi, phi_next, reward, a, 1.0, 0.01)
@@ -743,7 +743,8 @@ def test_eq12_paper_weight_at_epsilon_0_1_is_one_of_the_two() -> None:
 
 @pytest.mark.parametrize("epsilon", [0.0, 0.1, 0.5, 1.0])
 def test_eq12_mixture_option_uses_the_exact_epsilon_greedy_probability(epsilon) -> None:
-    """The 'mixture' option (SPEC §2): pi_b(A|S) = (1 - eps) 1[A = greedy] + eps / 11."""
+    """The 'mixture' option (docs/algorithms.md, eq. 12):
+    pi_b(A|S) = (1 - eps) 1[A = greedy] + eps / 11."""
     rng = np.random.default_rng(3)
     for _ in range(300):
         a, weight = _select(1, epsilon, 1, rng)

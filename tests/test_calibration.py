@@ -1,4 +1,5 @@
-"""`airsled calibrate` (issue #5): fitting a rig profile to a rig's own measurements (paper §3.3).
+"""`airsled calibrate` (docs/calibration.md): fitting a rig profile to a rig's own measurements
+(paper §3.3).
 
 The recovery tests fit synthetic data drawn from known profiles and demand the generating numbers
 back within tolerances of about 4-5 standard deviations of each estimate, measured over 40 seeds

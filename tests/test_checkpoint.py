@@ -1,4 +1,4 @@
-"""Never lose a run (issue #4 part 4): checkpoints continue a run bit for bit, survive SIGKILL,
+"""Never lose a run (docs/protocol.md): checkpoints continue a run bit for bit, survive SIGKILL,
 and a corrupted one is refused, never overwritten."""
 
 from __future__ import annotations
@@ -140,7 +140,7 @@ def test_resume_refuses_a_corrupted_checkpoint_and_keeps_it(tmp_path):
     assert ckpt.read_bytes() == before
 
 
-# ------------------------------------------------------------------ issue #11
+# ------------------------------------------------------------------ the hostile pass
 def test_a_checkpoint_of_other_settings_is_refused_before_any_run(tmp_path):
     """A checkpoint whose arrays do not fit (another fourier_order) is a CheckpointError, not a
     ValueError traceback from deep inside set_state, and it is left as is."""

@@ -233,7 +233,7 @@ def test_rig_profile_is_used_and_copied_into_config_toml(tmp_path, capsys):
     assert code == 2 and "mass must be float" in err and str(profile) in err
 
 
-# ------------------------------------------------------------------ issue #11: the hostile pass
+# ------------------------------------------------------------------ the hostile pass
 def _tree(path):
     """Every file under ``path`` with its bytes: equal trees mean nothing changed."""
     return {

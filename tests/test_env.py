@@ -17,8 +17,9 @@ from airsled.params import RigProfile
 
 register_envs()
 
-# The paper's numbers (§3.3, eq. 10-11) and SPEC §1's thrust curve, written out here on purpose:
-# the test checks the simulator against the equations, not against its own kernels.
+# The paper's numbers (§3.3, eq. 10-11) and the project's thrust curve (docs/algorithms.md),
+# written out here on purpose: the test checks the simulator against the equations, not against
+# its own kernels.
 DT = 0.05  # s, 20 Hz
 G = 0.52  # m/s^2
 TRACK = 1.2  # m
@@ -28,7 +29,8 @@ TAU = 100.0 / math.log(10.0)  # motor units: 90 % of A_MAX at motor value 100
 
 
 def eq_10_11(x: float, v: float, action: int) -> tuple[float, float]:
-    """x' = x + (T - G)/2 dt^2 + v dt, v' = v + (T - G) dt, then the padded ends (SPEC §1)."""
+    """x' = x + (T - G)/2 dt^2 + v dt, v' = v + (T - G) dt, then the ends
+    (docs/algorithms.md)."""
     motor = 10.0 * action
     thrust = A_MAX * (1.0 - math.exp(-motor / TAU))
     x2 = x + (thrust - G) / 2.0 * DT**2 + v * DT
@@ -131,7 +133,8 @@ def test_noise_free_ideal_trajectory_matches_the_equations() -> None:
 
 
 def test_ends_hold_the_sled_and_stop_it() -> None:
-    """SPEC §1: x is held in [0, 1.2] and the velocity into an end becomes 0."""
+    """The `stop` reading of the ends (docs/algorithms.md): x is held in [0, 1.2] and the velocity
+    into an end becomes 0."""
     env = make(noise=False, profile=STOP)
     _, info = env.reset(options={"x": 0.001, "v": -0.5})
     _, _, _, _, info = env.step(0)

@@ -1,7 +1,7 @@
 """The Fourier cosine basis of the learner (paper §2.1; Konidaris et al. 2011).
 
 The paper: "For linear function approximation, the gradient of v(S, w) is equal to the state
-features ... for which we used 3rd order Fourier cosine basis functions". SPEC §2 reads this as
+features ... for which we used 3rd order Fourier cosine basis functions". The project reads this as
 phi_i(s) = cos(pi c_i . s~), c_i in {0..n}^2, over the state scaled to the unit box,
 s~ = (x / 1.2, (v + 1) / 2) for x in [0, 1.2] m, v in [-1, 1] m/s (paper §3.3).
 

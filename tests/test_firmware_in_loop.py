@@ -1,6 +1,6 @@
 """Firmware in the loop: the Nano's own ELF, run by simavr, against the host and the rig model.
 
-The promises of issue #6 and docs/firmware.md: the firmware's failsafe cuts the motor 250 ms
+The promises of docs/firmware.md and docs/protocol.md: the firmware's failsafe cuts the motor 250 ms
 (± one Timer0 tick) after the last valid command, measured in simulated time; the firmware and
 the Python virtual rig answer the same host script with the same banner, framing, message
 types, periods and behaviour; ``airsled train --rig serial:...`` runs against the firmware.
@@ -180,8 +180,8 @@ def test_the_firmware_boots_with_its_banner_and_reads_the_sensor_codes_of_the_mo
 
 @needs_simavr
 def test_failsafe_cuts_the_motor_250_ms_after_the_last_valid_command(elf, harness_bin):
-    """issue #4: motor to 0 when no valid MOTOR command arrives for 250 ms -- measured on the
-    pin in simulated time, to within one Timer0 tick; an invalid frame does not feed it."""
+    """docs/protocol.md: motor to 0 when no valid MOTOR command arrives for 250 ms -- measured on
+    the pin in simulated time, to within one Timer0 tick; an invalid frame does not feed it."""
     with Harness(elf, speed=0, binary=harness_bin) as h:
         events = h.run_until(0.2, lambda e: 2000)
         t = 0.2
@@ -310,7 +310,7 @@ class Transcript:
 def host_script(path: str) -> Transcript:
     """One host, byte for byte the same against either rig, both stepped (``--speed 0``): each
     command goes with a PING and the host waits for its PONG, so what it receives does not
-    depend on how busy the machine is (issue #11)."""
+    depend on how busy the machine is (docs/performance.md)."""
     out = Transcript()
     with serial.Serial(path, 115200, timeout=0.005) as port:
         start = time.perf_counter()

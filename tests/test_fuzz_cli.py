@@ -1,4 +1,4 @@
-"""A property-based fuzzer over the command line (issue #11): hostile users stay harmless.
+"""A property-based fuzzer over the command line: hostile users stay harmless.
 
 For every command, hypothesis draws flags and values from valid ones and hostile ones (empty,
 negative, zero, huge, nan and inf, wrong types, paths into /proc and /sys, existing files,

@@ -1,6 +1,7 @@
 """The firmware: its plain-C protocol code agrees with the Python one byte for byte, its
-calibration is the simulator's (SPEC §6), its constants are the ones the host and the virtual
-rig assume, its host unit tests pass, and the sketch compiles for the Nano within budget."""
+calibration is the simulator's (docs/algorithms.md), its constants are the ones the host and
+the virtual rig assume, its host unit tests pass, and the sketch compiles for the Nano within
+budget."""
 
 from __future__ import annotations
 
@@ -144,7 +145,7 @@ def test_firmware_constants_match_the_host_and_the_simulator():
     assert _number(c["AIRSLED_SAMPLES_PER_READING"]) == dev.samples_per_reading
     assert _number(c["AIRSLED_RANGE_MIN_M"]) == pytest.approx(dev.range_min_m)
     assert _number(c["AIRSLED_RANGE_MAX_M"]) == pytest.approx(dev.range_max_m)
-    # ... and the firmware is the rig the simulator models (SPEC §6, paper §4.1)
+    # ... and the firmware is the rig the simulator models (docs/algorithms.md, paper §4.1)
     assert dev.sample_period_us * 1e-6 == pytest.approx(profile.adc_period)
     assert dev.control_period_us * 1e-6 == pytest.approx(profile.dt)
     assert dev.samples_per_reading == profile.pair_average

@@ -1,4 +1,5 @@
-"""The hardware half of issue #11: what a hostile pass over the rig commands found, kept fixed.
+"""The hardware half of the hostile pass over the rig commands (docs/performance.md): what it
+found, kept fixed.
 
 * a SIGKILLed rig run keeps the timing of every episode it checkpointed, and a resume keeps it;
 * one host per serial port ("PORT is in use by PID N", exit 3), and a run with too many missing

@@ -80,7 +80,7 @@ def test_serial_rig_runs_steps_against_the_virtual_rig(virtual_rig):
         assert rig.hello.reason == Hello.BOOT and rig.hello.protocol_version == 1
         assert rig.stepped and rig.period == 0 and rig.hello.control_period_us == 0
         x0, v0 = rig.observe()
-        assert abs(x0) < 0.005 and v0 == 0.0  # at rest at the bottom end (SPEC §1)
+        assert abs(x0) < 0.005 and v0 == 0.0  # at rest at the bottom end (start_x)
         for _ in range(40):
             x, v = rig.step(TOP)  # full thrust pushes the sled up-track
             assert math.isfinite(x) and math.isfinite(v)

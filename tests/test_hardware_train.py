@@ -1,4 +1,4 @@
-"""`airsled train --rig serial:...` end to end over the virtual rig's pseudo-terminal (issue #4):
+"""`airsled train --rig serial:...` end to end over the virtual rig's pseudo-terminal:
 the same scheme and run directory as in simulation, and faults (disconnect, Ctrl-C) that stop
 the run safely, checkpoint it and let it resume with nothing lost."""
 

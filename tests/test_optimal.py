@@ -184,7 +184,7 @@ def test_ceiling_beats_hand_controllers_and_is_at_most_zero(
     ceiling = optimal.control_test_ceiling(policy=ceiling_policy)
     assert ceiling["combined"] == pytest.approx(ceiling["reward_0.2"] + ceiling["reward_1.0"])
     assert ceiling["combined"] <= 0.0
-    hover = 4  # motor 40: the closest thrust to G (SPEC §1)
+    hover = 4  # motor 40: the closest thrust to G (docs/algorithms.md)
 
     def pd(x: float, v: float) -> int:
         return int(np.clip(round(hover - 20.0 * (x - 0.6) - 15.0 * v), 0, 10))

@@ -236,7 +236,7 @@ def test_a_single_flipped_bit_is_always_caught_by_the_crc():
         assert FrameDecoder().feed(bytes(bad) + bytes(MAX_FRAME)) == []
 
 
-# -- fuzz: random and mutated frames (issue #11) ----------------------------------------------
+# -- fuzz: random and mutated frames -----------------------------------------------------------
 # The C decoder gets the same abuse in firmware/tests/test_protocol.c (test_fuzz_mutated_frames).
 raw_frames = st.builds(
     lambda t, p: encode_frame(t, p), st.integers(0, 255), st.binary(max_size=MAX_PAYLOAD)

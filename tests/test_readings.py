@@ -1,4 +1,4 @@
-"""``airsled readings`` and the powered verdicts of ``airsled reproduce`` (issue #9).
+"""``airsled readings`` and the powered verdicts of ``airsled reproduce`` (docs/readings.md).
 
 The study's command end to end (--quick), the golden numbers of today's ``stop`` reading, the
 powered-verdict logic and the pinned share on constructed data, the best-combination rule, and
@@ -160,7 +160,7 @@ def test_a_bad_setting_names_the_key_and_the_allowed_values() -> None:
 # --------------------------------------------------------------------------------------
 def test_todays_readings_give_the_golden_verdicts_and_margins(tmp_path) -> None:
     """``reproduce --quick`` under TODAY's readings (the 'stop' track ends and the rest as
-    before issue #9) reproduces the numbers recorded before the split, part by part."""
+    before the readings study) reproduces the numbers recorded before the split, part by part."""
     from airsled.studies.reproduce.study import reproduce
 
     golden = json.loads(GOLDEN.read_text())["claims"]

@@ -1,4 +1,4 @@
-"""Every ambiguous reading of the paper is a named option (issue #9, item 1): the rule of each
+"""Every ambiguous reading of the paper is a named option (docs/algorithms.md): the rule of each
 option, that today's reading is unchanged, that the compiled and Python loops agree under every
 option, that the options survive a config round trip, and that bad values exit 2 in one line."""
 

@@ -1,4 +1,5 @@
-"""``airsled reproduce`` (issue #3): the paper's studies in one command, each claim checked.
+"""``airsled reproduce`` (docs/reproduction.md): the paper's studies in one command, each claim
+checked.
 
 Two promises are specified here. The command regenerates everything the report promises (every
 section, every figure and table, each study as an ``airsled train`` run directory, and every
@@ -345,6 +346,6 @@ def test_every_claim_is_evaluated_once_per_run() -> None:
     ids = [s.id for s in ALL_CLAIMS]
     assert len(ids) == len(set(ids))
     assert {s.study for s in ALL_CLAIMS} == {"simulation", "selection", "rig"}
-    # SPEC §5's simulation claims and Table 2's orderings are all there
+    # paper §3.3's simulation claims and Table 2's orderings are all there
     assert {"SIM-1", "SIM-2", "SIM-3", "SIM-4"} <= set(ids)
     assert {"RIG-1", "RIG-2", "RIG-3", "RIG-4", "RIG-5", "RIG-6", "RIG-10"} <= set(ids)

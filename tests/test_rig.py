@@ -1,14 +1,16 @@
-"""The compiled rig kernels against the paper's physics (§3.3, §4.1) and SPEC §1, §6 defaults.
+"""The compiled rig kernels against the paper's physics (§3.3, §4.1) and the project's defaults
+(docs/algorithms.md).
 
 * eq. 10-11: x' = x + (T - G)/2 dt^2 + v dt, v' = v + (T - G) dt, G = 0.52 m/s^2, dt = 0.05 s.
-* SPEC §1 ends: x held in [0, 1.2] m, the velocity into an end becomes 0.
-* SPEC §1 thrust: a(m) = a_max (1 - exp(-m / tau)), a_max = 0.85 m/s^2, tau = 100 / ln 10.
+* `stop` ends: x held in [0, 1.2] m, the velocity into an end becomes 0.
+* the project's thrust curve: a(m) = a_max (1 - exp(-m / tau)), a_max = 0.85 m/s^2,
+  tau = 100 / ln 10.
 * §3.3 thrust noise: force sampled at 1 kHz, triangular samples (scipy's triang), one step's
   force the mean of 50 samples; raw std 0.005 (read as N), turned into m/s^2 by the 0.170 kg mass.
-* §4.1 / SPEC §6 realistic model: an action acts one step late, velocity is the change of the
-  measured position over the step, the IR sensor + 10-bit ADC quantise and add noise, the host
-  averages the two newest pair averages, and hanging wires push the sled toward the centre near
-  either end.
+* §4.1 / docs/algorithms.md realistic model: an action acts one step late, velocity is the
+  change of the measured position over the step, the IR sensor + 10-bit ADC quantise and add
+  noise, the host averages the two newest pair averages, and hanging wires push the sled toward
+  the centre near either end.
 
 Expected values are computed here from those equations, not by the kernels under test.
 """
@@ -26,7 +28,7 @@ from scipy import stats
 from airsled.params import RigProfile
 from airsled.rig import kernels as rk
 
-# The paper's numbers (§3.3) and SPEC §1's defaults, written out on purpose.
+# The paper's numbers (§3.3) and the project's defaults, written out on purpose.
 DT = 0.05  # s
 G = 0.52  # m/s^2
 TRACK = 1.2  # m
@@ -38,17 +40,19 @@ SAMPLES_PER_STEP = 50  # 0.05 s at 1 kHz
 STEP_ACCEL_STD = FORCE_STD / math.sqrt(SAMPLES_PER_STEP) / MASS  # m/s^2, ~0.00416
 
 NOISE_FREE = {"thrust_noise": "none"}
-STOP = {"track_ends": "stop"}  # the ends reading these tests check (SPEC §1's first default)
+STOP = {
+    "track_ends": "stop"
+}  # the ends reading these tests check (the first default, docs/algorithms.md)
 SENSOR_NOISE_FREE = {"sensor_noise_std": 0.0, "wire_accel_std": 0.0}
 
 
 def a_of(action: int) -> float:
-    """SPEC §1 thrust curve at motor value 10 * action (m/s^2)."""
+    """The project's thrust curve at motor value 10 * action (m/s^2)."""
     return A_MAX * (1.0 - math.exp(-10.0 * action / TAU))
 
 
 def eq_10_11(x: float, v: float, action: int, extra: float = 0.0) -> tuple[float, float]:
-    """eq. 10-11 with the mean thrust, then the padded ends (SPEC §1)."""
+    """eq. 10-11 with the mean thrust, then the padded ends (docs/algorithms.md)."""
     t_minus_g = a_of(action) - G + extra
     x2 = x + t_minus_g / 2.0 * DT**2 + v * DT
     v2 = v + t_minus_g * DT
@@ -141,7 +145,7 @@ def test_motor_zero_falls_at_g_for_any_seed() -> None:
     seed=st.integers(0, 2**32 - 1),
 )
 def test_sled_stays_on_the_track_for_any_actions(model, x0, v0, actions, seed) -> None:
-    """SPEC §1: x in [0, 1.2] whatever the actions, on both models; at an end the velocity
+    """The `stop` ends: x in [0, 1.2] whatever the actions, on both models; at an end the velocity
     does not point into it. Measured positions stay within the IR sensor's range."""
     state, p = rig(x0, v0, model=model)
     offset = RigProfile().sensor_offset
@@ -221,7 +225,7 @@ def test_thrust_noise_none_is_the_mean_curve() -> None:
 
 
 # --------------------------------------------------------------------------------------
-# The realistic model (§4.1, SPEC §6)
+# The realistic model (§4.1, docs/algorithms.md)
 # --------------------------------------------------------------------------------------
 LATENCY_ACTIONS = [10, 0, 7, 3, 10, 10, 0, 5, 5, 2, 8, 6, 4, 9, 1, 5, 5, 5, 10, 0]
 
@@ -268,7 +272,7 @@ def test_realistic_velocity_is_the_change_of_measured_position_over_dt() -> None
 
 def _bin_width(x: float) -> float:
     """The position width of one ADC code at x: (5 V / 1024) / |dV/dx|, V = k / (x + offset) + V0
-    (SPEC §6 sensor curve, 10-bit ADC)."""
+    (the realistic model's sensor curve, 10-bit ADC)."""
     prof = RigProfile()
     return (prof.adc_vref / 2**prof.adc_bits) / (prof.sensor_k / (x + prof.sensor_offset) ** 2)
 
