@@ -1,5 +1,6 @@
-"""Speed of ``airsled reproduce`` (docs/reproduction.md): the full command's wall time once compiled, and
-the one-time numba compile cost. Figures go to docs/performance.md ("## Reproduction").
+"""Speed of ``airsled reproduce`` (docs/reproduction.md): the full command's wall time once
+compiled, and the one-time numba compile cost. Figures go to docs/performance.md
+("## Reproduction").
 
     python benchmarks/bench_reproduce.py              # compile cost + full runs (3 repeats)
     python benchmarks/bench_reproduce.py --repeats 1  # faster
