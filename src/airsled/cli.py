@@ -1,4 +1,4 @@
-"""The ``airsled`` command line: train, report, control-test (and the commands of later issues).
+"""The ``airsled`` command line: train, report, control-test.
 
 Every user error (a bad flag value, a malformed config or file, an existing output directory)
 ends in one line on stderr that names the problem and how to fix it, exit code 2, and nothing
