@@ -549,6 +549,15 @@ def _fmt_sigma(first: int | None, total: int) -> str:
     return f"{_fmt_int(first)} ({total})"
 
 
+#: What Table 2's columns mean (paper §5), printed under the table where a user first sees it.
+TABLE2_LEGEND = (
+    "TTBM: test episodes a variant needs for its mean over seeds to surpass its base's max avg. "
+    "reward. σ<4: the first test episode after which the std of the return across seeds stays "
+    "below 4 to the end (in parentheses: test episodes with std below 4); '–': never. "
+    "docs/paper.md"
+)
+
+
 def format_table2(rows: Sequence[Table2Row], paper: Sequence[Table2Row] | None = None) -> str:
     """Plain-text Table 2: Algorithm | Max avg. reward | TTBM | σ<4 (total).
 

@@ -503,6 +503,7 @@ def print_table(doc: dict, paper: bool = False) -> None:
 
     rows = metrics.table2(doc["variants"])
     out.print(metrics.format_table2(rows, paper=metrics.PAPER_TABLE2 if paper else None))
+    out.print(metrics.TABLE2_LEGEND, soft_wrap=True, markup=False)
     out.print(learning_lines(doc["variants"]))
 
 
