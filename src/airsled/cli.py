@@ -1,4 +1,4 @@
-"""The ``airsled`` command line: train, report, control-test (and the commands of later issues).
+"""The ``airsled`` command line: train, report, control-test.
 
 Every user error (a bad flag value, a malformed config or file, an existing output directory)
 ends in one line on stderr that names the problem and how to fix it, exit code 2, and nothing
@@ -393,7 +393,7 @@ def params(
     ),
 ) -> None:
     """List every parameter with its default, unit, allowed range and source (paper section or
-    SPEC default)."""
+    project default)."""
     from rich.markup import escape
 
     from airsled.params import AgentParams, RigProfile, SchemeParams, describe

@@ -505,7 +505,7 @@ class Table2Row(NamedTuple):
         return variant_label(self.algorithm, self.variant)
 
 
-#: Table 2 of the paper (rig, 5 seeds), as printed (paper p. 11; SPEC §5). A2C's σ<4 is
+#: Table 2 of the paper (rig, 5 seeds), as printed (paper §5, p. 11). A2C's σ<4 is
 #: printed "(4)" only: its std never stays below 4, hence None.
 PAPER_TABLE2: tuple[Table2Row, ...] = (
     Table2Row("a2c", "base", -10.7, 22, None, 4),
@@ -547,6 +547,15 @@ def _fmt_int(v: int | None) -> str:
 
 def _fmt_sigma(first: int | None, total: int) -> str:
     return f"{_fmt_int(first)} ({total})"
+
+
+#: What Table 2's columns mean (paper §5), printed under the table where a user first sees it.
+TABLE2_LEGEND = (
+    "TTBM: test episodes a variant needs for its mean over seeds to surpass its base's max avg. "
+    "reward. σ<4: the first test episode after which the std of the return across seeds stays "
+    "below 4 to the end (in parentheses: test episodes with std below 4); '–': never. "
+    "docs/paper.md"
+)
 
 
 def format_table2(rows: Sequence[Table2Row], paper: Sequence[Table2Row] | None = None) -> str:
