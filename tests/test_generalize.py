@@ -101,7 +101,11 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
     assert ("Pendulum-v1", "sac", "scheme-updates") in cells
     airsled = [r for r in runs if r["env_id"] == "airsled/AirSled-v0" and r["exploration_steps"]]
     assert all(r["safety_overrides"] > 0 for r in airsled), "the end-zone rule acts"
-    replayed = [r for r in runs if r["condition"] == "scheme-updates"]
+    replayed = [  # SB3's off-policy learners replay exploration; the linear ones learn online
+        r
+        for r in runs
+        if r["condition"] == "scheme-updates" and not r["learner"].startswith("linear-")
+    ]
     assert all(r["replayed_transitions"] == r["exploration_steps"] for r in replayed)
 
 
