@@ -26,11 +26,12 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 __all__ = ["cache_dir", "fingerprint", "kernel"]
 
 F = TypeVar("F", bound=Callable[..., Any])
+
 
 PACKAGE = Path(__file__).resolve().parent
 MARK = b"from airsled.jit import kernel"
@@ -121,19 +122,30 @@ def _cache_dir_set() -> Iterator[None]:
     point it at :func:`cache_dir` for the decoration only (other numba code is left alone)."""
     from numba.core import config
 
-    saved = config.CACHE_DIR
-    config.CACHE_DIR = str(cache_dir())
+    # numba.core.config sets CACHE_DIR at import from the environment: not in its annotations
+    saved = config.CACHE_DIR  # type: ignore[attr-defined]
+    config.CACHE_DIR = str(cache_dir())  # type: ignore[attr-defined]
     try:
         yield
     finally:
-        config.CACHE_DIR = saved
+        config.CACHE_DIR = saved  # type: ignore[attr-defined]
 
 
-def kernel(func: F | None = None, /, **options: Any) -> Any:
+@overload
+def kernel(func: F, /) -> F: ...
+
+
+@overload
+def kernel(func: None = None, /, **options: Any) -> Callable[[F], F]: ...
+
+
+def kernel(func: F | None = None, /, **options: Any) -> F | Callable[[F], F]:
     """``numba.njit(cache=True, nogil=True, **options)``, cached under :func:`cache_dir`.
 
     Use as ``@kernel`` or ``@kernel(parallel=True)``. A module that uses it must import it as
     ``from airsled.jit import kernel`` (that line is how :func:`kernel_sources` finds it).
+    To a type checker the compiled kernel has its Python function's signature (numba's
+    dispatcher is called as the function is; its own attributes are reached by ``getattr``).
     """
     import numba
 
@@ -141,6 +153,7 @@ def kernel(func: F | None = None, /, **options: Any) -> Any:
 
     def decorate(f: F) -> F:
         with _cache_dir_set():
-            return numba.njit(**opts)(f)
+            compiled: F = numba.njit(**opts)(f)
+            return compiled
 
     return decorate(func) if func is not None else decorate

@@ -16,7 +16,10 @@ import math
 import numbers
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias, cast
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "AgentParams",
@@ -37,6 +40,9 @@ __all__ = [
     "CRITIC_STEPS",
     "STEP_SCALINGS",
     "FEATURE_CLIPS",
+    "FloatArray",
+    "IntArray",
+    "ObsArray",
 ]
 
 MODELS = ("ideal", "realistic")
@@ -56,6 +62,17 @@ VELOCITY_ESTIMATES = ("difference", "true")
 CRITIC_STEPS = ("alpha", "fixed")
 STEP_SCALINGS = ("none", "fourier")
 FEATURE_CLIPS = ("clip", "none")
+
+
+# The array types of the kernels' arguments, for annotations only (strings: params imports no
+# numpy). numpy.typing.NDArray with a shape of ints (NDArray's is Any): ``a.shape[0]`` is an int.
+#: an array of float64 (features, weights, traces, probabilities, the rig state)
+FloatArray: TypeAlias = "np.ndarray[tuple[int, ...], np.dtype[np.float64]]"
+#: an array of int64 (stored actions, a ring buffer's count and position)
+IntArray: TypeAlias = "np.ndarray[tuple[int, ...], np.dtype[np.int64]]"
+#: an observation as a learner's kernels take it: a float array of any precision (a Gymnasium
+#: env's float32 too; the kernels compute in float64 either way)
+ObsArray: TypeAlias = "np.ndarray[tuple[int, ...], np.dtype[np.floating]]"
 
 
 class ParameterError(ValueError):
@@ -112,7 +129,8 @@ def _set_ranges(cls: type, ranges: dict[str, Range]) -> None:
     by_name = {f.name: f for f in fields(cls)}
     for name, bounds in ranges.items():
         f = by_name[name]
-        if not bounds.contains(f.default):
+        # every field given a range has a number as its default
+        if not bounds.contains(cast(float, f.default)):
             raise AssertionError(f"{cls.__name__}.{name}: the default lies outside its range")
         f.metadata = MappingProxyType({**f.metadata, "range": bounds})
 
@@ -486,7 +504,8 @@ class AgentParams:
         _check_choices(self)  # every field's type, finiteness and range (AGENT_RANGES)
 
     def n_features(self, state_dim: int = 2) -> int:
-        return (self.fourier_order + 1) ** state_dim
+        size: int = (self.fourier_order + 1) ** state_dim  # int ** int is typed Any
+        return size
 
     def kernel_params(self, algo: str, variant: str, selection: str) -> AgentKernelParams:
         """The parameters of the actor-critic ``algo`` (one of the paper's ALGORITHMS) with
@@ -674,7 +693,7 @@ def _check_finite(obj: Any) -> None:
     or makes a step endless (2^63 force samples)."""
     for f in fields(obj):
         value = getattr(obj, f.name)
-        kind = type(f.default)
+        kind: type = type(f.default)
         if kind is bool:
             if not isinstance(value, bool):
                 raise ParameterError(f"{f.name} must be true or false, got {value!r}")
