@@ -22,13 +22,14 @@ The scalar kernel uses the Chebyshev recurrences cos(k a) = 2 cos(a) cos((k-1) a
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 from numba.core import types
 from numba.extending import overload
 
 from airsled.jit import kernel
-from airsled.params import RigKernelParams, RigProfile
+from airsled.params import FloatArray, ObsArray, RigKernelParams, RigProfile
 
 MAX_ORDER = 12
 #: The most features a learner's basis may have, (order + 1)^d <= MAX_FEATURES: every step costs
@@ -39,11 +40,12 @@ MAX_FEATURES = 65_536
 
 def n_features(order: int = 3, dim: int = 2) -> int:
     """(order + 1)^dim: the size of the full Fourier basis over a dim-dimensional box."""
-    return (order + 1) ** dim
+    size: int = (order + 1) ** dim  # int ** int is typed Any (a negative power is a float)
+    return size
 
 
 @kernel
-def scale_state(p, x, v, clip):
+def scale_state(p: RigKernelParams, x: float, v: float, clip: int) -> tuple[float, float]:
     """(x, v) -> the unit box [0, 1]^2, clipped when ``clip`` is 1 (0: not clipped)."""
     sx = x / p.track_length
     sv = (v + p.v_max) / (2.0 * p.v_max)
@@ -54,13 +56,15 @@ def scale_state(p, x, v, clip):
 
 
 @kernel
-def fourier(p, order, x, v, out):
+def fourier(p: RigKernelParams, order: int, x: float, v: float, out: FloatArray) -> None:
     """Write the (order+1)^2 Fourier features of state (x, v) into ``out`` (no allocation)."""
     fourier_features(p, order, 1, x, v, out)
 
 
 @kernel
-def fourier_features(p, order, clip, x, v, out):
+def fourier_features(
+    p: RigKernelParams, order: int, clip: int, x: float, v: float, out: FloatArray
+) -> None:
     """:func:`fourier` with the scaled state clipped into the box (``clip`` = 1, the default
     reading; AgentParams.feature_clip) or not (0)."""
     sx, sv = scale_state(p, x, v, clip)
@@ -68,7 +72,7 @@ def fourier_features(p, order, clip, x, v, out):
 
 
 @kernel
-def fourier_2d(order, sx, sv, out):
+def fourier_2d(order: int, sx: float, sv: float, out: FloatArray) -> None:
     """The (order+1)^2 features of a scaled 2-D state (sx, sv) into ``out``."""
     c1x, s1x = math.cos(math.pi * sx), math.sin(math.pi * sx)
     c1v, s1v = math.cos(math.pi * sv), math.sin(math.pi * sv)
@@ -86,7 +90,14 @@ def fourier_2d(order, sx, sv, out):
         sxp, sx_ = sx_, 2.0 * c1x * sx_ - sxp
 
 
-def box_features(order, clip, low, span, obs, out):
+def box_features(
+    order: int,
+    clip: int,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    obs: ObsArray,
+    out: FloatArray,
+) -> None:
     """The (order+1)^d Fourier features of an observation ``obs`` of the box [low, low + span]
     into ``out``; the scaled observation is clipped into [0, 1]^d when ``clip`` is 1. ``low``
     and ``span`` (= high - low) are tuples of d floats, and d picks the implementation when a
@@ -97,7 +108,7 @@ def box_features(order, clip, low, span, obs, out):
 
 
 @kernel
-def unit_coordinate(value, low, span, clip):
+def unit_coordinate(value: float, low: float, span: float, clip: int) -> float:
     """(value - low) / span, clipped into [0, 1] when ``clip`` is 1."""
     s = (value - low) / span
     if clip == 1:
@@ -105,32 +116,58 @@ def unit_coordinate(value, low, span, clip):
     return s
 
 
-def _box_features_2d(order, clip, low, span, obs, out):
+# The overload of box_features: numba wants the typing function and the implementations it
+# returns to have one signature, annotations included, and the typing function is given numba
+# types, the implementations values: so neither is annotated.
+def _box_features_2d(order, clip, low, span, obs, out):  # type: ignore[no-untyped-def]
     s0 = unit_coordinate(obs[0], low[0], span[0], clip)
     s1 = unit_coordinate(obs[1], low[1], span[1], clip)
     fourier_2d(order, s0, s1, out)
 
 
-def _box_features_nd(order, clip, low, span, obs, out):
+def _box_features_nd(order, clip, low, span, obs, out):  # type: ignore[no-untyped-def]
     _fourier_nd(order, clip, low, span, obs, out)
 
 
 @overload(box_features, inline="always")  # straight-line: its kernels take the arrays
-def _box_features(order, clip, low, span, obs, out):
+def _box_features(order, clip, low, span, obs, out):  # type: ignore[no-untyped-def]
     if isinstance(low, types.UniTuple) and low.count == 2:
         return _box_features_2d
     return _box_features_nd
 
 
+class BasisParams(Protocol):
+    """A learner's parameters as :func:`learner_features` reads them (a named tuple's fields)."""
+
+    @property
+    def fourier_order(self) -> int: ...
+
+    @property
+    def clip_features(self) -> int: ...
+
+
 @kernel(inline="always")
-def learner_features(params, low, span, obs, out):
+def learner_features(
+    params: BasisParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    obs: ObsArray,
+    out: FloatArray,
+) -> None:
     """:func:`box_features` in a learner's basis: ``params`` has ``fourier_order`` and
     ``clip_features`` (AgentParams.fourier_order, feature_clip)."""
     box_features(params.fourier_order, params.clip_features, low, span, obs, out)
 
 
 @kernel
-def _fourier_nd(order, clip, low, span, obs, out):
+def _fourier_nd(
+    order: int,
+    clip: int,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    obs: ObsArray,
+    out: FloatArray,
+) -> None:
     """cos(pi c . s~) = Re prod_j exp(i pi c_j s~_j): per dimension the multiples k pi s~_j by
     the Chebyshev recurrences (two trigonometric calls), then the products of the first j
     dimensions' factors built level by level (each level one complex product per entry), and
@@ -179,17 +216,17 @@ def box_span(low: np.ndarray, high: np.ndarray) -> tuple[float, ...]:
     return tuple(float(h) - float(lo) for lo, h in zip(low, high, strict=True))
 
 
-def fourier_norms(order: int, dim: int = 2) -> np.ndarray:
+def fourier_norms(order: int, dim: int = 2) -> FloatArray:
     """‖c_i‖ of every feature (1 for c = 0): the divisors of Konidaris et al. (2011)'s
     per-feature step sizes α_i = α/‖c_i‖ (AgentParams.step_scaling = fourier)."""
     digits = np.array(np.unravel_index(np.arange(n_features(order, dim)), (order + 1,) * dim))
-    norms = np.sqrt((digits.astype(np.float64) ** 2).sum(axis=0))
+    norms: FloatArray = np.sqrt((digits.astype(np.float64) ** 2).sum(axis=0))
     norms[0] = 1.0
     return norms
 
 
 @kernel
-def divide_by_norms(grad, norms, out):
+def divide_by_norms(grad: FloatArray, norms: FloatArray, out: FloatArray) -> None:
     """out = grad / ‖c_i‖ per feature: :func:`fourier_step_scale` with the divisors of
     :func:`fourier_norms` computed once (the same quotient, bit for bit)."""
     for i in range(grad.shape[0]):
@@ -197,13 +234,15 @@ def divide_by_norms(grad, norms, out):
 
 
 @kernel
-def _basis_many(p, order, clip, states, out):
+def _basis_many(
+    p: RigKernelParams, order: int, clip: int, states: FloatArray, out: FloatArray
+) -> None:
     for k in range(states.shape[0]):
         fourier_features(p, order, clip, states[k, 0], states[k, 1], out[k])
 
 
 @kernel
-def fourier_step_scale(order, grad, out):
+def fourier_step_scale(order: int, grad: FloatArray, out: FloatArray) -> None:
     """out = grad / ‖c_i‖ per feature, grad for c = 0: Konidaris et al. (2011)'s per-feature
     step sizes α_i = α/‖c_i‖ applied to a gradient (AgentParams.step_scaling = fourier).
     Feature i has c_i = (i // (order+1), i % (order+1))."""
@@ -218,7 +257,14 @@ def fourier_step_scale(order, grad, out):
 
 
 @kernel
-def _box_many(order, clip, low, span, observations, out):
+def _box_many(
+    order: int,
+    clip: int,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    observations: FloatArray,
+    out: FloatArray,
+) -> None:
     for k in range(observations.shape[0]):
         box_features(order, clip, low, span, observations[k], out[k])
 

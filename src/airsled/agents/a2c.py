@@ -4,18 +4,32 @@ from __future__ import annotations
 
 from airsled.agents.policy import add_grad_log_pi, add_scaled, value
 from airsled.jit import kernel
+from airsled.params import FloatArray
 
 
 @kernel
-def td_error(w, phi, phi_next, reward, gamma):
+def td_error(
+    w: FloatArray, phi: FloatArray, phi_next: FloatArray, reward: float, gamma: float
+) -> float:
     """delta = R + gamma v(S') - v(S)   (eq. 4)."""
     return reward + gamma * value(w, phi_next) - value(w, phi)
 
 
 @kernel
 def a2c_update(
-    theta, w, phi, phi_next, reward, action, probs, actor_weight, alpha, gamma, alpha_critic, grad
-):
+    theta: FloatArray,
+    w: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    reward: float,
+    action: int,
+    probs: FloatArray,
+    actor_weight: float,
+    alpha: float,
+    gamma: float,
+    alpha_critic: float,
+    grad: FloatArray,
+) -> float:
     """One A2C step; returns delta.
 
     Delta w = alpha_critic delta grad v(S)                   (eq. 1)

@@ -10,27 +10,28 @@ from __future__ import annotations
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled
 from airsled.jit import kernel
+from airsled.params import FloatArray
 
 
 @kernel
 def a2c_lambda_update(
-    theta,
-    w,
-    z_theta,
-    z_w,
-    phi,
-    phi_next,
-    reward,
-    action,
-    probs,
-    actor_weight,
-    alpha,
-    gamma,
-    lambda_w,
-    lambda_theta,
-    alpha_critic,
-    grad,
-):
+    theta: FloatArray,
+    w: FloatArray,
+    z_theta: FloatArray,
+    z_w: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    reward: float,
+    action: int,
+    probs: FloatArray,
+    actor_weight: float,
+    alpha: float,
+    gamma: float,
+    lambda_w: float,
+    lambda_theta: float,
+    alpha_critic: float,
+    grad: FloatArray,
+) -> float:
     """One A2C(lambda) step; returns delta.
 
     z_w <- gamma lambda_w z_w + grad v(S)                     (eq. 5)

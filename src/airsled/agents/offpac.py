@@ -15,23 +15,24 @@ from __future__ import annotations
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled
 from airsled.jit import kernel
+from airsled.params import FloatArray
 
 
 @kernel
 def offpac_update(
-    theta,
-    w,
-    phi,
-    phi_next,
-    reward,
-    action,
-    probs,
-    behaviour_prob,
-    alpha_op,
-    gamma,
-    alpha_op_critic,
-    grad,
-):
+    theta: FloatArray,
+    w: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    reward: float,
+    action: int,
+    probs: FloatArray,
+    behaviour_prob: float,
+    alpha_op: float,
+    gamma: float,
+    alpha_op_critic: float,
+    grad: FloatArray,
+) -> tuple[float, float]:
     """One Off-PAC step on an exploration transition; returns (delta, rho).
 
     The critic's rate is ``alpha_op_critic`` (alpha_op_factor × the critic rate: alpha_op under

@@ -16,14 +16,17 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from airsled.jit import kernel
+from airsled.params import FloatArray
 
 #: the longest feature vector whose dot products are summed in order
 IN_ORDER_MAX = 256
 
 
 @kernel
-def dot(a, b):
+def dot(a: FloatArray, b: FloatArray) -> float:
     """a . b: in order for up to IN_ORDER_MAX entries, else in four interleaved partial sums."""
     n = b.shape[0]
     if n <= IN_ORDER_MAX:
@@ -44,7 +47,7 @@ def dot(a, b):
 
 
 @kernel
-def row_dot(m, r, b):
+def row_dot(m: FloatArray, r: int, b: FloatArray) -> float:
     """m[r] . b, summed as :func:`dot` sums (without making a view of the row)."""
     n = b.shape[0]
     if n <= IN_ORDER_MAX:
@@ -65,13 +68,13 @@ def row_dot(m, r, b):
 
 
 @kernel
-def value(w, phi):
+def value(w: FloatArray, phi: FloatArray) -> float:
     """v(s, w) = w . phi(s)."""
     return dot(w, phi)
 
 
 @kernel
-def softmax_policy(theta, phi, probs):
+def softmax_policy(theta: FloatArray, phi: FloatArray, probs: FloatArray) -> None:
     """pi(.|s) into ``probs``: softmax of the linear preferences (max-shifted for stability)."""
     n_actions, n_feat = theta.shape
     hmax = -math.inf
@@ -95,7 +98,9 @@ def softmax_policy(theta, phi, probs):
 
 
 @kernel
-def add_grad_log_pi(theta, phi, probs, action, scale):
+def add_grad_log_pi(
+    theta: FloatArray, phi: FloatArray, probs: FloatArray, action: int, scale: float
+) -> None:
     """theta += scale * grad ln pi(action|s)   (eq. 3 with one-hot state-action features)."""
     n_actions, n_feat = theta.shape
     for b in range(n_actions):
@@ -106,13 +111,13 @@ def add_grad_log_pi(theta, phi, probs, action, scale):
 
 
 @kernel
-def add_scaled(target, vec, scale):
+def add_scaled(target: FloatArray, vec: FloatArray, scale: float) -> None:
     for i in range(vec.shape[0]):
         target[i] += scale * vec[i]
 
 
 @kernel
-def greedy(probs):
+def greedy(probs: FloatArray) -> int:
     """The most probable action; ties go to the lowest index (numpy.argmax's rule)."""
     best = 0
     for b in range(1, probs.shape[0]):
@@ -122,7 +127,7 @@ def greedy(probs):
 
 
 @kernel
-def sample(probs, rng):
+def sample(probs: FloatArray, rng: np.random.Generator) -> int:
     """Draw from pi by inverting its CDF with one uniform."""
     u = rng.random()
     acc = 0.0
@@ -135,7 +140,13 @@ def sample(probs, rng):
 
 
 @kernel
-def select_action(probs, deterministic, epsilon, mixture_ratio, rng):
+def select_action(
+    probs: FloatArray,
+    deterministic: int,
+    epsilon: float,
+    mixture_ratio: int,
+    rng: np.random.Generator,
+) -> tuple[int, float]:
     """Choose an action and return (action, actor weight) per paper §4.2.
 
     stochastic: A ~ pi, weight 1.

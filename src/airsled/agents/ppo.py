@@ -16,26 +16,27 @@ from __future__ import annotations
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled, softmax_policy
 from airsled.jit import kernel
+from airsled.params import FloatArray
 
 
 @kernel
 def ppo_update(
-    theta,
-    w,
-    phi,
-    phi_next,
-    reward,
-    action,
-    probs_old,
-    actor_weight,
-    alpha,
-    gamma,
-    clip_epsilon,
-    epochs,
-    probs_scratch,
-    alpha_critic,
-    grad,
-):
+    theta: FloatArray,
+    w: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    reward: float,
+    action: int,
+    probs_old: FloatArray,
+    actor_weight: float,
+    alpha: float,
+    gamma: float,
+    clip_epsilon: float,
+    epochs: int,
+    probs_scratch: FloatArray,
+    alpha_critic: float,
+    grad: FloatArray,
+) -> tuple[float, int, int]:
     """One PPO step; returns (delta, passes applied, clipped) — clipped is 1 if the clip stopped
     the passes before ``epochs``. ``alpha_critic`` and ``grad`` as in
     :func:`~airsled.agents.a2c.a2c_update`."""

@@ -13,9 +13,12 @@ quadruple is :func:`replay_step`.
 
 from __future__ import annotations
 
+import numpy as np
+
 from airsled.agents.a2c import td_error
 from airsled.agents.policy import add_grad_log_pi, add_scaled
 from airsled.jit import kernel
+from airsled.params import FloatArray, IntArray, ObsArray
 
 # meta slots
 COUNT = 0
@@ -23,7 +26,15 @@ POSITION = 1
 
 
 @kernel
-def replay_push(transitions, actions, meta, obs, action, obs_next, reward):
+def replay_push(
+    transitions: FloatArray,
+    actions: IntArray,
+    meta: IntArray,
+    obs: ObsArray,
+    action: int,
+    obs_next: ObsArray,
+    reward: float,
+) -> None:
     """Store (S, A, S', R) at the ring's next position: the row is (S, S', R) flattened."""
     pos = meta[POSITION]
     d = obs.shape[0]
@@ -39,10 +50,10 @@ def replay_push(transitions, actions, meta, obs, action, obs_next, reward):
 
 
 @kernel
-def replay_draw(meta, rng):
+def replay_draw(meta: IntArray, rng: np.random.Generator) -> int:
     """A uniform draw (with replacement) of a stored quadruple's row; -1 if the buffer is empty
     (then no uniform is used)."""
-    count = meta[COUNT]
+    count: int = meta[COUNT]
     if count == 0:
         return -1
     return min(int(rng.random() * count), count - 1)
@@ -50,8 +61,19 @@ def replay_draw(meta, rng):
 
 @kernel(inline="always")  # in the replay loop (a call per draw costs its arrays' refcounts)
 def replay_step(
-    theta, w, phi, phi_next, reward, action, probs, alpha_er, gamma, critic, alpha_er_critic, grad
-):
+    theta: FloatArray,
+    w: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    reward: float,
+    action: int,
+    probs: FloatArray,
+    alpha_er: float,
+    gamma: float,
+    critic: int,
+    alpha_er_critic: float,
+    grad: FloatArray,
+) -> float:
     """One replayed update; returns delta. ``probs`` is pi(.|S) under the current theta.
 
     delta = R + gamma v(S') - v(S)              (eq. 4, the current critic)

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from airsled.jit import kernel
+from airsled.params import FloatArray, RigKernelParams
 
 # Slots of the rig state vector ---------------------------------------------------------
 X = 0  # true position (m)
@@ -34,18 +35,18 @@ STATE_SIZE = PAIR_RING + MAX_HOST_AVERAGE
 _EPS_TIME = 1e-12
 
 
-def new_state() -> np.ndarray:
+def new_state() -> FloatArray:
     return np.zeros(STATE_SIZE, dtype=np.float64)
 
 
 @kernel
-def motor_value(p, action):
+def motor_value(p: RigKernelParams, action: int) -> float:
     """Motor command (0 ... motor_max) of a discrete action index."""
     return action * p.motor_max / (p.n_actions - 1)
 
 
 @kernel
-def mean_thrust(p, motor):
+def mean_thrust(p: RigKernelParams, motor: float) -> float:
     """a(m) = a_max (1 - exp(-m / tau)), m/s^2 (SPEC §1 default for Fig. 2)."""
     return p.thrust_a_max * (1.0 - math.exp(-motor / p.thrust_tau))
 
@@ -59,7 +60,7 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 
 
 @kernel
-def splitmix64(state):
+def splitmix64(state: np.uint64) -> tuple[np.uint64, np.uint64]:
     """SplitMix64 (Steele et al. 2014): returns (new state, 64 random bits)."""
     state = state + _GOLDEN
     z = state
@@ -69,7 +70,7 @@ def splitmix64(state):
 
 
 @kernel
-def triangular_from_uniform(u, std, c):
+def triangular_from_uniform(u: float, std: float, c: float) -> float:
     """scipy.stats.triang(c) scaled to standard deviation ``std`` and shifted to mean 0, by
     inverting its CDF at ``u`` in [0, 1)."""
     scale = std * math.sqrt(18.0 / (1.0 - c + c * c))
@@ -80,7 +81,7 @@ def triangular_from_uniform(u, std, c):
 
 
 @kernel
-def mean_triangular(rng, n, std, c):
+def mean_triangular(rng: np.random.Generator, n: int, std: float, c: float) -> float:
     """Mean of ``n`` i.i.d. zero-mean triangular samples (scipy.stats.triang(c), std ``std``).
 
     One draw of ``rng`` seeds a SplitMix64 stream for the step's ``n`` samples: one Generator
@@ -104,7 +105,7 @@ def mean_triangular(rng, n, std, c):
 
 
 @kernel
-def thrust(p, motor, duration, rng):
+def thrust(p: RigKernelParams, motor: float, duration: float, rng: np.random.Generator) -> float:
     """Propeller acceleration over one interval (m/s^2): mean curve plus the force noise.
 
     The paper measured force at ``thrust_sample_rate`` and, for a step, averaged the samples
@@ -123,7 +124,7 @@ def thrust(p, motor, duration, rng):
 
 
 @kernel
-def wire_weight(p, x):
+def wire_weight(p: RigKernelParams, x: float) -> float:
     """How deep x is into an end zone: +1 at the bottom end, -1 at the top end, 0 in between."""
     if x < p.wire_zone:
         return (p.wire_zone - x) / p.wire_zone
@@ -134,7 +135,7 @@ def wire_weight(p, x):
 
 
 @kernel
-def wire_accel(p, x, rng):
+def wire_accel(p: RigKernelParams, x: float, rng: np.random.Generator) -> float:
     """Hanging wires push toward the centre near either end, with extra variance (paper §4.1)."""
     wgt = wire_weight(p, x)
     if wgt == 0.0:
@@ -143,13 +144,13 @@ def wire_accel(p, x, rng):
 
 
 @kernel
-def kinematics(x, v, a, h):
+def kinematics(x: float, v: float, a: float, h: float) -> tuple[float, float]:
     """Eq. 10-11 over an interval h with constant acceleration a."""
     return x + 0.5 * a * h * h + v * h, v + a * h
 
 
 @kernel
-def hold_in_track(p, x, v):
+def hold_in_track(p: RigKernelParams, x: float, v: float) -> tuple[float, float]:
     """track_ends = stop: x is held in [0, L] and the velocity into an end becomes 0 (SPEC §1).
     No speed limit."""
     if x < 0.0:
@@ -164,7 +165,7 @@ def hold_in_track(p, x, v):
 
 
 @kernel
-def limit_speed(p, v):
+def limit_speed(p: RigKernelParams, v: float) -> float:
     """|v| clamped to ``speed_limit`` (paper §3.3: v in [-1, 1] m/s)."""
     if v > p.speed_limit:
         return p.speed_limit
@@ -174,7 +175,7 @@ def limit_speed(p, v):
 
 
 @kernel
-def bounce(p, x, v):
+def bounce(p: RigKernelParams, x: float, v: float) -> tuple[float, float]:
     """A partly elastic end (restitution e): the velocity into the end is reversed and scaled
     by e, and the overshoot past the end is reflected back into the track, scaled by e (the
     sled covers the rest of the step at e times its speed); then |v| <= speed_limit."""
@@ -191,7 +192,7 @@ def bounce(p, x, v):
 
 
 @kernel
-def clip_to_track(p, x, v):
+def clip_to_track(p: RigKernelParams, x: float, v: float) -> tuple[float, float]:
     """x held in [0, L], the velocity kept; then |v| <= speed_limit."""
     if x < 0.0:
         x = 0.0
@@ -201,7 +202,7 @@ def clip_to_track(p, x, v):
 
 
 @kernel
-def track_ends(p, x, v):
+def track_ends(p: RigKernelParams, x: float, v: float) -> tuple[float, float]:
     """The end rule of ``p.track_ends`` (RigProfile.track_ends: stop, bounce or clip)."""
     if p.track_ends == 0:
         return hold_in_track(p, x, v)
@@ -211,13 +212,13 @@ def track_ends(p, x, v):
 
 
 @kernel
-def sensor_voltage(p, x):
+def sensor_voltage(p: RigKernelParams, x: float) -> float:
     """Noise-free IR sensor output V(d) = k / d + V0 at d = x + offset (SPEC §6)."""
     return p.sensor_k / (x + p.sensor_offset) + p.sensor_v0
 
 
 @kernel
-def adc_code(p, volts):
+def adc_code(p: RigKernelParams, volts: float) -> int:
     """10-bit conversion against the reference, clipped to the converter's range."""
     code = int(math.floor(volts / p.adc_vref * p.adc_levels))
     if code < 0:
@@ -228,7 +229,7 @@ def adc_code(p, volts):
 
 
 @kernel
-def code_to_position(p, code):
+def code_to_position(p: RigKernelParams, code: int) -> float:
     """The firmware's calibration: ADC code -> position on the track (m).
 
     Uses the centre of the code's voltage bin and inverts V(d). Codes at or below V0 (no
@@ -243,7 +244,7 @@ def code_to_position(p, code):
 
 
 @kernel
-def place(state, p, x, v):
+def place(state: FloatArray, p: RigKernelParams, x: float, v: float) -> None:
     """Put the sled at (x, v) with every sensor buffer settled there (simulation only)."""
     state[:] = 0.0
     state[X] = x
@@ -257,7 +258,7 @@ def place(state, p, x, v):
 
 
 @kernel
-def _push_sample(state, p, position):
+def _push_sample(state: FloatArray, p: RigKernelParams, position: float) -> None:
     state[PAIR_SUM] += position
     state[PAIR_COUNT] += 1.0
     if state[PAIR_COUNT] >= p.pair_average:
@@ -269,7 +270,7 @@ def _push_sample(state, p, position):
 
 
 @kernel
-def _host_average(state, p):
+def _host_average(state: FloatArray, p: RigKernelParams) -> float:
     """The host reads the newest ``host_average`` pair averages and averages them (paper §4.1)."""
     seen = int(state[PAIRS_SEEN])
     acc = 0.0
@@ -279,7 +280,9 @@ def _host_average(state, p):
 
 
 @kernel
-def sensor_events(state, p, x0, v0, a, rng):
+def sensor_events(
+    state: FloatArray, p: RigKernelParams, x0: float, v0: float, a: float, rng: np.random.Generator
+) -> None:
     """Run the sensor chain over one step, given the step's constant acceleration.
 
     The sensor refreshes its output every ``sensor_period`` (with output noise); the Nano samples
@@ -310,7 +313,9 @@ def sensor_events(state, p, x0, v0, a, rng):
 
 
 @kernel
-def step(state, p, action, rng):
+def step(
+    state: FloatArray, p: RigKernelParams, action: int, rng: np.random.Generator
+) -> tuple[float, float]:
     """Advance the rig one control period with ``action``; return the measured (x', v').
 
     ideal: eq. 10-11 with the noisy thrust; the measurement is the true state.
@@ -347,7 +352,7 @@ def step(state, p, action, rng):
 
 
 @kernel
-def reward(p, x_next):
+def reward(p: RigKernelParams, x_next: float) -> float:
     """r = -(x' - x*)^2 (paper §3.1)."""
     d = x_next - p.target
     return -d * d

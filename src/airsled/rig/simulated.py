@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import TypedDict
+
 import numpy as np
 
-from airsled.params import RigProfile
+from airsled.params import FloatArray, RigProfile
 from airsled.rig import kernels
+
+
+class SimulatedRigState(TypedDict):
+    """A checkpoint of a :class:`SimulatedRig`: its state vector and its generator's state."""
+
+    state: FloatArray
+    rng: Mapping[str, object]
 
 
 class SimulatedRig:
@@ -52,9 +62,9 @@ class SimulatedRig:
         """Nothing to release."""
 
     # checkpointing -------------------------------------------------------------------
-    def get_state(self) -> dict:
+    def get_state(self) -> SimulatedRigState:
         return {"state": self.state.copy(), "rng": self.rng.bit_generator.state}
 
-    def set_state(self, saved: dict) -> None:
+    def set_state(self, saved: SimulatedRigState) -> None:
         self.state[:] = saved["state"]
         self.rng.bit_generator.state = saved["rng"]
