@@ -29,7 +29,14 @@ from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.explore.halves import HIGH, LOW
 from airsled.learners.registry import make_exploration_policy, make_learner
-from airsled.params import AgentParams, RigKernelParams, RigProfile, SchemeParams
+from airsled.params import (
+    AgentParams,
+    FloatArray,
+    ObsArray,
+    RigKernelParams,
+    RigProfile,
+    SchemeParams,
+)
 from airsled.rig import Rig, SimulatedRig
 from airsled.rig import kernels as rk
 
@@ -68,8 +75,17 @@ class EpisodeAborted(RuntimeError):
 # ------------------------------------------------------------------------ compiled episodes
 @kernel
 def episode_kernel(
-    kind, episode, n_steps, terminal_at_end, rec, policy, rp, rig_state, rig_rng, traj
-):
+    kind: int,
+    episode: int,
+    n_steps: int,
+    terminal_at_end: int,
+    rec: lk.LearnerRecord,
+    policy: tuple[object, ...],
+    rp: RigKernelParams,
+    rig_state: FloatArray,
+    rig_rng: np.random.Generator,
+    traj: FloatArray,
+) -> tuple[float, int, int]:
     """A whole episode on the simulated rig, compiled. Returns (return, overrides, clips).
 
     ``rec``: the learner's record; ``policy``: the exploration policy; ``terminal_at_end``: the
@@ -114,7 +130,17 @@ def episode_kernel(
 
 
 @kernel
-def _trajectory_row(traj, t, obs, a, r, override, x2, v2, rig_state):
+def _trajectory_row(
+    traj: FloatArray,
+    t: int,
+    obs: ObsArray,
+    a: int,
+    r: float,
+    override: int,
+    x2: float,
+    v2: float,
+    rig_state: FloatArray,
+) -> None:
     traj[t, 0] = obs[0]
     traj[t, 1] = obs[1]
     traj[t, 2] = a
@@ -127,13 +153,22 @@ def _trajectory_row(traj, t, obs, a, r, override, x2, v2, rig_state):
 
 
 @kernel
-def explore_act(policy, obs, episode, rng):
+def explore_act(
+    policy: tuple[object, ...], obs: ObsArray, episode: int, rng: np.random.Generator
+) -> tuple[int, float, int]:
     """An exploration step's (action, b(A|S), override) for a learner without a record."""
     return lk.explore_action(policy, obs, episode, rng)
 
 
 @kernel
-def greedy_rollout(rec, rp, rig_state, rig_rng, n_steps, traj):
+def greedy_rollout(
+    rec: lk.LearnerRecord,
+    rp: RigKernelParams,
+    rig_state: FloatArray,
+    rig_rng: np.random.Generator,
+    n_steps: int,
+    traj: FloatArray,
+) -> float:
     """The learner's greedy policy, no learning (the control test, Fig. 6). Returns the summed
     reward; ``traj`` gets the (n_steps, 9) trajectory."""
     params, arrays = rec.params, rec.arrays
@@ -219,7 +254,7 @@ class Run:
         rig: Rig | None = None,
         loop: str = "compiled",
         record_trajectories: bool = False,
-        learner_params: Any = None,
+        learner_params: object = None,
         explore_policy: str = "halves",
     ) -> None:
         self.algo, self.variant, self.selection, self.seed = algo, variant, selection, seed
@@ -357,8 +392,8 @@ class Run:
                 r = float(rk.reward(rp, x2))
                 learner.learn_explore(obs, a, b, r, obs_next, False)
                 overrides += override
-            if record:
-                true_x, true_v = self.rig.true_state() if simulated else (math.nan, math.nan)
+            if record:  # (simulated: the rig is a SimulatedRig, which has true_state)
+                true_x, true_v = self.rig.true_state() if simulated else (math.nan, math.nan)  # type: ignore[attr-defined]
                 traj[t] = (obs[0], obs[1], a, r, override, x2, v2, true_x, true_v)
             total += r
             obs = obs_next
@@ -378,7 +413,8 @@ class Run:
         return np.array([r.ret for r in self.records if r.kind == "test"])
 
     def weights(self) -> dict[str, np.ndarray]:
-        return self.learner.weights()
+        weights: dict[str, np.ndarray] = self.learner.weights()  # a Learner's (registry: Any)
+        return weights
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue this run bit for bit (for checkpoints)."""

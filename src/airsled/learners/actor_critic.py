@@ -34,7 +34,7 @@ from airsled.features import (
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.base import CompiledLearner, LearnerSpec
-from airsled.params import ALGORITHMS, AgentKernelParams
+from airsled.params import ALGORITHMS, AgentKernelParams, FloatArray, IntArray, ObsArray
 
 __all__ = ["ActorCriticArrays", "make"]
 
@@ -92,7 +92,7 @@ def new_arrays(
 
 
 @kernel
-def copy_into(source, target):
+def copy_into(source: ObsArray, target: FloatArray) -> None:
     for i in range(source.shape[0]):
         target[i] = source[i]
 
@@ -101,7 +101,19 @@ def copy_into(source, target):
 # Each takes its arrays one by one (see learners.kernels.implements); the interface below only
 # takes them out of the named tuple.
 @kernel(inline="always")
-def act_step(params, low, span, theta, phi, phi_next, probs, acted_on, next_of, obs, rng):
+def act_step(
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    theta: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    probs: FloatArray,
+    acted_on: FloatArray,
+    next_of: FloatArray,
+    obs: ObsArray,
+    rng: np.random.Generator,
+) -> tuple[int, float]:
     """Features of S, pi(.|S), the choice (§4.2); returns (action, actor weight). phi(S) is the
     last update's phi(S') when S is that S' (the same numbers, computed once)."""
     if lk.same_observation(next_of, obs):
@@ -115,9 +127,28 @@ def act_step(params, low, span, theta, phi, phi_next, probs, acted_on, next_of, 
 
 @kernel(inline="always")
 def learn_step(
-    params, low, span, theta, w, z_theta, z_w, norms, phi, phi_next, probs, probs_scratch, grad,
-    acted_on, next_of, obs, action, weight, reward, obs_next, terminal,
-):  # fmt: skip
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    theta: FloatArray,
+    w: FloatArray,
+    z_theta: FloatArray,
+    z_w: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    probs: FloatArray,
+    probs_scratch: FloatArray,
+    grad: FloatArray,
+    acted_on: FloatArray,
+    next_of: FloatArray,
+    obs: ObsArray,
+    action: int,
+    weight: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> int:
     """The base algorithm's update of a training step; returns 1 if PPO's clip stopped it.
 
     ``terminal`` marks the last step of an episode treated as terminal (v(S') = 0 there;
@@ -156,7 +187,16 @@ def learn_step(
 
 
 @kernel(inline="always")
-def greedy_step(params, low, span, theta, phi, probs, acted_on, obs):
+def greedy_step(
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    theta: FloatArray,
+    phi: FloatArray,
+    probs: FloatArray,
+    acted_on: FloatArray,
+    obs: ObsArray,
+) -> int:
     """The most probable action of pi(.|S) (the control test, Fig. 6)."""
     acted_on[0] = math.nan
     learner_features(params, low, span, obs, phi)
@@ -166,9 +206,25 @@ def greedy_step(params, low, span, theta, phi, probs, acted_on, obs):
 
 @kernel(inline="always")
 def off_policy_step(
-    params, low, span, theta, w, norms, phi, phi_next, probs, grad, acted_on, next_of, obs,
-    action, behaviour_prob, reward, obs_next, terminal,
-):  # fmt: skip
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    theta: FloatArray,
+    w: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    probs: FloatArray,
+    grad: FloatArray,
+    acted_on: FloatArray,
+    next_of: FloatArray,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> None:
     """Off-PAC on an exploration transition (§3.2), importance-weighted by pi(A|S) / b(A|S)."""
     acted_on[0] = math.nan
     next_of[0] = math.nan
@@ -189,9 +245,25 @@ def off_policy_step(
 
 @kernel(inline="always")
 def replayed_steps(
-    params, low, span, theta, w, norms, phi, phi_next, probs, grad, acted_on, next_of, s,
-    s_next, transitions, actions, rows, n,
-):  # fmt: skip
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    theta: FloatArray,
+    w: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    probs: FloatArray,
+    grad: FloatArray,
+    acted_on: FloatArray,
+    next_of: FloatArray,
+    s: FloatArray,
+    s_next: FloatArray,
+    transitions: FloatArray,
+    actions: IntArray,
+    rows: IntArray,
+    n: int,
+) -> None:
     """ER's update on each replayed quadruple (Algorithm 1): ratio 1, theta (and w with
     replay_critic) at ER's rates. ``s``, ``s_next``: scratch for the rows' S and S'."""
     acted_on[0] = math.nan
@@ -216,7 +288,7 @@ def replayed_steps(
 
 
 @kernel
-def clear_traces(z_theta, z_w):
+def clear_traces(z_theta: FloatArray, z_w: FloatArray) -> None:
     """A2C(λ)'s traces restart at zero at each training episode."""
     z_theta[:] = 0.0
     z_w[:] = 0.0
@@ -224,12 +296,14 @@ def clear_traces(z_theta, z_w):
 
 # ------------------------------------------------------------------------ the interface
 @lk.implements(lk.start_train, AgentKernelParams)
-def ac_start_train(params, arrays):
+def ac_start_train(params: AgentKernelParams, arrays: ActorCriticArrays) -> None:
     clear_traces(arrays.z_theta, arrays.z_w)
 
 
 @lk.implements(lk.act, AgentKernelParams)
-def ac_act(params, arrays, obs, rng):
+def ac_act(
+    params: AgentKernelParams, arrays: ActorCriticArrays, obs: ObsArray, rng: np.random.Generator
+) -> tuple[int, float]:
     a = arrays
     return act_step(
         params, a.low, a.span, a.theta, a.phi, a.phi_next, a.probs, a.acted_on, a.next_of, obs,
@@ -238,7 +312,17 @@ def ac_act(params, arrays, obs, rng):
 
 
 @lk.implements(lk.learn, AgentKernelParams)
-def ac_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+def ac_learn(
+    params: AgentKernelParams,
+    arrays: ActorCriticArrays,
+    obs: ObsArray,
+    action: int,
+    weight: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+    rng: np.random.Generator,
+) -> int:
     a = arrays
     return learn_step(
         params, a.low, a.span, a.theta, a.w, a.z_theta, a.z_w, a.norms, a.phi, a.phi_next,
@@ -248,13 +332,22 @@ def ac_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rn
 
 
 @lk.implements(lk.greedy, AgentKernelParams)
-def ac_greedy(params, arrays, obs):
+def ac_greedy(params: AgentKernelParams, arrays: ActorCriticArrays, obs: ObsArray) -> int:
     a = arrays
     return greedy_step(params, a.low, a.span, a.theta, a.phi, a.probs, a.acted_on, obs)
 
 
 @lk.implements(lk.learn_off_policy, AgentKernelParams)
-def ac_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal):
+def ac_learn_off_policy(
+    params: AgentKernelParams,
+    arrays: ActorCriticArrays,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> None:
     a = arrays
     off_policy_step(
         params, a.low, a.span, a.theta, a.w, a.norms, a.phi, a.phi_next, a.probs, a.grad,
@@ -263,7 +356,14 @@ def ac_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs
 
 
 @lk.implements(lk.learn_replayed, AgentKernelParams)
-def ac_learn_replayed(params, arrays, transitions, actions, rows, n):
+def ac_learn_replayed(
+    params: AgentKernelParams,
+    arrays: ActorCriticArrays,
+    transitions: FloatArray,
+    actions: IntArray,
+    rows: IntArray,
+    n: int,
+) -> None:
     a = arrays
     replayed_steps(
         params, a.low, a.span, a.theta, a.w, a.norms, a.phi, a.phi_next, a.probs_scratch,

@@ -116,7 +116,7 @@ class CompiledLearner:
     def learn(
         self,
         obs: np.ndarray,
-        action: Any,
+        action: int,
         weight: float,
         reward: float,
         next_obs: np.ndarray,
@@ -133,7 +133,7 @@ class CompiledLearner:
     def learn_explore(
         self,
         obs: np.ndarray,
-        action: Any,
+        action: int,
         behaviour_prob: float,
         reward: float,
         next_obs: np.ndarray,

@@ -38,8 +38,8 @@ generator into one object: a single cheap argument for the per-step calls from P
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable
-from typing import Any, NamedTuple
+from collections.abc import Callable, Sequence
+from typing import Any, Literal, NamedTuple, TypeVar
 
 import numpy as np
 from numba.core import types
@@ -47,6 +47,7 @@ from numba.experimental import structref
 from numba.extending import overload
 
 from airsled.jit import kernel
+from airsled.params import FloatArray, IntArray, ObsArray
 
 __all__ = [
     "LearnerRecord",
@@ -73,6 +74,10 @@ __all__ = [
 ]
 
 
+#: a kernel that implements a generic kernel (its type is kept)
+Impl = TypeVar("Impl", bound=Callable[..., object])
+
+
 def _generic(name: str, doc: str, args: str) -> Callable[..., Any]:
     params = [inspect.Parameter(a, inspect.Parameter.POSITIONAL_OR_KEYWORD) for a in args.split()]
 
@@ -88,44 +93,50 @@ def _generic(name: str, doc: str, args: str) -> Callable[..., Any]:
     return stub
 
 
-start_train = _generic("start_train", "Before a training episode (clear traces).", "params arrays")
-act = _generic("act", "(action, actor weight) of a training step.", "params arrays obs rng")
-learn = _generic(
+start_train: Callable[..., None] = _generic(
+    "start_train", "Before a training episode (clear traces).", "params arrays"
+)
+act: Callable[..., tuple[int, float]] = _generic(
+    "act", "(action, actor weight) of a training step.", "params arrays obs rng"
+)
+learn: Callable[..., int] = _generic(
     "learn",
     "One training-step update; returns the number of clipped updates.",
     "params arrays obs action weight reward obs_next terminal rng",
 )
-greedy = _generic("greedy", "The greedy action (the control test).", "params arrays obs")
-learn_off_policy = _generic(
+greedy: Callable[..., int] = _generic(
+    "greedy", "The greedy action (the control test).", "params arrays obs"
+)
+learn_off_policy: Callable[..., None] = _generic(
     "learn_off_policy",
     "One update on an exploration transition of behaviour probability b(A|S).",
     "params arrays obs action behaviour_prob reward obs_next terminal",
 )
-learn_replayed = _generic(
+learn_replayed: Callable[..., None] = _generic(
     "learn_replayed",
     "One update on each replayed training quadruple (S, A, R, S') of the memory's rows "
     "``rows[:n]``, in order (one call for all of a step's draws, so that the loop over them "
     "compiles into one function).",
     "params arrays transitions actions rows n",
 )
-on_train_step = _generic(
+on_train_step: Callable[..., None] = _generic(
     "on_train_step",
     "The exploration-episode update's part of a training step (ER: store the quadruple).",
     "update memory params arrays obs action reward obs_next",
 )
-on_explore_step = _generic(
+on_explore_step: Callable[..., None] = _generic(
     "on_explore_step",
     "The exploration-episode update of one exploration step.",
     "update memory params arrays obs action behaviour_prob reward obs_next terminal rng",
 )
-explore_action = _generic(
+explore_action: Callable[..., tuple[int, float, int]] = _generic(
     "explore_action",
     "(action, b(A|S), safety override) of an exploration step of episode ``episode``.",
     "policy obs episode rng",
 )
 
 
-def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any], Any]:
+def implements(generic: Callable[..., object], params_class: type) -> Callable[[Impl], Impl]:
     """Register ``generic``'s implementation for arguments whose first parameter is an instance
     of the named tuple ``params_class``. Two forms, with the generic's argument names:
 
@@ -145,8 +156,8 @@ def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any
           def my_act(params, arrays, obs, rng): ...
     """
 
-    def register(impl: Any) -> Any:
-        inline = "never" if hasattr(impl, "py_func") else "always"
+    def register(impl: Impl) -> Impl:
+        inline: Literal["never", "always"] = "never" if hasattr(impl, "py_func") else "always"
         py_func = getattr(impl, "py_func", impl)
         wanted = list(inspect.signature(generic).parameters)
         if list(inspect.signature(py_func).parameters) != wanted:
@@ -160,7 +171,9 @@ def implements(generic: Callable[..., Any], params_class: type) -> Callable[[Any
                 return py_func
             return None
 
-        typing.__signature__ = inspect.signature(generic)  # type: ignore[attr-defined]
+        # numba wants the typing function's signature to be the implementation's, annotations
+        # included (the names are the generic's: checked above)
+        typing.__signature__ = inspect.signature(py_func)  # type: ignore[attr-defined]
         overload(generic, inline=inline)(typing)
         return impl
 
@@ -173,9 +186,9 @@ class Memory(NamedTuple):
     of ``transitions`` is (S, S', R) flattened (for the air sled x, v, x', v', R), ``actions``
     the actions, ``meta`` [count, next position]. ER stores into it and replays from it."""
 
-    transitions: np.ndarray
-    actions: np.ndarray
-    meta: np.ndarray
+    transitions: FloatArray
+    actions: IntArray
+    meta: IntArray
 
 
 def new_memory(capacity: int, obs_dim: int) -> Memory:
@@ -187,7 +200,7 @@ def new_memory(capacity: int, obs_dim: int) -> Memory:
 
 
 @kernel
-def same_observation(a, b):
+def same_observation(a: ObsArray, b: ObsArray) -> bool:
     """Whether two observations are equal element by element (NaN equals nothing)."""
     for j in range(a.shape[0]):  # noqa: SIM110 (an explicit loop compiles to the tightest code)
         if a[j] != b[j]:
@@ -201,38 +214,61 @@ def same_observation(a, b):
 # which unpack it and call the same generic kernels in the same order.
 @structref.register
 class LearnerRecordType(types.StructRef):
-    def preprocess_fields(self, fields: Any) -> Any:
-        return tuple((name, types.unliteral(t)) for name, t in fields)
+    def preprocess_fields(
+        self, fields: Sequence[tuple[str, types.Type]]
+    ) -> tuple[tuple[str, types.Type], ...]:
+        return tuple((name, types.unliteral(t)) for name, t in fields)  # type: ignore[no-untyped-call]
 
 
 class LearnerRecord(structref.StructRefProxy):
     """One compiled learner: ``params``, ``arrays``, its exploration-episode ``update``, the
     scheme's ``memory`` and its random generator ``rng``, as one numba object."""
 
+    # the fields :func:`structref.define_proxy` makes properties of (for the type checker only)
+    params: tuple[object, ...]  # the learner's parameters (a named tuple)
+    arrays: tuple[object, ...]  # its arrays (a named tuple)
+    update: tuple[object, ...]  # the exploration-episode update's parameters (a named tuple)
+    memory: Memory
+    rng: np.random.Generator
 
-structref.define_proxy(
+
+structref.define_proxy(  # type: ignore[no-untyped-call]
     LearnerRecord, LearnerRecordType, ["params", "arrays", "update", "memory", "rng"]
 )
 
 
 @kernel
-def new_record(params, arrays, update, memory, rng):
+def new_record(
+    params: tuple[object, ...],
+    arrays: tuple[object, ...],
+    update: tuple[object, ...],
+    memory: Memory,
+    rng: np.random.Generator,
+) -> LearnerRecord:
     """The record of a learner (the arrays are shared, not copied)."""
-    return LearnerRecord(params, arrays, update, memory, rng)
+    return LearnerRecord(params, arrays, update, memory, rng)  # type: ignore[no-untyped-call]
 
 
 @kernel
-def record_start_train(rec):
+def record_start_train(rec: LearnerRecord) -> None:
     start_train(rec.params, rec.arrays)
 
 
 @kernel
-def record_act(rec, obs):
+def record_act(rec: LearnerRecord, obs: ObsArray) -> tuple[int, float]:
     return act(rec.params, rec.arrays, obs, rec.rng)
 
 
 @kernel
-def record_learn(rec, obs, action, weight, reward, obs_next, terminal):
+def record_learn(
+    rec: LearnerRecord,
+    obs: ObsArray,
+    action: int,
+    weight: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> int:
     """A training step's learning: the learner's update, then the exploration-episode update's
     part of it (ER stores the quadruple). Returns the clipped updates."""
     params, arrays = rec.params, rec.arrays
@@ -242,7 +278,15 @@ def record_learn(rec, obs, action, weight, reward, obs_next, terminal):
 
 
 @kernel
-def record_learn_explore(rec, obs, action, behaviour_prob, reward, obs_next, terminal):
+def record_learn_explore(
+    rec: LearnerRecord,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> None:
     on_explore_step(
         rec.update, rec.memory, rec.params, rec.arrays, obs, action, behaviour_prob, reward,
         obs_next, terminal, rec.rng,
@@ -250,12 +294,14 @@ def record_learn_explore(rec, obs, action, behaviour_prob, reward, obs_next, ter
 
 
 @kernel
-def record_greedy(rec, obs):
+def record_greedy(rec: LearnerRecord, obs: ObsArray) -> int:
     return greedy(rec.params, rec.arrays, obs)
 
 
 @kernel
-def record_explore_action(policy, rec, obs, episode):
+def record_explore_action(
+    policy: tuple[object, ...], rec: LearnerRecord, obs: ObsArray, episode: int
+) -> tuple[int, float, int]:
     """An exploration step's action, drawn from the learner's own stream (as Algorithm 1 draws
     every random choice of the agent from one stream)."""
     return explore_action(policy, obs, episode, rec.rng)

@@ -20,9 +20,13 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from airsled.params import SELECTIONS, VARIANTS, AgentParams, SchemeParams
+from airsled.params import SELECTIONS, VARIANTS, AgentParams, FloatArray, RigProfile, SchemeParams
+
+if TYPE_CHECKING:  # the registry imports no numpy (the command line reads it)
+    import numpy as np
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "EXPLORATION_POLICIES",
@@ -88,13 +92,13 @@ class LearnerSpec:
     algo: str
     variant: str
     selection: str
-    low: Any
-    high: Any
+    low: FloatArray
+    high: FloatArray
     n_actions: int
     agent: AgentParams
     scheme: SchemeParams
-    rng: Any
-    params: Any = None
+    rng: np.random.Generator
+    params: object = None
 
     @property
     def obs_dim(self) -> int:
@@ -227,13 +231,13 @@ def make_learner(
     variant: str = "base",
     selection: str = "stochastic",
     *,
-    low: Any,
-    high: Any,
+    low: ArrayLike,
+    high: ArrayLike,
     n_actions: int,
-    rng: Any,
-    agent: Any = None,
-    scheme: Any = None,
-    params: Any = None,
+    rng: np.random.Generator,
+    agent: AgentParams | None = None,
+    scheme: SchemeParams | None = None,
+    params: object = None,
 ) -> Any:
     """The learner ``algo`` with exploration-episode update ``variant`` on the observation box
     [low, high] with ``n_actions`` discrete actions. ``params`` defaults to its params class."""
@@ -258,13 +262,19 @@ def make_learner(
     return _load(learner_entry(algo).factory)(spec)
 
 
-def make_exploration_update(name: str, spec: Any) -> Any:
+def make_exploration_update(name: str, spec: LearnerSpec) -> tuple[object, ...]:
+    """The exploration-episode update ``name`` of ``spec``: a named tuple of its parameters."""
     if name not in EXPLORATION_UPDATES:
         raise _unknown("variant", name, EXPLORATION_UPDATES)
-    return _load(EXPLORATION_UPDATES[name].factory)(spec)
+    update: tuple[object, ...] = _load(EXPLORATION_UPDATES[name].factory)(spec)
+    return update
 
 
-def make_exploration_policy(name: str, scheme: Any, profile: Any) -> Any:
+def make_exploration_policy(
+    name: str, scheme: SchemeParams, profile: RigProfile
+) -> tuple[object, ...]:
+    """The exploration policy ``name`` of the schedule and the rig: a named tuple."""
     if name not in EXPLORATION_POLICIES:
         raise _unknown("exploration policy", name, EXPLORATION_POLICIES)
-    return _load(EXPLORATION_POLICIES[name].factory)(scheme, profile)
+    policy: tuple[object, ...] = _load(EXPLORATION_POLICIES[name].factory)(scheme, profile)
+    return policy

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -44,8 +44,8 @@ from airsled.features import (
 )
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
-from airsled.learners.base import CompiledLearner
-from airsled.params import ParameterError
+from airsled.learners.base import CompiledLearner, LearnerSpec
+from airsled.params import FloatArray, IntArray, ObsArray, ParameterError
 
 __all__ = ["SarsaParams", "make"]
 
@@ -119,14 +119,14 @@ class SarsaArrays(NamedTuple):
 
 # ------------------------------------------------------------------------ helpers
 @kernel
-def action_values(w, phi, out):
+def action_values(w: FloatArray, phi: FloatArray, out: FloatArray) -> None:
     """q(s, b) = w[b] . phi(s) for every b."""
     for b in range(w.shape[0]):
         out[b] = row_dot(w, b, phi)
 
 
 @kernel
-def epsilon_greedy(values, epsilon, rng):
+def epsilon_greedy(values: FloatArray, epsilon: float, rng: np.random.Generator) -> int:
     """With probability ε a uniform action, else the greedy one (ties: the lowest index)."""
     n = values.shape[0]
     if rng.random() < epsilon:
@@ -135,17 +135,20 @@ def epsilon_greedy(values, epsilon, rng):
 
 
 @kernel
-def expected_value(values, epsilon):
+def expected_value(values: FloatArray, epsilon: float) -> float:
     """sum_b pi(b|s) q(s, b) under ε-greedy pi: ε mean(q) + (1 - ε) max(q)."""
     n = values.shape[0]
     total = 0.0
     for b in range(n):
         total += values[b]
-    return epsilon * total / n + (1.0 - epsilon) * values[argmax(values)]
+    best: float = values[argmax(values)]
+    return epsilon * total / n + (1.0 - epsilon) * best
 
 
 @kernel
-def _direction(params, phi, norms, grad):
+def _direction(
+    params: SarsaKernelParams, phi: FloatArray, norms: FloatArray, grad: FloatArray
+) -> FloatArray:
     """phi, or phi / ‖c‖ into ``grad`` (step_scaling = fourier)."""
     if params.fourier_steps == 1:
         divide_by_norms(phi, norms, grad)
@@ -154,8 +157,22 @@ def _direction(params, phi, norms, grad):
 
 
 @kernel
-def expected_sarsa_step(params, low, span, w, norms, phi, phi_next, values, grad, obs, action,
-                        reward, obs_next, terminal):  # fmt: skip
+def expected_sarsa_step(
+    params: SarsaKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    w: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    values: FloatArray,
+    grad: FloatArray,
+    obs: ObsArray,
+    action: int,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> float:
     """w[A] += alpha_x (R + gamma E_pi q(S', .) - q(S, A)) phi(S) (S&B §6.6); returns delta."""
     learner_features(params, low, span, obs, phi)
     target = reward
@@ -174,7 +191,19 @@ def expected_sarsa_step(params, low, span, w, norms, phi, phi_next, values, grad
 # Each takes its arrays one by one; the interface below only takes them out of the named tuple
 # (a named tuple of arrays passed through a call costs about 0.2 µs: learners.kernels.implements).
 @kernel(inline="always")
-def act_step(params, low, span, w, phi, values, next_action, next_obs, acted_on, obs, rng):
+def act_step(
+    params: SarsaKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    w: FloatArray,
+    phi: FloatArray,
+    values: FloatArray,
+    next_action: IntArray,
+    next_obs: FloatArray,
+    acted_on: FloatArray,
+    obs: ObsArray,
+    rng: np.random.Generator,
+) -> tuple[int, float]:
     """A' of the last update if it was chosen in this S, else an ε-greedy draw; weight 1."""
     learner_features(params, low, span, obs, phi)
     acted_on[:] = obs
@@ -188,8 +217,27 @@ def act_step(params, low, span, w, phi, values, next_action, next_obs, acted_on,
 
 
 @kernel(inline="always")
-def learn_step(params, low, span, w, z, norms, phi, phi_next, values, grad, next_action,
-               next_obs, acted_on, obs, action, reward, obs_next, terminal, rng):  # fmt: skip
+def learn_step(
+    params: SarsaKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    w: FloatArray,
+    z: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    values: FloatArray,
+    grad: FloatArray,
+    next_action: IntArray,
+    next_obs: FloatArray,
+    acted_on: FloatArray,
+    obs: ObsArray,
+    action: int,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+    rng: np.random.Generator,
+) -> int:
     """One Sarsa(λ) step (S&B §12.7, accumulating traces); chooses A' for the next step."""
     if not lk.same_observation(acted_on, obs):
         learner_features(params, low, span, obs, phi)
@@ -217,7 +265,16 @@ def learn_step(params, low, span, w, z, norms, phi, phi_next, values, grad, next
 
 
 @kernel(inline="always")
-def greedy_step(params, low, span, w, phi, values, acted_on, obs):
+def greedy_step(
+    params: SarsaKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    w: FloatArray,
+    phi: FloatArray,
+    values: FloatArray,
+    acted_on: FloatArray,
+    obs: ObsArray,
+) -> int:
     acted_on[0] = math.nan
     learner_features(params, low, span, obs, phi)
     action_values(w, phi, values)
@@ -225,8 +282,24 @@ def greedy_step(params, low, span, w, phi, values, acted_on, obs):
 
 
 @kernel(inline="always")
-def off_policy_step(params, low, span, w, norms, phi, phi_next, values, grad, next_action,
-                    acted_on, obs, action, reward, obs_next, terminal):  # fmt: skip
+def off_policy_step(
+    params: SarsaKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    w: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    values: FloatArray,
+    grad: FloatArray,
+    next_action: IntArray,
+    acted_on: FloatArray,
+    obs: ObsArray,
+    action: int,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> None:
     acted_on[0] = math.nan
     next_action[0] = -1
     expected_sarsa_step(
@@ -236,8 +309,25 @@ def off_policy_step(params, low, span, w, norms, phi, phi_next, values, grad, ne
 
 
 @kernel(inline="always")
-def replayed_steps(params, low, span, w, norms, phi, phi_next, values, grad, next_action,
-                   acted_on, s, s_next, transitions, actions, rows, n):  # fmt: skip
+def replayed_steps(
+    params: SarsaKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    w: FloatArray,
+    norms: FloatArray,
+    phi: FloatArray,
+    phi_next: FloatArray,
+    values: FloatArray,
+    grad: FloatArray,
+    next_action: IntArray,
+    acted_on: FloatArray,
+    s: FloatArray,
+    s_next: FloatArray,
+    transitions: FloatArray,
+    actions: IntArray,
+    rows: IntArray,
+    n: int,
+) -> None:
     acted_on[0] = math.nan
     next_action[0] = -1
     d = s.shape[0]
@@ -253,19 +343,21 @@ def replayed_steps(params, low, span, w, norms, phi, phi_next, values, grad, nex
 
 
 @kernel
-def clear_trace(z, next_action):
+def clear_trace(z: FloatArray, next_action: IntArray) -> None:
     z[:] = 0.0
     next_action[0] = -1
 
 
 # ------------------------------------------------------------------------ the interface
 @lk.implements(lk.start_train, SarsaKernelParams)
-def sarsa_start_train(params, arrays):
+def sarsa_start_train(params: SarsaKernelParams, arrays: SarsaArrays) -> None:
     clear_trace(arrays.z, arrays.next_action)
 
 
 @lk.implements(lk.act, SarsaKernelParams)
-def sarsa_act(params, arrays, obs, rng):
+def sarsa_act(
+    params: SarsaKernelParams, arrays: SarsaArrays, obs: ObsArray, rng: np.random.Generator
+) -> tuple[int, float]:
     a = arrays
     return act_step(
         params, a.low, a.span, a.w, a.phi, a.values, a.next_action, a.next_obs, a.acted_on, obs,
@@ -274,7 +366,17 @@ def sarsa_act(params, arrays, obs, rng):
 
 
 @lk.implements(lk.learn, SarsaKernelParams)
-def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal, rng):
+def sarsa_learn(
+    params: SarsaKernelParams,
+    arrays: SarsaArrays,
+    obs: ObsArray,
+    action: int,
+    weight: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+    rng: np.random.Generator,
+) -> int:
     a = arrays
     return learn_step(
         params, a.low, a.span, a.w, a.z, a.norms, a.phi, a.phi_next, a.values, a.grad,
@@ -283,13 +385,22 @@ def sarsa_learn(params, arrays, obs, action, weight, reward, obs_next, terminal,
 
 
 @lk.implements(lk.greedy, SarsaKernelParams)
-def sarsa_greedy(params, arrays, obs):
+def sarsa_greedy(params: SarsaKernelParams, arrays: SarsaArrays, obs: ObsArray) -> int:
     a = arrays
     return greedy_step(params, a.low, a.span, a.w, a.phi, a.values, a.acted_on, obs)
 
 
 @lk.implements(lk.learn_off_policy, SarsaKernelParams)
-def sarsa_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal):
+def sarsa_learn_off_policy(
+    params: SarsaKernelParams,
+    arrays: SarsaArrays,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> None:
     a = arrays
     off_policy_step(
         params, a.low, a.span, a.w, a.norms, a.phi, a.phi_next, a.values, a.grad, a.next_action,
@@ -298,7 +409,14 @@ def sarsa_learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, 
 
 
 @lk.implements(lk.learn_replayed, SarsaKernelParams)
-def sarsa_learn_replayed(params, arrays, transitions, actions, rows, n):
+def sarsa_learn_replayed(
+    params: SarsaKernelParams,
+    arrays: SarsaArrays,
+    transitions: FloatArray,
+    actions: IntArray,
+    rows: IntArray,
+    n: int,
+) -> None:
     a = arrays
     replayed_steps(
         params, a.low, a.span, a.w, a.norms, a.phi, a.phi_next, a.values, a.grad, a.next_action,
@@ -307,9 +425,9 @@ def sarsa_learn_replayed(params, arrays, transitions, actions, rows, n):
 
 
 # ------------------------------------------------------------------------ the factory
-def make(spec: Any) -> CompiledLearner:
+def make(spec: LearnerSpec) -> CompiledLearner:
     """Sarsa(λ) of ``spec`` (registry entry ``sarsa-lambda``)."""
-    own: SarsaParams = spec.params if spec.params is not None else SarsaParams()
+    own = cast(SarsaParams, spec.params) if spec.params is not None else SarsaParams()
     agent = spec.agent
     params = SarsaKernelParams(
         alpha=float(own.alpha),

@@ -10,10 +10,13 @@ observation is the air sled's (x, v).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
+
+import numpy as np
 
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
+from airsled.params import ObsArray, RigProfile, SchemeParams
 
 LOW, HIGH = 0, 1
 
@@ -29,7 +32,7 @@ class HalvesPolicy(NamedTuple):
     track_length: float  # m
 
 
-def make(scheme: Any, profile: Any) -> HalvesPolicy:
+def make(scheme: SchemeParams, profile: RigProfile) -> HalvesPolicy:
     return HalvesPolicy(
         float(scheme.safety_distance),
         float(scheme.safety_velocity),
@@ -41,7 +44,9 @@ def make(scheme: Any, profile: Any) -> HalvesPolicy:
 
 
 @kernel
-def half_action(policy, x, v, half, rng):
+def half_action(
+    policy: HalvesPolicy, x: float, v: float, half: int, rng: np.random.Generator
+) -> tuple[int, float, int]:
     """Random action from the active half, or the safety action; returns (A, b(A|S), override)."""
     top = policy.n_actions - 1
     if x < policy.safety_distance and v < policy.safety_velocity:
@@ -55,12 +60,14 @@ def half_action(policy, x, v, half, rng):
 
 
 @kernel
-def half_of(policy, episode):
+def half_of(policy: HalvesPolicy, episode: int) -> int:
     """Exploration episodes 1, 3, 5, ... alternate the halves, starting with ``first_half``."""
     k = (episode - 1) // 2
     return policy.first_half if k % 2 == 0 else 1 - policy.first_half
 
 
 @lk.implements(lk.explore_action, HalvesPolicy)
-def halves_explore_action(policy, obs, episode, rng):
+def halves_explore_action(
+    policy: HalvesPolicy, obs: ObsArray, episode: int, rng: np.random.Generator
+) -> tuple[int, float, int]:
     return half_action(policy, obs[0], obs[1], half_of(policy, episode), rng)

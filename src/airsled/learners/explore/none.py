@@ -3,10 +3,16 @@ them (paper §3.1)."""
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
 
 from airsled.jit import kernel  # noqa: F401 (its code is compiled into kernels: jit.py's fingerprint)
 from airsled.learners import kernels as lk
+from airsled.params import ObsArray
+
+if TYPE_CHECKING:
+    from airsled.learners.registry import LearnerSpec
 
 
 class NoUpdate(NamedTuple):
@@ -14,16 +20,35 @@ class NoUpdate(NamedTuple):
 
 
 @lk.implements(lk.on_train_step, NoUpdate)
-def none_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
+def none_on_train_step(
+    update: NoUpdate,
+    memory: lk.Memory,
+    params: object,
+    arrays: object,
+    obs: ObsArray,
+    action: int,
+    reward: float,
+    obs_next: ObsArray,
+) -> None:
     pass
 
 
 @lk.implements(lk.on_explore_step, NoUpdate)
 def none_on_explore_step(
-    update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
-):
+    update: NoUpdate,
+    memory: lk.Memory,
+    params: object,
+    arrays: object,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+    rng: np.random.Generator,
+) -> None:
     pass
 
 
-def make(spec: Any) -> NoUpdate:
+def make(spec: LearnerSpec) -> NoUpdate:
     return NoUpdate()

@@ -8,10 +8,16 @@ of :mod:`airsled.agents.offpac`, at α_OP = 3α, Table 1).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
 
 from airsled.jit import kernel  # noqa: F401 (its code is compiled into kernels: jit.py's fingerprint)
 from airsled.learners import kernels as lk
+from airsled.params import ObsArray
+
+if TYPE_CHECKING:
+    from airsled.learners.registry import LearnerSpec
 
 
 class OffPolicyUpdate(NamedTuple):
@@ -19,16 +25,35 @@ class OffPolicyUpdate(NamedTuple):
 
 
 @lk.implements(lk.on_train_step, OffPolicyUpdate)
-def offpac_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
+def offpac_on_train_step(
+    update: OffPolicyUpdate,
+    memory: lk.Memory,
+    params: object,
+    arrays: object,
+    obs: ObsArray,
+    action: int,
+    reward: float,
+    obs_next: ObsArray,
+) -> None:
     pass
 
 
 @lk.implements(lk.on_explore_step, OffPolicyUpdate)
 def offpac_on_explore_step(
-    update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
-):
+    update: OffPolicyUpdate,
+    memory: lk.Memory,
+    params: object,
+    arrays: object,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+    rng: np.random.Generator,
+) -> None:
     lk.learn_off_policy(params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal)
 
 
-def make(spec: Any) -> OffPolicyUpdate:
+def make(spec: LearnerSpec) -> OffPolicyUpdate:
     return OffPolicyUpdate()

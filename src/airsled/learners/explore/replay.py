@@ -11,13 +11,17 @@ before its update would.)
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from airsled.agents.replay import replay_draw, replay_push
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
+from airsled.params import IntArray, ObsArray
+
+if TYPE_CHECKING:
+    from airsled.learners.registry import LearnerSpec
 
 
 class ReplayUpdate(NamedTuple):
@@ -28,7 +32,7 @@ class ReplayUpdate(NamedTuple):
 
 
 @kernel
-def draw_rows(meta, rows, draws, rng):
+def draw_rows(meta: IntArray, rows: IntArray, draws: int, rng: np.random.Generator) -> int:
     """``draws`` uniform draws of stored rows into ``rows``; returns how many (0 when the memory
     is empty)."""
     for i in range(draws):
@@ -40,18 +44,37 @@ def draw_rows(meta, rows, draws, rng):
 
 
 @lk.implements(lk.on_train_step, ReplayUpdate)
-def replay_on_train_step(update, memory, params, arrays, obs, action, reward, obs_next):
+def replay_on_train_step(
+    update: ReplayUpdate,
+    memory: lk.Memory,
+    params: object,
+    arrays: object,
+    obs: ObsArray,
+    action: int,
+    reward: float,
+    obs_next: ObsArray,
+) -> None:
     replay_push(memory.transitions, memory.actions, memory.meta, obs, action, obs_next, reward)
 
 
 @lk.implements(lk.on_explore_step, ReplayUpdate)
 def replay_on_explore_step(
-    update, memory, params, arrays, obs, action, behaviour_prob, reward, obs_next, terminal, rng
-):
+    update: ReplayUpdate,
+    memory: lk.Memory,
+    params: object,
+    arrays: object,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+    rng: np.random.Generator,
+) -> None:
     n = draw_rows(memory.meta, update.rows, update.draws, rng)
     lk.learn_replayed(params, arrays, memory.transitions, memory.actions, update.rows, n)
 
 
-def make(spec: Any) -> ReplayUpdate:
+def make(spec: LearnerSpec) -> ReplayUpdate:
     draws = int(spec.scheme.replay_draws)
     return ReplayUpdate(draws, np.zeros(draws, dtype=np.int64))
