@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Mapping, Sequence
-from typing import Any, NamedTuple
+from collections.abc import Callable, Collection, Mapping, Sequence
+from typing import Any, NamedTuple, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -376,6 +376,14 @@ def _json_list(a: ArrayLike) -> list[float | None]:
     return [_json_float(v) for v in np.asarray(a, dtype=float).tolist()]
 
 
+class _Bootstrap(TypedDict):
+    """The bootstrap's settings, shared by every interval of a summary."""
+
+    confidence: float
+    n_resamples: int
+    method: str
+
+
 def variant_summary(
     returns: ArrayLike,
     base_returns: ArrayLike | None = None,
@@ -405,13 +413,13 @@ def variant_summary(
     mean, std = curve(arr, ddof=ddof)
     best = max_avg_reward(mean)
     is_base = base_returns is None
-    if is_base:
+    if base_returns is None:  # is_base
         base_max = best
     else:
         base_mean, _ = curve(base_returns, ddof=ddof)
         base_max = max_avg_reward(base_mean)
     first, total = sigma_below(std, threshold)
-    boot = {"confidence": confidence, "n_resamples": n_resamples, "method": method}
+    boot = _Bootstrap(confidence=confidence, n_resamples=n_resamples, method=method)
     ci_low, ci_high = bootstrap_ci(arr, seed=seed, **boot)
     _, best_low, best_high = bootstrap_statistic(
         arr,
@@ -453,7 +461,7 @@ def variant_summary(
     }
 
 
-def _order(keys: Sequence[str], known: Sequence[str]) -> list[str]:
+def _order(keys: Collection[str], known: Sequence[str]) -> list[str]:
     return [k for k in known if k in keys] + sorted(k for k in keys if k not in known)
 
 
