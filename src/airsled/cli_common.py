@@ -116,7 +116,7 @@ def tolerate_closed_stdout() -> Callable[[], None]:
     stream = sys.stdout
     if stream is None or isinstance(stream, _ClosedPipeTolerant):
         return lambda: None
-    sys.stdout = _ClosedPipeTolerant(stream)  # type: ignore[assignment]
+    sys.stdout = _ClosedPipeTolerant(stream)
 
     def undo() -> None:
         sys.stdout = stream

@@ -142,6 +142,7 @@ class AirSledEnv(gymnasium.Env[np.ndarray, np.int64]):
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
+    observation_space: spaces.Box  # (x, v): the state box of paper §3.3
 
     def __init__(
         self,

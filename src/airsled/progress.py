@@ -110,7 +110,7 @@ def kernels_cold(loop: str = "compiled") -> bool:
     for disp in dispatchers:
         try:
             # numba's own index of the cache: empty when missing or older than the source
-            if not disp._cache._cache_file._load_index():
+            if not disp._cache._cache_file._load_index():  # type: ignore[union-attr]
                 return True
         except Exception:
             return True

@@ -181,7 +181,7 @@ def write_results(
     make_folder(wdir)
     for spec, run in runs.items():
         buf = io.BytesIO()
-        np.savez(buf, **run.weights())
+        np.savez(buf, **run.weights())  # type: ignore[arg-type]  # (numpy's stubs: allow_pickle)
         atomic_write_bytes(wdir / f"{spec.label}.npz", buf.getvalue())
     doc = compute_metrics(table)
     if diverged:

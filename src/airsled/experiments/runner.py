@@ -240,7 +240,7 @@ def execute(
         meta = {"label": spec.label, **(checkpoint_meta or {})}
         save_checkpoint(checkpoint_path(out, spec), run.get_state(), meta)
         kept[spec.label] = run.episode
-        if hasattr(rig, "rearm"):
+        if rig is not None and hasattr(rig, "rearm"):
             rig.rearm()  # the checkpoint's pause is not a control-loop over-run
 
     def one(spec: RunSpec) -> Run | None:

@@ -414,7 +414,7 @@ class HelloRequest(_Message):
 
 Message = Hello | Reading | Status | Pong | Motor | Ping | HelloRequest
 
-_BY_TYPE: dict[int, type] = {
+_BY_TYPE: dict[int, type[Message]] = {
     MsgType.HELLO: Hello,
     MsgType.READING: Reading,
     MsgType.STATUS: Status,

@@ -209,7 +209,7 @@ class VirtualRig(EmulatedDevice):
         kernels.place(self.state, self.p, float(start_x), 0.0)
         rig_tick(kernels.new_state(), self.p, 0.0, self.tick_rig, np.random.default_rng(0))
 
-        self.stats = collections.Counter()
+        self.stats: collections.Counter[str] = collections.Counter()
         """Bytes in/out, bytes lost to faults, to a closed port or a full buffer; late ticks."""
         self.pty = DevicePty(symlink, self.stats)
         self.path = self.pty.path

@@ -40,7 +40,9 @@ def shrink_png(path: Path, dpi: float = FIGURE_DPI) -> None:
         rgb = im.convert("RGB")
     if src_dpi > dpi:
         w, h = rgb.size
-        rgb = rgb.resize((round(w * dpi / src_dpi), round(h * dpi / src_dpi)), Image.LANCZOS)
+        rgb = rgb.resize(
+            (round(w * dpi / src_dpi), round(h * dpi / src_dpi)), Image.Resampling.LANCZOS
+        )
     small = rgb.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     buf = io.BytesIO()
     small.save(buf, format="PNG", optimize=True, dpi=(dpi, dpi))

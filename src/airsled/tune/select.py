@@ -78,7 +78,9 @@ def select(ts: TuneStudy, k: int, seeds: tuple[int, ...], jobs: int) -> Selectio
     ranked = sorted(complete, key=lambda t: (-t.value, t.number))
     if k <= 0 or not seeds:
         best = ranked[0]
-        candidates = (Candidate(best.number, best.value, None, _is_baseline(best)),)
+        candidates: tuple[Candidate, ...] = (
+            Candidate(best.number, best.value, None, _is_baseline(best)),
+        )
         return Selection(best, candidates, ())
     chosen = ranked[:k]
     chosen += [t for t in ranked[k:] if _is_baseline(t)]  # the paper's settings always compete
