@@ -1,6 +1,7 @@
 # Two commands do everything on a fresh machine:
 #   make reproduce   set up .venv and regenerate the paper's studies (REPORT.md in reproduction/)
-#   make test        set up .venv (with the test tools) and run lint, format check and the tests
+#   make test        set up .venv (with the test tools) and run lint, format check, type check
+#                    and the tests
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -8,7 +9,7 @@ BIN    := $(VENV)/bin
 # pip never downloads a multi-GB CUDA build.
 TORCH  ?= torch==2.13.0
 
-.PHONY: venv venv-test test lint reproduce firmware firmware-test simavr firmware-in-loop bench fuzz clean \
+.PHONY: venv venv-test test lint typecheck reproduce firmware firmware-test simavr firmware-in-loop bench fuzz clean \
 	venv-tune tuned-configs
 
 $(BIN)/activate:
@@ -26,7 +27,11 @@ lint: venv-test
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+# mypy over the package: a baseline everywhere, strict on the learning core ([tool.mypy])
+typecheck: venv-test
+	$(BIN)/python -m mypy src/airsled
+
+test: lint typecheck
 	$(BIN)/python -m pytest -q
 
 reproduce: venv
