@@ -6,16 +6,16 @@ Imports only typer at module level, so ``airsled --help`` stays instant; the stu
 
 from __future__ import annotations
 
-import shlex
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from airsled.cli_options import JobsOption, NSeedsOption, OverwriteOption
+
 if TYPE_CHECKING:
     from airsled.experiments.outdir import Kind
-    from airsled.studies.generalize.study import GeneralizeOptions
 
 __all__ = ["generalize_command"]
 
@@ -26,8 +26,18 @@ def generalize_command(
     ] = Path("generalize"),
     quick: Annotated[
         bool,
-        typer.Option(help="Two seeds and tiny budgets: checks the machinery (CI); says so."),
+        typer.Option(
+            help="A reduced run for CI and tests, not for conclusions: seeds 0-1 and tiny "
+            "budgets; its STUDY.md says so."
+        ),
     ] = False,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            "--seeds", help="The seeds of every cell, e.g. 0-9 or 0,3,7 (default 0-9; --quick 0-1)."
+        ),
+    ] = None,
+    n_seeds: NSeedsOption = None,
     env: Annotated[
         list[str] | None,
         typer.Option(
@@ -43,9 +53,6 @@ def generalize_command(
             "default: each task's learners that fit and are installed)."
         ),
     ] = None,
-    seeds: Annotated[
-        str | None, typer.Option(help="Seeds per cell, e.g. 0-9 (default 0-9; --quick 0-1).")
-    ] = None,
     budget: Annotated[
         int | None,
         typer.Option(help="Steps on the env per run, training and exploration (default: per env)."),
@@ -54,7 +61,7 @@ def generalize_command(
         int | None,
         typer.Option(help="Evaluate the deployed policy every K steps (default: per env)."),
     ] = None,
-    jobs: Annotated[int, typer.Option(help="Parallel runs (default: all cores).")] = 0,
+    jobs: JobsOption = 0,
     ray: Annotated[
         str | None,
         typer.Option(
@@ -63,24 +70,31 @@ def generalize_command(
             "local processes (needs the ray extra).",
         ),
     ] = None,
-    overwrite: Annotated[
-        bool, typer.Option(help="Replace an existing --out written by airsled generalize.")
-    ] = False,
+    overwrite: OverwriteOption = False,
 ) -> None:
     """Does the pseudo-episodic scheme generalise? Oracle resets, reset-free training and the
     scheme without and with exploration updates on other tasks; writes DIR/STUDY.md."""
     from airsled.cli_common import err, fail, out
-    from airsled.config import ConfigError, check_jobs, parse_seeds
     from airsled.experiments import outdir
+    from airsled.studies import options as so
+    from airsled.studies.generalize.study import GeneralizeError, GeneralizeOptions
 
     t0 = time.perf_counter()
-    try:
-        seed_list = parse_seeds(seeds) if seeds is not None else ()
-    except ConfigError as exc:
-        fail(f"--seeds: {exc}")
-    check_jobs(jobs)
-    from airsled.studies.generalize.study import GeneralizeError
-
+    seed_list, count = so.parse_seed_list(seeds)
+    if count is not None and n_seeds is not None:
+        fail(f"--seeds {count} (a number of seeds) and --n-seeds {n_seeds}: give one of them")
+    options = GeneralizeOptions(
+        quick=quick,
+        seeds=seed_list,
+        n_seeds=count if count is not None else n_seeds,
+        jobs=jobs,
+        overwrite=overwrite,
+        envs=tuple(env or ()),
+        learners=tuple(learner or ()),
+        budget=budget,
+        eval_every=eval_every,
+        ray=ray,
+    )
     outdir.check_new(
         out_dir, output_kind(), overwrite
     )  # the output rule (README, "Output folders")
@@ -101,31 +115,22 @@ def generalize_command(
 
     from airsled.studies.generalize import report
     from airsled.studies.generalize.study import (
-        GeneralizeOptions,
+        estimate,
         plan_study,
         run_study,
         study_doc,
         write_results,
     )
 
-    options = GeneralizeOptions(
-        envs=tuple(env or ()),
-        learners=tuple(learner or ()),
-        seeds=tuple(seed_list),
-        quick=quick,
-        budget=budget,
-        eval_every=eval_every,
-        jobs=jobs,
-        ray=ray,
-    )
     try:
         plan = plan_study(options)
     except GeneralizeError as exc:
         fail(str(exc))
+    err.print(f"airsled generalize: {estimate(plan).line()}", soft_wrap=True, markup=False)
 
     from airsled.progress import progress_bar
 
-    command = _command_line(out_dir, options, overwrite)
+    command = options.command_line(out_dir, *options.own_args())
     output = outdir.new_output(
         out_dir, output_kind(), overwrite=overwrite
     )  # locked until it is done
@@ -181,27 +186,6 @@ def output_kind() -> Kind:
 
     files = ("study.json", "runs.jsonl", "STUDY.md", "tables/*", "figures/*")
     return Kind("airsled generalize", files, legacy="study.json", always_stage=True)
-
-
-def _command_line(out: Path, o: GeneralizeOptions, overwrite: bool) -> str:
-    """The command that reruns this study into ``out`` (recorded in study.json, STUDY.md)."""
-    args = ["airsled", "generalize", "--out", str(out)]
-    args += [a for e in o.envs for a in ("--env", e)]
-    args += [a for n in o.learners for a in ("--learner", n)]
-    if o.seeds:
-        args += ["--seeds", ",".join(map(str, o.seeds))]
-    for flag, value in (("--budget", o.budget), ("--eval-every", o.eval_every)):
-        if value is not None:
-            args += [flag, str(value)]
-    if o.jobs:
-        args += ["--jobs", str(o.jobs)]
-    if o.ray:
-        args += ["--ray", o.ray]
-    if o.quick:
-        args.append("--quick")
-    if overwrite:
-        args.append("--overwrite")
-    return shlex.join(args)
 
 
 def _probe_writable(out: Path) -> None:

@@ -32,20 +32,23 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from airsled.studies.generalize.learners import LEARNERS
 from airsled.studies.generalize.runs import CONDITIONS, RunSpec
 from airsled.studies.generalize.tasks import TASKS, Task, task_for
+from airsled.studies.options import StudyOptions
 
 __all__ = [
     "DEFAULT_ENVS",
     "MARKER",
     "GeneralizeError",
+    "Estimate",
     "GeneralizeOptions",
     "Plan",
+    "estimate",
     "judge",
     "plan_study",
     "summarise",
@@ -66,20 +69,40 @@ class GeneralizeError(ValueError):
 
 
 @dataclass(frozen=True)
-class GeneralizeOptions:
+class GeneralizeOptions(StudyOptions):
+    """The flags of ``airsled generalize``: the shared ones of every study command
+    (:class:`~airsled.studies.options.StudyOptions`: ``--quick``, ``--seeds``, ``--n-seeds``,
+    ``--jobs``, ``--out``/``--overwrite``), and the study's own: the envs, learners and
+    conditions, the budget of steps and the evaluation cadence, a Ray cluster."""
+
     envs: tuple[str, ...] = ()
     learners: tuple[str, ...] = ()
     conditions: tuple[str, ...] = CONDITIONS
-    seeds: tuple[int, ...] = ()
-    quick: bool = False
     budget: int | None = None
     eval_every: int | None = None
-    jobs: int = 0
     ray: str | None = None
 
+    name: ClassVar[str] = "generalize"
+    min_seeds: ClassVar[int] = 2  # a bootstrap CI over seeds
+
     @property
-    def seed_list(self) -> tuple[int, ...]:
-        return self.seeds or (QUICK_SEEDS if self.quick else FULL_SEEDS)
+    def run_seeds(self) -> tuple[int, ...]:
+        """``--seeds``, else 0..N-1 for ``--n-seeds`` N, else 0-1 for ``--quick`` (the
+        machinery only, so that CI stays within its minutes), else 0-9."""
+        if self.seeds is None and self.n_seeds is None:
+            return QUICK_SEEDS if self.quick else FULL_SEEDS
+        return self.seed_list(len(FULL_SEEDS))
+
+    def own_args(self) -> list[str]:
+        """The study's own flags on a command line that reruns these options."""
+        args = [a for e in self.envs for a in ("--env", e)]
+        args += [a for n in self.learners for a in ("--learner", n)]
+        for flag, value in (("--budget", self.budget), ("--eval-every", self.eval_every)):
+            if value is not None:
+                args += [flag, str(value)]
+        if self.ray:
+            args += ["--ray", self.ray]
+        return args
 
 
 @dataclass
@@ -182,7 +205,7 @@ def plan_study(options: GeneralizeOptions) -> Plan:
         for name in planned.learners:
             hyper = task.sb3.get(name, {})
             for condition in conditions_of(name, options.conditions):
-                for seed in options.seed_list:
+                for seed in options.run_seeds:
                     specs.append(
                         RunSpec(
                             env_id,
@@ -203,11 +226,65 @@ def plan_study(options: GeneralizeOptions) -> Plan:
         missing = LEARNERS[name].missing()
         if missing:
             raise GeneralizeError(f"--learner {name}: {missing}")
-    if options.jobs < 0:
-        raise GeneralizeError(f"--jobs must be >= 0 (0 = all cores), got {options.jobs}")
     if not specs:
         raise GeneralizeError("no run to do: no task has a learner that is installed")
     return Plan(options, tasks, specs, skipped_tasks)
+
+
+#: CPU seconds per step on the env of a learner the tasks have no pilot timing for (SB3's
+#: small MLPs; the linear learners' compiled step), and the start of a run (env, evaluator)
+GENERIC_CPU_PER_STEP = {"sb3": 3e-3, "linear": 3e-4}
+RUN_START_CPU_S = 0.3
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """How long a plan will take, from the tasks' pilot timings scaled by each run's budget."""
+
+    runs: int
+    cpu_s: float
+    #: local processes, or None on a Ray cluster (whose size is the cluster's)
+    processes: int | None
+
+    @property
+    def wall_s(self) -> float | None:
+        """Wall time with every process busy on its own core (more on a loaded machine)."""
+        return None if self.processes is None else self.cpu_s / self.processes
+
+    def line(self) -> str:
+        head = (
+            f"{self.runs} runs, estimated {self.cpu_s:,.0f} CPU s from the pilot timings "
+            "(docs/performance.md)"
+        )
+        if self.wall_s is None:
+            return f"{head}, spread over the Ray cluster's CPUs"
+        return (
+            f"{head}: about {max(self.wall_s / 60, 1):.0f} min on {self.processes} "
+            "process(es) with a core each, longer on a loaded machine"
+        )
+
+
+def estimate(plan: Plan) -> Estimate:
+    """The plan's CPU time: per run, its task's pilot CPU seconds for the learner
+    (:attr:`Task.cpu_s`, one oracle run at the task's budget) times budget / the task's budget,
+    plus :data:`RUN_START_CPU_S`; a learner without a pilot timing at
+    :data:`GENERIC_CPU_PER_STEP`."""
+    import os
+
+    tasks = {p.task.env_id: p.task for p in plan.tasks}
+    cpu = 0.0
+    for spec in plan.specs:
+        task = tasks[spec.env_id]
+        pilot = task.cpu_s.get(spec.learner)
+        if pilot is not None:
+            cpu += pilot * spec.budget / task.budget
+        else:
+            cpu += GENERIC_CPU_PER_STEP[LEARNERS[spec.learner].family] * spec.budget
+        cpu += RUN_START_CPU_S
+    processes = None
+    if not plan.options.ray:
+        processes = max(min(plan.options.jobs or os.cpu_count() or 1, len(plan.specs)), 1)
+    return Estimate(len(plan.specs), cpu, processes)
 
 
 def conditions_of(learner: str, wanted: Sequence[str] = CONDITIONS) -> list[str]:
@@ -387,7 +464,7 @@ def study_doc(plan: Plan, results: Sequence[dict[str, Any]], wall_s: float, comm
         "command": command,
         "version": airsled.__version__,
         "quick": plan.options.quick,
-        "seeds": list(plan.options.seed_list),
+        "seeds": list(plan.options.run_seeds),
         "conditions": list(plan.options.conditions),
         "executor": f"ray {plan.options.ray}" if plan.options.ray else "local processes",
         "tasks": [

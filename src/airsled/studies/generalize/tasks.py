@@ -42,6 +42,10 @@ class Task:
     sb3: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: every-k-th training episode is a test episode (paper §3.3: 2 = episodes 0, 4, 8, ...)
     test_every: int = 2
+    #: CPU seconds of one run of each learner at ``budget`` with oracle resets, evaluation
+    #: included (one-seed pilots, 2026-12-18, the 2-core machine under load; docs/performance.md,
+    #: "The study's time"): what the estimate printed before a study starts is made of
+    cpu_s: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
     def replace(self, **changes: Any) -> Task:
@@ -49,6 +53,15 @@ class Task:
 
 
 _SMALL = {"net_arch": [64, 64]}
+#: the paper's three linear learners (paper §2.1, eq. 1-9), where the spaces fit
+LINEAR = ("linear-a2c", "linear-a2c-lambda", "linear-ppo")
+
+
+def _linear_cpu(seconds: float) -> dict[str, float]:
+    """The linear learners' pilot CPU seconds: the same for the three (one compiled step each,
+    the env's own step and the evaluation dominate)."""
+    return dict.fromkeys(LINEAR, seconds)
+
 
 TASKS: dict[str, Task] = {
     AIRSLED_ID: Task(
@@ -61,7 +74,8 @@ TASKS: dict[str, Task] = {
         quick_budget=800,
         quick_eval_every=400,
         safety="end-zone",
-        learners=("ppo", "dqn", "linear-a2c"),
+        learners=("ppo", "dqn", "linear-a2c", "linear-a2c-lambda", "linear-ppo"),
+        cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.8)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
             "ppo": {"n_steps": 512, "batch_size": 64, "gamma": 0.98, "learning_rate": 2e-3},
@@ -90,6 +104,7 @@ TASKS: dict[str, Task] = {
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
+        cpu_s={"sac": 56.0},
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
@@ -110,7 +125,14 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=800,
         quick_eval_every=400,
-        learners=("dqn", "linear-a2c"),
+        # DQN: selectable (--learner dqn), but not in the full grid: it needs about 10^5
+        # steps here and learned nothing at 15,000 or 30,000 in the pilots (docs/generalize.md)
+        learners=(
+            "linear-a2c",
+            "linear-a2c-lambda",
+            "linear-ppo",
+        ),
+        cpu_s={"dqn": 28.7, **_linear_cpu(1.5)},
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
             "dqn": {
@@ -138,7 +160,13 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=1_000,
         quick_eval_every=500,
-        learners=("dqn", "linear-a2c"),
+        # DQN: as on MountainCar-v0, needs about 10^5 steps; not in the full grid
+        learners=(
+            "linear-a2c",
+            "linear-a2c-lambda",
+            "linear-ppo",
+        ),
+        cpu_s={"dqn": 43.2, **_linear_cpu(4.4)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
             "dqn": {
