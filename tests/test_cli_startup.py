@@ -30,6 +30,7 @@ HEAVY = (
     "tensorboardX",
     "torch",
     "PIL",
+    "ray",
 )
 
 PROBE = """
@@ -98,6 +99,7 @@ OWN_MODULES = {
     "tune": "airsled.tune.cli",
     "readings": "airsled.studies.readings.command",
     "calibrate": "airsled.calibration.cli",
+    "generalize": "airsled.studies.generalize.command",
 }
 
 
@@ -153,6 +155,10 @@ BAD_INPUT = [
     ["control-test", "no-such-run", "--steps", "x"],
     ["virtual-rig", "--speed", "-1"],
     ["calibrate", "thrust", "no-such.csv"],
+    ["generalize", "--out", "run", "--n-seeds", "1"],
+    ["generalize", "--out", "run", "--seeds", "9-0"],
+    ["generalize", "--out", "run", "--jobs", "-1"],
+    ["generalize", "--out", "run", "--budget", "0"],
 ]
 
 

@@ -101,8 +101,34 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
     assert ("Pendulum-v1", "sac", "scheme-updates") in cells
     airsled = [r for r in runs if r["env_id"] == "airsled/AirSled-v0" and r["exploration_steps"]]
     assert all(r["safety_overrides"] > 0 for r in airsled), "the end-zone rule acts"
-    replayed = [r for r in runs if r["condition"] == "scheme-updates"]
+    replayed = [r for r in runs if r["condition"] == "scheme-updates" and r["learner"] in
+                ("sac", "dqn")]  # fmt: skip
     assert all(r["replayed_transitions"] == r["exploration_steps"] for r in replayed)
+
+
+def test_the_quick_study_runs_the_papers_linear_learners_where_the_spaces_fit(quick) -> None:
+    """AirSled-v0, MountainCar-v0 and Acrobot-v1 have a bounded Box observation and Discrete
+    actions: the paper's A2C, A2C(λ) and PPO run there under all four conditions; Pendulum-v1's
+    Box action they cannot take, and STUDY.md says why."""
+    out, _, _ = quick
+    runs = read_runs(out)
+    cells = {(r["env_id"], r["learner"], r["condition"]) for r in runs}
+    for env_id in ("airsled/AirSled-v0", "MountainCar-v0", "Acrobot-v1"):
+        for learner in ("linear-a2c", "linear-a2c-lambda", "linear-ppo"):
+            for condition in ("oracle", "reset-free", "scheme", "scheme-updates"):
+                assert (env_id, learner, condition) in cells
+    assert not any(e == "Pendulum-v1" and n.startswith("linear") for e, n, _ in cells)
+    linear = [r for r in runs if r["learner"].startswith("linear")]
+    with_updates = [r for r in linear if r["condition"] == "scheme-updates"]
+    assert with_updates and all(r["exploration_steps"] > 0 for r in with_updates)
+
+
+def test_the_quick_study_says_its_estimate_before_it_starts(quick) -> None:
+    out, _, stderr = quick
+    first = stderr.strip().splitlines()[0]
+    doc = json.loads((out / "study.json").read_text())
+    assert first.startswith(f"airsled generalize: {doc['runs']} runs, estimated ")
+    assert "CPU s from the pilot timings" in first
 
 
 def test_the_quick_studys_tables_hold_every_cell_and_verdict(quick) -> None:
@@ -268,6 +294,9 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
         (["--learner", "a3c"], "unknown --learner"),
         (["--env", "Pendulum-v1", "--learner", "dqn"], "Discrete action space"),
         (["--seeds", "9-0"], "--seeds"),
+        (["--seeds", "0"], "at least 2 seeds"),
+        (["--n-seeds", "1"], "--n-seeds must be >= 2"),
+        (["--seeds", "0-3", "--n-seeds", "3"], "not both"),
         (["--jobs", "-1"], "--jobs"),
         (["--budget", "0"], "--budget"),
         (["--out", "/proc/airsled/study"], "cannot write"),
@@ -275,6 +304,20 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
 )
 def test_bad_options_are_refused(capsys, tmp_path: Path, args: list[str], words: str) -> None:
     assert words in refused(capsys, tmp_path, *args)
+
+
+def test_seeds_and_n_seeds_read_as_in_every_study_command() -> None:
+    from airsled.studies.generalize.options import GeneralizeOptions
+
+    assert GeneralizeOptions().run_seeds == tuple(range(10))
+    assert GeneralizeOptions(quick=True).run_seeds == (0, 1)
+    assert GeneralizeOptions(n_seeds=4).run_seeds == (0, 1, 2, 3)
+    assert GeneralizeOptions(seeds=(3, 5, 9), quick=True).run_seeds == (3, 5, 9)
+    o = GeneralizeOptions(seeds=(0, 1, 2), jobs=2, envs=("Pendulum-v1",), budget=500)
+    line = o.command_line(Path("out"), *o.own_args())
+    assert line == (
+        "airsled generalize --out out --seeds 0-2 --jobs 2 --env Pendulum-v1 --budget 500"
+    )
 
 
 def test_an_existing_out_is_kept_without_overwrite(capsys, tmp_path: Path) -> None:

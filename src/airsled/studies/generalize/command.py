@@ -77,7 +77,7 @@ def generalize_command(
     from airsled.cli_common import err, fail, out
     from airsled.experiments import outdir
     from airsled.studies import options as so
-    from airsled.studies.generalize.study import GeneralizeError, GeneralizeOptions
+    from airsled.studies.generalize.options import GeneralizeOptions
 
     t0 = time.perf_counter()
     seed_list, count = so.parse_seed_list(seeds)
@@ -98,6 +98,8 @@ def generalize_command(
     outdir.check_new(
         out_dir, output_kind(), overwrite
     )  # the output rule (README, "Output folders")
+    from airsled.studies.generalize.study import GeneralizeError
+
     try:
         _probe_writable(out_dir)
     except GeneralizeError as exc:

@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from airsled.studies.generalize.options import CONDITIONS
+
 __all__ = [
     "CONDITIONS",
     "CONDITION_LABELS",
@@ -41,7 +43,6 @@ __all__ = [
     "train_one",
 ]
 
-CONDITIONS = ("oracle", "reset-free", "scheme", "scheme-updates")
 CONDITION_LABELS = {
     "oracle": "oracle resets",
     "reset-free": "reset-free",

@@ -32,14 +32,14 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
 from airsled.studies.generalize.learners import LEARNERS
+from airsled.studies.generalize.options import GeneralizeOptions
 from airsled.studies.generalize.runs import CONDITIONS, RunSpec
 from airsled.studies.generalize.tasks import TASKS, Task, task_for
-from airsled.studies.options import StudyOptions
 
 __all__ = [
     "DEFAULT_ENVS",
@@ -56,8 +56,6 @@ __all__ = [
 
 MARKER = "study.json"
 DEFAULT_ENVS = tuple(TASKS)
-FULL_SEEDS = tuple(range(10))
-QUICK_SEEDS = (0, 1)
 #: the verdict's thresholds on the closed share of the gap (the rule above)
 MOST, PART = 0.5, 0.0
 #: a tail of the in-place test episodes: the last quarter of each run's
@@ -66,43 +64,6 @@ TEST_TAIL = 0.25
 
 class GeneralizeError(ValueError):
     """Bad input to the study: one line that says what and how to fix it (exit 2)."""
-
-
-@dataclass(frozen=True)
-class GeneralizeOptions(StudyOptions):
-    """The flags of ``airsled generalize``: the shared ones of every study command
-    (:class:`~airsled.studies.options.StudyOptions`: ``--quick``, ``--seeds``, ``--n-seeds``,
-    ``--jobs``, ``--out``/``--overwrite``), and the study's own: the envs, learners and
-    conditions, the budget of steps and the evaluation cadence, a Ray cluster."""
-
-    envs: tuple[str, ...] = ()
-    learners: tuple[str, ...] = ()
-    conditions: tuple[str, ...] = CONDITIONS
-    budget: int | None = None
-    eval_every: int | None = None
-    ray: str | None = None
-
-    name: ClassVar[str] = "generalize"
-    min_seeds: ClassVar[int] = 2  # a bootstrap CI over seeds
-
-    @property
-    def run_seeds(self) -> tuple[int, ...]:
-        """``--seeds``, else 0..N-1 for ``--n-seeds`` N, else 0-1 for ``--quick`` (the
-        machinery only, so that CI stays within its minutes), else 0-9."""
-        if self.seeds is None and self.n_seeds is None:
-            return QUICK_SEEDS if self.quick else FULL_SEEDS
-        return self.seed_list(len(FULL_SEEDS))
-
-    def own_args(self) -> list[str]:
-        """The study's own flags on a command line that reruns these options."""
-        args = [a for e in self.envs for a in ("--env", e)]
-        args += [a for n in self.learners for a in ("--learner", n)]
-        for flag, value in (("--budget", self.budget), ("--eval-every", self.eval_every)):
-            if value is not None:
-                args += [flag, str(value)]
-        if self.ray:
-            args += ["--ray", self.ray]
-        return args
 
 
 @dataclass
