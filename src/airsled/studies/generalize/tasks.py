@@ -74,7 +74,10 @@ TASKS: dict[str, Task] = {
         quick_budget=800,
         quick_eval_every=400,
         safety="end-zone",
-        learners=("ppo", "dqn", "linear-a2c", "linear-a2c-lambda", "linear-ppo"),
+        # PPO: selectable (--learner ppo), not in the full grid: on-policy, it has no
+        # exploration-updates arm, and its pseudo-episodic arm asks what DQN's and the linear
+        # learners' do (the grid sized to its hour on two shared cores, docs/generalize.md)
+        learners=("dqn", *LINEAR),
         cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.8)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
@@ -98,13 +101,15 @@ TASKS: dict[str, Task] = {
         "Pendulum-v1",
         train_steps=200,
         explore_steps=100,
-        budget=5_000,
-        eval_every=500,
+        # the pilots' oracle went from -1351 to -152 by 3,600 steps and the scheme with
+        # exploration updates to -234 by 3,000: most of the learning, within 3,000 steps
+        budget=3_000,
+        eval_every=300,
         eval_episodes=4,
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
-        cpu_s={"sac": 56.0},
+        cpu_s={"sac": 33.6},  # 56.0 s for the 5,000-step pilot, scaled
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
@@ -127,11 +132,7 @@ TASKS: dict[str, Task] = {
         quick_eval_every=400,
         # DQN: selectable (--learner dqn), but not in the full grid: it needs about 10^5
         # steps here and learned nothing at 15,000 or 30,000 in the pilots (docs/generalize.md)
-        learners=(
-            "linear-a2c",
-            "linear-a2c-lambda",
-            "linear-ppo",
-        ),
+        learners=LINEAR,
         cpu_s={"dqn": 28.7, **_linear_cpu(1.5)},
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
@@ -160,12 +161,10 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=1_000,
         quick_eval_every=500,
-        # DQN: as on MountainCar-v0, needs about 10^5 steps; not in the full grid
-        learners=(
-            "linear-a2c",
-            "linear-a2c-lambda",
-            "linear-ppo",
-        ),
+        # DQN: as on MountainCar-v0, needs about 10^5 steps; not in the full grid. No linear
+        # learner learned in the pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at
+        # 60,000): the grid keeps the paper's A2C, so that "not learned" is measured here
+        learners=("linear-a2c",),
         cpu_s={"dqn": 43.2, **_linear_cpu(4.4)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
