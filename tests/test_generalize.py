@@ -96,9 +96,9 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
             assert r["exploration_steps"] > 0 and r["interventions"] == 0
     assert all(sorted(seeds) == [0, 1] for seeds in cells.values())
     learners = {(r["env_id"], r["learner"]) for r in runs}
-    assert ("Pendulum-v1", "sac") in learners and ("airsled/AirSled-v0", "ppo") in learners
-    assert ("airsled/AirSled-v0", "ppo", "scheme-updates") not in cells, "PPO is on-policy"
+    assert ("Pendulum-v1", "sac") in learners and ("airsled/AirSled-v0", "dqn") in learners
     assert ("Pendulum-v1", "sac", "scheme-updates") in cells
+    assert ("airsled/AirSled-v0", "dqn", "scheme-updates") in cells
     airsled = [r for r in runs if r["env_id"] == "airsled/AirSled-v0" and r["exploration_steps"]]
     assert all(r["safety_overrides"] > 0 for r in airsled), "the end-zone rule acts"
     replayed = [r for r in runs if r["condition"] == "scheme-updates" and r["learner"] in
@@ -304,6 +304,14 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
 )
 def test_bad_options_are_refused(capsys, tmp_path: Path, args: list[str], words: str) -> None:
     assert words in refused(capsys, tmp_path, *args)
+
+
+def test_an_on_policy_learner_has_no_exploration_updates_arm() -> None:
+    from airsled.studies.generalize.study import conditions_of
+
+    assert conditions_of("ppo") == ["oracle", "reset-free", "scheme"], "PPO is on-policy"
+    assert conditions_of("dqn")[-1] == "scheme-updates"
+    assert conditions_of("linear-a2c")[-1] == "scheme-updates"
 
 
 def test_seeds_and_n_seeds_read_as_in_every_study_command() -> None:

@@ -74,10 +74,10 @@ TASKS: dict[str, Task] = {
         quick_budget=800,
         quick_eval_every=400,
         safety="end-zone",
-        # PPO: selectable (--learner ppo), not in the full grid: on-policy, it has no
-        # exploration-updates arm, and its pseudo-episodic arm asks what DQN's and the linear
-        # learners' do (the grid sized to its hour on two shared cores, docs/generalize.md)
-        learners=("dqn", *LINEAR),
+        # the paper's task with the paper's learners. PPO and DQN: selectable (--learner),
+        # not in the full grid, which is sized to its hour on two shared cores
+        # (docs/generalize.md, "The full grid"): SB3 is measured on Pendulum-v1
+        learners=LINEAR,
         cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.8)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
