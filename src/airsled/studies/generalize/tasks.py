@@ -102,14 +102,16 @@ TASKS: dict[str, Task] = {
         train_steps=200,
         explore_steps=100,
         # the pilots' oracle went from -1351 to -152 by 3,600 steps and the scheme with
-        # exploration updates to -234 by 3,000: most of the learning, within 3,000 steps
-        budget=3_000,
-        eval_every=300,
+        # exploration updates to -234 by 3,000; the full grid takes 2,000 steps, to fit its
+        # hour on two shared cores (docs/generalize.md): the rule says "not learned" if the
+        # oracle's deployed return does not rise within them
+        budget=2_000,
+        eval_every=200,
         eval_episodes=4,
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
-        cpu_s={"sac": 33.6},  # 56.0 s for the 5,000-step pilot, scaled
+        cpu_s={"sac": 22.4},  # 56.0 s for the 5,000-step pilot, scaled
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
