@@ -12,6 +12,12 @@ from a seeded generator, the learner loop takes the learner's and updates it at 
 ``learn_explore`` at every step, as an exploration episode would add). The raw and learner
 measures alternate within each repeat and each keeps its best, so that a load that comes and
 goes on a shared machine weighs on both alike.
+
+The last measure per env is the learner as the pseudo-episodic scheme runs it
+(``airsled.pseudo_episodic.loop.train_learner`` on ``PseudoEpisodic(env, 200, 100)``, the ER
+variant, as ``airsled generalize`` trains it): a training step acts and learns, an exploration
+step draws the exploration policy's action and replays (``learn_explore``), and the wrapper's
+own bookkeeping is in the figure too.
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ from airsled.params import AgentParams
 
 ENVS = ("MountainCar-v0", "Acrobot-v1")
 LEARNERS = (("a2c", "base"), ("ppo", "offpac"), ("sarsa-lambda", "base"), ("a2c", "er"))
+#: the scheme's episodes in the last measure (MountainCar-v0's 200 steps, exploration of half)
+SCHEME_TRAIN, SCHEME_EXPLORE = 200, 100
+SCHEME_LEARNERS = (("a2c", "er"),)
 
 
 def raw_rate(env_id: str, steps: int, seed: int = 0) -> float:
@@ -72,6 +81,26 @@ def learner_rate(env_id: str, algo: str, variant: str, steps: int, explore: bool
     return steps / (time.perf_counter() - t)
 
 
+def scheme_rate(env_id: str, algo: str, variant: str, steps: int) -> float:
+    from airsled.pseudo_episodic import PseudoEpisodic
+    from airsled.pseudo_episodic.loop import train_learner
+
+    env = PseudoEpisodic(gym.make(env_id), SCHEME_TRAIN, SCHEME_EXPLORE)
+    learner = make_linear_learner(
+        env.observation_space,
+        env.action_space,
+        algo,
+        variant,
+        params=AgentParams(),
+        rng=np.random.default_rng(0),
+    )
+    train_learner(learner, env, SCHEME_TRAIN + SCHEME_EXPLORE + 1, seed=0)  # compile or load
+    start = env.total_steps
+    t = time.perf_counter()
+    train_learner(learner, env, start + steps)
+    return (env.total_steps - start) / (time.perf_counter() - t)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -94,12 +123,16 @@ def main() -> None:
                 key = f"{algo}/{variant}" + ("" if variant == "base" else " +explore")
                 rate = learner_rate(env_id, algo, variant, steps, variant != "base")
                 rates[key] = max(rates.get(key, 0.0), rate)
+            for algo, variant in SCHEME_LEARNERS:
+                key = f"{algo}/{variant} in the scheme"
+                rate = scheme_rate(env_id, algo, variant, steps)
+                rates[key] = max(rates.get(key, 0.0), rate)
         raw = rates.pop("raw")
         row: dict[str, Any] = {"raw_steps_per_s": raw}
         print(f"{env_id}: raw {raw:,.0f} steps/s")
         for key, rate in rates.items():
             row[key] = {"steps_per_s": rate, "share_of_raw": rate / raw}
-            print(f"  + {key:<24} {rate:>10,.0f} steps/s  {100 * rate / raw:5.1f} % of raw")
+            print(f"  + {key:<26} {rate:>10,.0f} steps/s  {100 * rate / raw:5.1f} % of raw")
         res["envs"][env_id] = row
     if args.json:
         with open(args.json, "w") as fh:

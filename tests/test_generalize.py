@@ -78,7 +78,7 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
     out, _, _ = quick
     doc = json.loads((out / "study.json").read_text())
     runs = read_runs(out)
-    assert len(runs) == doc["runs"] and doc["seeds"] == [0, 1]
+    assert len(runs) == doc["runs"] and doc["seeds"] == [0, 1, 2]
     cells: dict[tuple, list[int]] = {}
     for r in runs:
         cells.setdefault((r["env_id"], r["learner"], r["condition"]), []).append(r["seed"])
@@ -94,7 +94,7 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
             assert r["exploration_steps"] == 0
         if r["condition"].startswith("scheme") and r["env_id"] in NO_TERMINAL_STATE:
             assert r["exploration_steps"] > 0 and r["interventions"] == 0
-    assert all(sorted(seeds) == [0, 1] for seeds in cells.values())
+    assert all(sorted(seeds) == [0, 1, 2] for seeds in cells.values())
     learners = {(r["env_id"], r["learner"]) for r in runs}
     assert ("Pendulum-v1", "sac") in learners and ("airsled/AirSled-v0", "dqn") in learners
     assert ("Pendulum-v1", "sac", "scheme-updates") in cells
@@ -109,7 +109,7 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
 def test_the_quick_study_runs_the_papers_linear_learners_where_the_spaces_fit(quick) -> None:
     """AirSled-v0, MountainCar-v0 and Acrobot-v1 have a bounded Box observation and Discrete
     actions: the paper's A2C, A2C(λ) and PPO run there under all four conditions; Pendulum-v1's
-    Box action they cannot take, and STUDY.md says why."""
+    Box action they cannot take (refused in one line when asked for, below)."""
     out, _, _ = quick
     runs = read_runs(out)
     cells = {(r["env_id"], r["learner"], r["condition"]) for r in runs}
@@ -293,6 +293,8 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
     [
         (["--learner", "a3c"], "unknown --learner"),
         (["--env", "Pendulum-v1", "--learner", "dqn"], "Discrete action space"),
+        (["--env", "Pendulum-v1", "--learner", "linear-a2c"], "Discrete action space"),
+        (["--env", "CartPole-v1", "--learner", "linear-ppo"], "unbounded"),
         (["--seeds", "9-0"], "--seeds"),
         (["--seeds", "0"], "at least 2 seeds"),
         (["--n-seeds", "1"], "--n-seeds must be >= 2"),
@@ -318,7 +320,7 @@ def test_seeds_and_n_seeds_read_as_in_every_study_command() -> None:
     from airsled.studies.generalize.options import GeneralizeOptions
 
     assert GeneralizeOptions().run_seeds == tuple(range(10))
-    assert GeneralizeOptions(quick=True).run_seeds == (0, 1)
+    assert GeneralizeOptions(quick=True).run_seeds == (0, 1, 2)
     assert GeneralizeOptions(n_seeds=4).run_seeds == (0, 1, 2, 3)
     assert GeneralizeOptions(seeds=(3, 5, 9), quick=True).run_seeds == (3, 5, 9)
     o = GeneralizeOptions(seeds=(0, 1, 2), jobs=2, envs=("Pendulum-v1",), budget=500)

@@ -27,14 +27,14 @@ def generalize_command(
     quick: Annotated[
         bool,
         typer.Option(
-            help="A reduced run for CI and tests, not for conclusions: seeds 0-1 and tiny "
-            "budgets; its STUDY.md says so."
+            help="A reduced run for CI and tests, not for conclusions: seeds 0-2, tiny "
+            "budgets, every family of learner; its STUDY.md says so."
         ),
     ] = False,
     seeds: Annotated[
         str | None,
         typer.Option(
-            "--seeds", help="The seeds of every cell, e.g. 0-9 or 0,3,7 (default 0-9; --quick 0-1)."
+            "--seeds", help="The seeds of every cell, e.g. 0-9 or 0,3,7 (default 0-9; --quick 0-2)."
         ),
     ] = None,
     n_seeds: NSeedsOption = None,

@@ -13,12 +13,11 @@ from typing import ClassVar
 
 from airsled.studies.options import StudyError, StudyOptions
 
-__all__ = ["CONDITIONS", "FULL_SEEDS", "QUICK_SEEDS", "GeneralizeOptions"]
+__all__ = ["CONDITIONS", "FULL_SEEDS", "GeneralizeOptions"]
 
 #: the four conditions of the study, at an equal budget of steps (docs/generalize.md)
 CONDITIONS = ("oracle", "reset-free", "scheme", "scheme-updates")
-FULL_SEEDS = tuple(range(10))
-QUICK_SEEDS = (0, 1)
+FULL_SEEDS = tuple(range(10))  # ten seeds per cell (docs/generalize.md)
 
 
 @dataclass(frozen=True)
@@ -46,10 +45,8 @@ class GeneralizeOptions(StudyOptions):
 
     @property
     def run_seeds(self) -> tuple[int, ...]:
-        """``--seeds``, else 0..N-1 for ``--n-seeds`` N, else 0-1 for ``--quick`` (the
-        machinery only, so that CI stays within its minutes), else 0-9."""
-        if self.seeds is None and self.n_seeds is None:
-            return QUICK_SEEDS if self.quick else FULL_SEEDS
+        """``--seeds``, else 0..N-1 for ``--n-seeds`` N, else the shared ``--quick`` count
+        (:data:`airsled.studies.options.QUICK_SEEDS`), else :data:`FULL_SEEDS`."""
         return self.seed_list(len(FULL_SEEDS))
 
     def own_args(self) -> list[str]:

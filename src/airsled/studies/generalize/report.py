@@ -157,7 +157,8 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
     lines: list[str] = ["# Does the pseudo-episodic scheme generalise?", ""]
     if doc["quick"]:
         lines += [
-            "> **Quick run** (`--quick`): two seeds and budgets far too small to learn in. It",
+            f"> **Quick run** (`--quick`): {len(doc['seeds'])} seeds and budgets far too small "
+            "to learn in. It",
             "> checks the machinery; its numbers and verdicts mean nothing.",
             "",
         ]

@@ -142,7 +142,7 @@ def plan_study(options: GeneralizeOptions) -> Plan:
                     raise GeneralizeError(f"--env {env_id}: {reason}")
                 planned.learners.append(name)
         else:
-            wanted = task.learners or tuple(LEARNERS)
+            wanted = (options.quick and task.quick_learners) or task.learners or tuple(LEARNERS)
             for name in wanted:
                 entry = LEARNERS[name]
                 reason = entry.fits(obs_space, act_space) or entry.missing()

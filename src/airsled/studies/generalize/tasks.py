@@ -38,6 +38,9 @@ class Task:
     safety: str | None = None
     #: the learners of the full study on this task (those that fit and learn within budget)
     learners: tuple[str, ...] = ()
+    #: the learners of --quick, where they differ: every family of learner that the task can
+    #: take, so that CI runs the machinery of each (--quick checks machinery, not results)
+    quick_learners: tuple[str, ...] = ()
     #: keyword arguments of each SB3 learner's constructor on this task
     sb3: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: every-k-th training episode is a test episode (paper §3.3: 2 = episodes 0, 4, 8, ...)
@@ -78,6 +81,7 @@ TASKS: dict[str, Task] = {
         # not in the full grid, which is sized to its hour on two shared cores
         # (docs/generalize.md, "The full grid"): SB3 is measured on Pendulum-v1
         learners=LINEAR,
+        quick_learners=("ppo", "dqn", *LINEAR),
         cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.8)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
@@ -167,6 +171,7 @@ TASKS: dict[str, Task] = {
         # learner learned in the pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at
         # 60,000): the grid keeps the paper's A2C, so that "not learned" is measured here
         learners=("linear-a2c",),
+        quick_learners=LINEAR,
         cpu_s={"dqn": 43.2, **_linear_cpu(4.4)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
