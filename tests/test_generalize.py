@@ -128,7 +128,7 @@ def test_the_quick_study_says_its_estimate_before_it_starts(quick) -> None:
     first = stderr.strip().splitlines()[0]
     doc = json.loads((out / "study.json").read_text())
     assert first.startswith(f"airsled generalize: {doc['runs']} runs, estimated ")
-    assert "CPU s from the pilot timings" in first
+    assert "CPU s from measured timings" in first
 
 
 def test_the_quick_studys_tables_hold_every_cell_and_verdict(quick) -> None:
@@ -306,6 +306,21 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
 )
 def test_bad_options_are_refused(capsys, tmp_path: Path, args: list[str], words: str) -> None:
     assert words in refused(capsys, tmp_path, *args)
+
+
+def test_the_estimate_scales_each_runs_measured_cpu_time_by_its_budget() -> None:
+    from airsled.studies.generalize.options import GeneralizeOptions
+    from airsled.studies.generalize.study import estimate, plan_study
+    from airsled.studies.generalize.tasks import TASKS
+
+    task = TASKS["MountainCar-v0"]
+    full = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), jobs=2))
+    half = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), jobs=2, budget=task.budget // 2))
+    runs = len(full.specs)
+    assert runs == 3 * 4 * 10  # three linear learners, four conditions, ten seeds
+    assert estimate(full).cpu_s == pytest.approx(runs * task.cpu_s["linear-a2c"])
+    assert estimate(half).cpu_s == pytest.approx(estimate(full).cpu_s / 2)
+    assert estimate(full).wall_s == pytest.approx(estimate(full).cpu_s / 2)
 
 
 def test_an_on_policy_learner_has_no_exploration_updates_arm() -> None:

@@ -200,7 +200,8 @@ RUN_START_CPU_S = 0.3
 
 @dataclass(frozen=True)
 class Estimate:
-    """How long a plan will take, from the tasks' pilot timings scaled by each run's budget."""
+    """How long a plan will take, from the tasks' measured CPU time per run (:attr:`Task.cpu_s`)
+    scaled by each run's budget."""
 
     runs: int
     cpu_s: float
@@ -214,7 +215,7 @@ class Estimate:
 
     def line(self) -> str:
         head = (
-            f"{self.runs} runs, estimated {self.cpu_s:,.0f} CPU s from the pilot timings "
+            f"{self.runs} runs, estimated {self.cpu_s:,.0f} CPU s from measured timings "
             "(docs/performance.md)"
         )
         if self.wall_s is None:
@@ -226,10 +227,9 @@ class Estimate:
 
 
 def estimate(plan: Plan) -> Estimate:
-    """The plan's CPU time: per run, its task's pilot CPU seconds for the learner
-    (:attr:`Task.cpu_s`, one oracle run at the task's budget) times budget / the task's budget,
-    plus :data:`RUN_START_CPU_S`; a learner without a pilot timing at
-    :data:`GENERIC_CPU_PER_STEP`."""
+    """The plan's CPU time: per run, its task's CPU seconds for the learner (:attr:`Task.cpu_s`,
+    one run at the task's budget) times budget / the task's budget; a learner without a
+    timing at :data:`GENERIC_CPU_PER_STEP`, plus :data:`RUN_START_CPU_S`."""
     import os
 
     tasks = {p.task.env_id: p.task for p in plan.tasks}
@@ -240,8 +240,8 @@ def estimate(plan: Plan) -> Estimate:
         if pilot is not None:
             cpu += pilot * spec.budget / task.budget
         else:
-            cpu += GENERIC_CPU_PER_STEP[LEARNERS[spec.learner].family] * spec.budget
-        cpu += RUN_START_CPU_S
+            family = LEARNERS[spec.learner].family
+            cpu += GENERIC_CPU_PER_STEP[family] * spec.budget + RUN_START_CPU_S
     processes = None
     if not plan.options.ray:
         processes = max(min(plan.options.jobs or os.cpu_count() or 1, len(plan.specs)), 1)

@@ -45,9 +45,11 @@ class Task:
     sb3: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: every-k-th training episode is a test episode (paper §3.3: 2 = episodes 0, 4, 8, ...)
     test_every: int = 2
-    #: CPU seconds of one run of each learner at ``budget`` with oracle resets, evaluation
-    #: included (one-seed pilots, 2026-12-18, the 2-core machine under load; docs/performance.md,
-    #: "The study's time"): what the estimate printed before a study starts is made of
+    #: CPU seconds of one run of each learner at ``budget``, evaluation included: the mean
+    #: over the runs of the full study in docs/generalize/ for its learners, one-seed pilots
+    #: with oracle resets for the others (2026-12-18, the 2-core machine under load;
+    #: docs/performance.md, "The study's time"): what the estimate printed before a study
+    #: starts is made of
     cpu_s: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
@@ -82,7 +84,7 @@ TASKS: dict[str, Task] = {
         # (docs/generalize.md, "The full grid"): SB3 is measured on Pendulum-v1
         learners=LINEAR,
         quick_learners=("ppo", "dqn", *LINEAR),
-        cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.8)},
+        cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.1)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
             "ppo": {"n_steps": 512, "batch_size": 64, "gamma": 0.98, "learning_rate": 2e-3},
@@ -115,7 +117,7 @@ TASKS: dict[str, Task] = {
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
-        cpu_s={"sac": 22.4},  # 56.0 s for the 5,000-step pilot, scaled
+        cpu_s={"sac": 16.3},
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
@@ -139,7 +141,7 @@ TASKS: dict[str, Task] = {
         # DQN: selectable (--learner dqn), but not in the full grid: it needs about 10^5
         # steps here and learned nothing at 15,000 or 30,000 in the pilots (docs/generalize.md)
         learners=LINEAR,
-        cpu_s={"dqn": 28.7, **_linear_cpu(1.5)},
+        cpu_s={"dqn": 28.7, **_linear_cpu(0.6)},
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
             "dqn": {
@@ -172,7 +174,7 @@ TASKS: dict[str, Task] = {
         # 60,000): the grid keeps the paper's A2C, so that "not learned" is measured here
         learners=("linear-a2c",),
         quick_learners=LINEAR,
-        cpu_s={"dqn": 43.2, **_linear_cpu(4.4)},
+        cpu_s={"dqn": 43.2, **_linear_cpu(3.5)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
             "dqn": {
