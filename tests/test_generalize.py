@@ -78,7 +78,7 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
     out, _, _ = quick
     doc = json.loads((out / "study.json").read_text())
     runs = read_runs(out)
-    assert len(runs) == doc["runs"] and doc["seeds"] == [0, 1]
+    assert len(runs) == doc["runs"] and doc["seeds"] == [0, 1, 2]
     cells: dict[tuple, list[int]] = {}
     for r in runs:
         cells.setdefault((r["env_id"], r["learner"], r["condition"]), []).append(r["seed"])
@@ -94,19 +94,41 @@ def test_the_quick_study_runs_every_cell_on_the_same_budget(quick) -> None:
             assert r["exploration_steps"] == 0
         if r["condition"].startswith("scheme") and r["env_id"] in NO_TERMINAL_STATE:
             assert r["exploration_steps"] > 0 and r["interventions"] == 0
-    assert all(sorted(seeds) == [0, 1] for seeds in cells.values())
+    assert all(sorted(seeds) == [0, 1, 2] for seeds in cells.values())
     learners = {(r["env_id"], r["learner"]) for r in runs}
-    assert ("Pendulum-v1", "sac") in learners and ("airsled/AirSled-v0", "ppo") in learners
-    assert ("airsled/AirSled-v0", "ppo", "scheme-updates") not in cells, "PPO is on-policy"
+    assert ("Pendulum-v1", "sac") in learners and ("airsled/AirSled-v0", "dqn") in learners
     assert ("Pendulum-v1", "sac", "scheme-updates") in cells
+    assert ("airsled/AirSled-v0", "dqn", "scheme-updates") in cells
     airsled = [r for r in runs if r["env_id"] == "airsled/AirSled-v0" and r["exploration_steps"]]
     assert all(r["safety_overrides"] > 0 for r in airsled), "the end-zone rule acts"
-    replayed = [  # SB3's off-policy learners replay exploration; the linear ones learn online
-        r
-        for r in runs
-        if r["condition"] == "scheme-updates" and not r["learner"].startswith("linear-")
-    ]
+    replayed = [r for r in runs if r["condition"] == "scheme-updates" and r["learner"] in
+                ("sac", "dqn")]  # fmt: skip
     assert all(r["replayed_transitions"] == r["exploration_steps"] for r in replayed)
+
+
+def test_the_quick_study_runs_the_papers_linear_learners_where_the_spaces_fit(quick) -> None:
+    """AirSled-v0, MountainCar-v0 and Acrobot-v1 have a bounded Box observation and Discrete
+    actions: the paper's A2C, A2C(λ) and PPO run there under all four conditions; Pendulum-v1's
+    Box action they cannot take (refused in one line when asked for, below)."""
+    out, _, _ = quick
+    runs = read_runs(out)
+    cells = {(r["env_id"], r["learner"], r["condition"]) for r in runs}
+    for env_id in ("airsled/AirSled-v0", "MountainCar-v0", "Acrobot-v1"):
+        for learner in ("linear-a2c", "linear-a2c-lambda", "linear-ppo"):
+            for condition in ("oracle", "reset-free", "scheme", "scheme-updates"):
+                assert (env_id, learner, condition) in cells
+    assert not any(e == "Pendulum-v1" and n.startswith("linear") for e, n, _ in cells)
+    linear = [r for r in runs if r["learner"].startswith("linear")]
+    with_updates = [r for r in linear if r["condition"] == "scheme-updates"]
+    assert with_updates and all(r["exploration_steps"] > 0 for r in with_updates)
+
+
+def test_the_quick_study_says_its_estimate_before_it_starts(quick) -> None:
+    out, _, stderr = quick
+    first = stderr.strip().splitlines()[0]
+    doc = json.loads((out / "study.json").read_text())
+    assert first.startswith(f"airsled generalize: {doc['runs']} runs, estimated ")
+    assert "CPU s from measured timings" in first
 
 
 def test_the_quick_studys_tables_hold_every_cell_and_verdict(quick) -> None:
@@ -271,7 +293,12 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
     [
         (["--learner", "a3c"], "unknown --learner"),
         (["--env", "Pendulum-v1", "--learner", "dqn"], "Discrete action space"),
+        (["--env", "Pendulum-v1", "--learner", "linear-a2c"], "Discrete action space"),
+        (["--env", "CartPole-v1", "--learner", "linear-ppo"], "unbounded"),
         (["--seeds", "9-0"], "--seeds"),
+        (["--seeds", "0"], "at least 2 seeds"),
+        (["--n-seeds", "1"], "--n-seeds must be >= 2"),
+        (["--seeds", "0-3", "--n-seeds", "3"], "not both"),
         (["--jobs", "-1"], "--jobs"),
         (["--budget", "0"], "--budget"),
         (["--out", "/proc/airsled/study"], "cannot write"),
@@ -279,6 +306,43 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
 )
 def test_bad_options_are_refused(capsys, tmp_path: Path, args: list[str], words: str) -> None:
     assert words in refused(capsys, tmp_path, *args)
+
+
+def test_the_estimate_scales_each_runs_measured_cpu_time_by_its_budget() -> None:
+    from airsled.studies.generalize.options import GeneralizeOptions
+    from airsled.studies.generalize.study import estimate, plan_study
+    from airsled.studies.generalize.tasks import TASKS
+
+    task = TASKS["MountainCar-v0"]
+    full = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), jobs=2))
+    half = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), jobs=2, budget=task.budget // 2))
+    runs = len(full.specs)
+    assert runs == 3 * 4 * 10  # three linear learners, four conditions, ten seeds
+    assert estimate(full).cpu_s == pytest.approx(runs * task.cpu_s["linear-a2c"])
+    assert estimate(half).cpu_s == pytest.approx(estimate(full).cpu_s / 2)
+    assert estimate(full).wall_s == pytest.approx(estimate(full).cpu_s / 2)
+
+
+def test_an_on_policy_learner_has_no_exploration_updates_arm() -> None:
+    from airsled.studies.generalize.study import conditions_of
+
+    assert conditions_of("ppo") == ["oracle", "reset-free", "scheme"], "PPO is on-policy"
+    assert conditions_of("dqn")[-1] == "scheme-updates"
+    assert conditions_of("linear-a2c")[-1] == "scheme-updates"
+
+
+def test_seeds_and_n_seeds_read_as_in_every_study_command() -> None:
+    from airsled.studies.generalize.options import GeneralizeOptions
+
+    assert GeneralizeOptions().run_seeds == tuple(range(10))
+    assert GeneralizeOptions(quick=True).run_seeds == (0, 1, 2)
+    assert GeneralizeOptions(n_seeds=4).run_seeds == (0, 1, 2, 3)
+    assert GeneralizeOptions(seeds=(3, 5, 9), quick=True).run_seeds == (3, 5, 9)
+    o = GeneralizeOptions(seeds=(0, 1, 2), jobs=2, envs=("Pendulum-v1",), budget=500)
+    line = o.command_line(Path("out"), *o.own_args())
+    assert line == (
+        "airsled generalize --out out --seeds 0-2 --jobs 2 --env Pendulum-v1 --budget 500"
+    )
 
 
 def test_an_existing_out_is_kept_without_overwrite(capsys, tmp_path: Path) -> None:

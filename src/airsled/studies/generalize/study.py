@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from airsled.studies.generalize.learners import LEARNERS
+from airsled.studies.generalize.options import GeneralizeOptions
 from airsled.studies.generalize.runs import CONDITIONS, RunSpec
 from airsled.studies.generalize.tasks import TASKS, Task, task_for
 
@@ -44,8 +45,10 @@ __all__ = [
     "DEFAULT_ENVS",
     "MARKER",
     "GeneralizeError",
+    "Estimate",
     "GeneralizeOptions",
     "Plan",
+    "estimate",
     "judge",
     "plan_study",
     "summarise",
@@ -53,8 +56,6 @@ __all__ = [
 
 MARKER = "study.json"
 DEFAULT_ENVS = tuple(TASKS)
-FULL_SEEDS = tuple(range(10))
-QUICK_SEEDS = (0, 1)
 #: the verdict's thresholds on the closed share of the gap (the rule above)
 MOST, PART = 0.5, 0.0
 #: a tail of the in-place test episodes: the last quarter of each run's
@@ -63,23 +64,6 @@ TEST_TAIL = 0.25
 
 class GeneralizeError(ValueError):
     """Bad input to the study: one line that says what and how to fix it (exit 2)."""
-
-
-@dataclass(frozen=True)
-class GeneralizeOptions:
-    envs: tuple[str, ...] = ()
-    learners: tuple[str, ...] = ()
-    conditions: tuple[str, ...] = CONDITIONS
-    seeds: tuple[int, ...] = ()
-    quick: bool = False
-    budget: int | None = None
-    eval_every: int | None = None
-    jobs: int = 0
-    ray: str | None = None
-
-    @property
-    def seed_list(self) -> tuple[int, ...]:
-        return self.seeds or (QUICK_SEEDS if self.quick else FULL_SEEDS)
 
 
 @dataclass
@@ -158,7 +142,7 @@ def plan_study(options: GeneralizeOptions) -> Plan:
                     raise GeneralizeError(f"--env {env_id}: {reason}")
                 planned.learners.append(name)
         else:
-            wanted = task.learners or tuple(LEARNERS)
+            wanted = (options.quick and task.quick_learners) or task.learners or tuple(LEARNERS)
             for name in wanted:
                 entry = LEARNERS[name]
                 reason = entry.fits(obs_space, act_space) or entry.missing()
@@ -182,7 +166,7 @@ def plan_study(options: GeneralizeOptions) -> Plan:
         for name in planned.learners:
             hyper = task.sb3.get(name, {})
             for condition in conditions_of(name, options.conditions):
-                for seed in options.seed_list:
+                for seed in options.run_seeds:
                     specs.append(
                         RunSpec(
                             env_id,
@@ -203,11 +187,65 @@ def plan_study(options: GeneralizeOptions) -> Plan:
         missing = LEARNERS[name].missing()
         if missing:
             raise GeneralizeError(f"--learner {name}: {missing}")
-    if options.jobs < 0:
-        raise GeneralizeError(f"--jobs must be >= 0 (0 = all cores), got {options.jobs}")
     if not specs:
         raise GeneralizeError("no run to do: no task has a learner that is installed")
     return Plan(options, tasks, specs, skipped_tasks)
+
+
+#: CPU seconds per step on the env of a learner the tasks have no pilot timing for (SB3's
+#: small MLPs; the linear learners' compiled step), and the start of a run (env, evaluator)
+GENERIC_CPU_PER_STEP = {"sb3": 3e-3, "linear": 3e-4}
+RUN_START_CPU_S = 0.3
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """How long a plan will take, from the tasks' measured CPU time per run (:attr:`Task.cpu_s`)
+    scaled by each run's budget."""
+
+    runs: int
+    cpu_s: float
+    #: local processes, or None on a Ray cluster (whose size is the cluster's)
+    processes: int | None
+
+    @property
+    def wall_s(self) -> float | None:
+        """Wall time with every process busy on its own core (more on a loaded machine)."""
+        return None if self.processes is None else self.cpu_s / self.processes
+
+    def line(self) -> str:
+        head = (
+            f"{self.runs} runs, estimated {self.cpu_s:,.0f} CPU s from measured timings "
+            "(docs/performance.md)"
+        )
+        if self.wall_s is None:
+            return f"{head}, spread over the Ray cluster's CPUs"
+        return (
+            f"{head}: about {max(self.wall_s / 60, 1):.0f} min on {self.processes} "
+            "process(es) with a core each, longer on a loaded machine"
+        )
+
+
+def estimate(plan: Plan) -> Estimate:
+    """The plan's CPU time: per run, its task's CPU seconds for the learner (:attr:`Task.cpu_s`,
+    one run at the task's budget) times budget / the task's budget; a learner without a
+    timing at :data:`GENERIC_CPU_PER_STEP`, plus :data:`RUN_START_CPU_S`."""
+    import os
+
+    tasks = {p.task.env_id: p.task for p in plan.tasks}
+    cpu = 0.0
+    for spec in plan.specs:
+        task = tasks[spec.env_id]
+        pilot = task.cpu_s.get(spec.learner)
+        if pilot is not None:
+            cpu += pilot * spec.budget / task.budget
+        else:
+            family = LEARNERS[spec.learner].family
+            cpu += GENERIC_CPU_PER_STEP[family] * spec.budget + RUN_START_CPU_S
+    processes = None
+    if not plan.options.ray:
+        processes = max(min(plan.options.jobs or os.cpu_count() or 1, len(plan.specs)), 1)
+    return Estimate(len(plan.specs), cpu, processes)
 
 
 def conditions_of(learner: str, wanted: Sequence[str] = CONDITIONS) -> list[str]:
@@ -387,7 +425,7 @@ def study_doc(plan: Plan, results: Sequence[dict[str, Any]], wall_s: float, comm
         "command": command,
         "version": airsled.__version__,
         "quick": plan.options.quick,
-        "seeds": list(plan.options.seed_list),
+        "seeds": list(plan.options.run_seeds),
         "conditions": list(plan.options.conditions),
         "executor": f"ray {plan.options.ray}" if plan.options.ray else "local processes",
         "tasks": [

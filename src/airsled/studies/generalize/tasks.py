@@ -38,10 +38,19 @@ class Task:
     safety: str | None = None
     #: the learners of the full study on this task (those that fit and learn within budget)
     learners: tuple[str, ...] = ()
+    #: the learners of --quick, where they differ: every family of learner that the task can
+    #: take, so that CI runs the machinery of each (--quick checks machinery, not results)
+    quick_learners: tuple[str, ...] = ()
     #: keyword arguments of each SB3 learner's constructor on this task
     sb3: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: every-k-th training episode is a test episode (paper §3.3: 2 = episodes 0, 4, 8, ...)
     test_every: int = 2
+    #: CPU seconds of one run of each learner at ``budget``, evaluation included: the mean
+    #: over the runs of the full study in docs/generalize/ for its learners, one-seed pilots
+    #: with oracle resets for the others (2026-12-18, the 2-core machine under load;
+    #: docs/performance.md, "The study's time"): what the estimate printed before a study
+    #: starts is made of
+    cpu_s: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
     def replace(self, **changes: Any) -> Task:
@@ -49,6 +58,15 @@ class Task:
 
 
 _SMALL = {"net_arch": [64, 64]}
+#: the paper's three linear learners (paper §2.1, eq. 1-9), where the spaces fit
+LINEAR = ("linear-a2c", "linear-a2c-lambda", "linear-ppo")
+
+
+def _linear_cpu(seconds: float) -> dict[str, float]:
+    """The linear learners' pilot CPU seconds: the same for the three (one compiled step each,
+    the env's own step and the evaluation dominate)."""
+    return dict.fromkeys(LINEAR, seconds)
+
 
 TASKS: dict[str, Task] = {
     AIRSLED_ID: Task(
@@ -61,7 +79,12 @@ TASKS: dict[str, Task] = {
         quick_budget=800,
         quick_eval_every=400,
         safety="end-zone",
-        learners=("ppo", "dqn", "linear-a2c"),
+        # the paper's task with the paper's learners. PPO and DQN: selectable (--learner),
+        # not in the full grid, which is sized to its hour on two shared cores
+        # (docs/generalize.md, "The full grid"): SB3 is measured on Pendulum-v1
+        learners=LINEAR,
+        quick_learners=("ppo", "dqn", *LINEAR),
+        cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.1)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
             "ppo": {"n_steps": 512, "batch_size": 64, "gamma": 0.98, "learning_rate": 2e-3},
@@ -84,12 +107,17 @@ TASKS: dict[str, Task] = {
         "Pendulum-v1",
         train_steps=200,
         explore_steps=100,
-        budget=5_000,
-        eval_every=500,
+        # the pilots' oracle went from -1351 to -152 by 3,600 steps and the scheme with
+        # exploration updates to -234 by 3,000; the full grid takes 2,000 steps, to fit its
+        # hour on two shared cores (docs/generalize.md): the rule says "not learned" if the
+        # oracle's deployed return does not rise within them
+        budget=2_000,
+        eval_every=200,
         eval_episodes=4,
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
+        cpu_s={"sac": 16.3},
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
@@ -110,7 +138,10 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=800,
         quick_eval_every=400,
-        learners=("dqn", "linear-a2c"),
+        # DQN: selectable (--learner dqn), but not in the full grid: it needs about 10^5
+        # steps here and learned nothing at 15,000 or 30,000 in the pilots (docs/generalize.md)
+        learners=LINEAR,
+        cpu_s={"dqn": 28.7, **_linear_cpu(0.6)},
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
             "dqn": {
@@ -138,7 +169,12 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=1_000,
         quick_eval_every=500,
-        learners=("dqn", "linear-a2c"),
+        # DQN: as on MountainCar-v0, needs about 10^5 steps; not in the full grid. No linear
+        # learner learned in the pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at
+        # 60,000): the grid keeps the paper's A2C, so that "not learned" is measured here
+        learners=("linear-a2c",),
+        quick_learners=LINEAR,
+        cpu_s={"dqn": 43.2, **_linear_cpu(3.5)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
             "dqn": {
