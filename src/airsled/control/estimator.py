@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from airsled.experiments.optimal import mean_accel, mean_step
+from airsled.experiments.value_grid import mean_accel, mean_step
 from airsled.jit import kernel
 from airsled.params import RigProfile
 from airsled.rig import kernels

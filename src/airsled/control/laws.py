@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from airsled.control.estimator import ESTIMATE_SIZE, filter_step, reset_estimate
-from airsled.experiments.optimal import _argmax, _q_values, mean_accel, mean_step
+from airsled.experiments.value_grid import argmax, mean_accel, mean_step, q_values
 from airsled.jit import kernel
 from airsled.rig import kernels
 
@@ -61,8 +61,8 @@ def nearest_action(p, x, accel):
 def dp_action(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v):
     """argmax_a r(x'_a) + V(x'_a, v'_a), V bilinear in one row of the value table."""
     q = np.empty(p.n_actions)
-    _q_values(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v, q)
-    return _argmax(q)
+    q_values(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v, q)
+    return argmax(q)
 
 
 @kernel

@@ -37,7 +37,7 @@ from airsled.control import laws
 from airsled.control.controller import Controller, ControlTestResult, control_test
 from airsled.control.estimator import ACCEL_STD_FLOOR, MeasurementModel, measurement_model
 from airsled.experiments import optimal
-from airsled.experiments.optimal import _bilinear, _successor_tables
+from airsled.experiments.value_grid import bilinear, successor_tables
 from airsled.jit import kernel
 from airsled.params import RigProfile
 
@@ -66,7 +66,7 @@ def _value_iteration(rewards, base, wx, wv, nv, steps, cur, nxt):
         for i in nb.prange(n_nodes):
             best = -np.inf
             for a in range(n_actions):
-                q = rewards[i, a] + _bilinear(nxt, nv, base[i, a], wx[i, a], wv[i, a])
+                q = rewards[i, a] + bilinear(nxt, nv, base[i, a], wx[i, a], wv[i, a])
                 if q > best:
                     best = q
             cur[i] = best
@@ -89,7 +89,7 @@ def value_table(
         v_range = optimal.SPEED_MARGIN * optimal.reachable_speed(profile)
     x_grid = np.linspace(0.0, profile.track_length, nx)
     v_grid = np.linspace(-v_range, v_range, nv)
-    rewards, base, wx, wv = _successor_tables(profile.kernel_params(), x_grid, v_grid)
+    rewards, base, wx, wv = successor_tables(profile.kernel_params(), x_grid, v_grid)
     cur, nxt = np.zeros(nx * nv), np.zeros(nx * nv)
     _value_iteration(rewards, base, wx, wv, nv, steps_to_go, cur, nxt)
     grid = (0.0, float(x_grid[1] - x_grid[0]), nx, -v_range, float(v_grid[1] - v_grid[0]), nv)

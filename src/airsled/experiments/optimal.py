@@ -44,6 +44,15 @@ from functools import cached_property
 import numba as nb
 import numpy as np
 
+from airsled.experiments.value_grid import (
+    argmax,
+    bilinear,
+    cell,
+    mean_accel,  # noqa: F401 (its home before value_grid; callers read it here)
+    mean_step,
+    q_values,
+    successor_tables,
+)
 from airsled.jit import kernel
 from airsled.params import RigKernelParams, RigProfile
 from airsled.rig import kernels
@@ -70,99 +79,9 @@ DEFAULT_NV = 241  # v nodes: about 10 mm/s spacing on ±1.18 m/s
 
 
 # --------------------------------------------------------------------------------------
-# Compiled core: successors from the rig kernels, bilinear interpolation, Bellman backups
+# Compiled core: the grid (airsled.experiments.value_grid) and the Bellman backups
 # --------------------------------------------------------------------------------------
-@kernel
-def mean_accel(p, x, action):
-    """The mean net acceleration of ``action`` at x (m/s^2): a(m) - G, plus on the realistic
-    model the wires' mean push near the ends (paper §4.1; its variance is noise, not mean)."""
-    a = kernels.mean_thrust(p, kernels.motor_value(p, action)) - p.gravity
-    if p.realistic == 1:
-        a += kernels.wire_weight(p, x) * p.wire_accel
-    return a
-
-
-@kernel
-def mean_step(p, x, v, action):
-    """Noise-free mean step: eq. 10-11 with :func:`mean_accel`, then the track's ends.
-
-    On the ideal model this is the paper's simulator without its thrust noise; on the realistic
-    model it is the plant's mean motion, without the latency and the sensor chain (which the
-    controllers of :mod:`airsled.control` handle).
-    """
-    x2, v2 = kernels.kinematics(x, v, mean_accel(p, x, action), p.dt)
-    return kernels.track_ends(p, x2, v2)
-
-
 _successor = mean_step  # its name before the realistic model's mean step (tests use it)
-
-
-@kernel
-def _cell(z, lo, step, n):
-    """Lower node index and weight of the upper node for z on a uniform grid (clamped)."""
-    f = (z - lo) / step
-    i = int(math.floor(f))
-    if i < 0:
-        return 0, 0.0
-    if i > n - 2:
-        return n - 2, 1.0
-    return i, f - i
-
-
-@kernel
-def _bilinear(table, nv, base, wx, wv):
-    """Bilinear interpolation of a flat (ix * nv + iv) table in the cell whose corner is base."""
-    return (1.0 - wx) * ((1.0 - wv) * table[base] + wv * table[base + 1]) + wx * (
-        (1.0 - wv) * table[base + nv] + wv * table[base + nv + 1]
-    )
-
-
-@kernel
-def _q_values(p, table, x_lo, dx, nx, v_lo, dv, nv, x, v, out):
-    """Q(s, a) = r(x'_a) + V(x'_a, v'_a) for every action, V bilinear in ``table``."""
-    for a in range(p.n_actions):
-        x2, v2 = mean_step(p, x, v, a)
-        ix, wx = _cell(x2, x_lo, dx, nx)
-        iv, wv = _cell(v2, v_lo, dv, nv)
-        out[a] = kernels.reward(p, x2) + _bilinear(table, nv, ix * nv + iv, wx, wv)
-
-
-@kernel
-def _argmax(q):
-    """First maximiser: ties go to the lower motor value."""
-    best = 0
-    for a in range(1, q.shape[0]):
-        if q[a] > q[best]:
-            best = a
-    return best
-
-
-@kernel
-def _successor_tables(p, x_grid, v_grid):
-    """For every node and action: the exact reward and the interpolation cell of the successor.
-
-    The dynamics do not depend on t, so the cells are computed once and every backup is only
-    11 bilinear reads per node.
-    """
-    nx, nv = x_grid.shape[0], v_grid.shape[0]
-    dx, dv = x_grid[1] - x_grid[0], v_grid[1] - v_grid[0]
-    n_nodes = nx * nv
-    rewards = np.empty((n_nodes, p.n_actions))
-    base = np.empty((n_nodes, p.n_actions), dtype=np.int64)
-    wx = np.empty((n_nodes, p.n_actions))
-    wv = np.empty((n_nodes, p.n_actions))
-    for ix in range(nx):
-        for iv in range(nv):
-            i = ix * nv + iv
-            for a in range(p.n_actions):
-                x2, v2 = mean_step(p, x_grid[ix], v_grid[iv], a)
-                jx, fx = _cell(x2, x_grid[0], dx, nx)
-                jv, fv = _cell(v2, v_grid[0], dv, nv)
-                rewards[i, a] = kernels.reward(p, x2)
-                base[i, a] = jx * nv + jv
-                wx[i, a] = fx
-                wv[i, a] = fv
-    return rewards, base, wx, wv
 
 
 @kernel(parallel=True, nogil=False)
@@ -176,7 +95,7 @@ def _backward_induction(rewards, base, wx, wv, nv, values):
         for i in nb.prange(n_nodes):
             best = -np.inf
             for a in range(n_actions):
-                q = rewards[i, a] + _bilinear(nxt, nv, base[i, a], wx[i, a], wv[i, a])
+                q = rewards[i, a] + bilinear(nxt, nv, base[i, a], wx[i, a], wv[i, a])
                 if q > best:
                     best = q
             cur[i] = best
@@ -189,8 +108,8 @@ def _rollout(p, values, x_lo, dx, nx, v_lo, dv, nv, x0, v0, t0, xs, vs, actions,
     x, v = x0, v0
     xs[0], vs[0] = x, v
     for k in range(actions.shape[0]):
-        _q_values(p, values[t0 + k + 1], x_lo, dx, nx, v_lo, dv, nv, x, v, q)
-        a = _argmax(q)
+        q_values(p, values[t0 + k + 1], x_lo, dx, nx, v_lo, dv, nv, x, v, q)
+        a = argmax(q)
         x, v = mean_step(p, x, v, a)
         actions[k] = a
         rewards[k] = kernels.reward(p, x)
@@ -237,21 +156,21 @@ class OptimalPolicy:
     def value(self, x: float, v: float = 0.0, t: int = 0) -> float:
         """V_t(x, v): the DP's predicted best return of the remaining horizon - t steps."""
         x_lo, dx, nx, v_lo, dv, nv = self._grid_args()
-        ix, wx = _cell(float(x), x_lo, dx, nx)
-        iv, wv = _cell(float(v), v_lo, dv, nv)
-        return float(_bilinear(self._flat(t), nv, ix * nv + iv, wx, wv))
+        ix, wx = cell(float(x), x_lo, dx, nx)
+        iv, wv = cell(float(v), v_lo, dv, nv)
+        return float(bilinear(self._flat(t), nv, ix * nv + iv, wx, wv))
 
     def q_values(self, x: float, v: float, t: int = 0) -> np.ndarray:
         """r(x'_a) + V_{t+1}(x'_a, v'_a) for the 11 actions at step t (t < horizon)."""
         if not 0 <= t < self.horizon:
             raise ValueError(f"t must be in 0..{self.horizon - 1}, got {t}")
         q = np.empty(self.profile.n_actions)
-        _q_values(self.kernel_params, self._flat(t + 1), *self._grid_args(), float(x), float(v), q)
+        q_values(self.kernel_params, self._flat(t + 1), *self._grid_args(), float(x), float(v), q)
         return q
 
     def action(self, x: float, v: float, t: int = 0) -> int:
         """The greedy action index at step t (one-step lookahead; ties go to the lower motor)."""
-        return int(_argmax(self.q_values(x, v, t)))
+        return int(argmax(self.q_values(x, v, t)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -316,7 +235,7 @@ def solve(
     x_grid = np.linspace(0.0, profile.track_length, nx)
     v_grid = np.linspace(-v_range, v_range, nv)
     start = time.perf_counter()
-    rewards, base, wx, wv = _successor_tables(p, x_grid, v_grid)
+    rewards, base, wx, wv = successor_tables(p, x_grid, v_grid)
     values = np.zeros((horizon + 1, nx * nv))
     _backward_induction(rewards, base, wx, wv, nv, values)
     seconds = time.perf_counter() - start
