@@ -14,6 +14,12 @@ A compiled one runs a whole episode on a simulated rig in one compiled call
 rig needs) calls the same kernels (the learner's ``record_*`` kernels, the rig step and the
 reward) in the same order on the same random streams, so a seed gives bit-identical results
 either way.
+
+A model-based exploration-episode update (*plan*, *Dyna*: docs/model_based.md) also has a
+Python side (:attr:`Run.model`) that the scheme calls before and after every episode: it
+keeps the run's transitions, identifies the rig model during each exploration episode, and
+(*plan*) gives the controller that the next training episode follows. Its runs take the
+Python-driven loop.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.explore.halves import HIGH, LOW
-from airsled.learners.registry import make_exploration_policy, make_learner
+from airsled.learners.registry import make_exploration_policy, make_learner, make_model_episodes
 from airsled.params import AgentParams, RigKernelParams, RigProfile, SchemeParams
 from airsled.rig import Rig, SimulatedRig
 from airsled.rig import kernels as rk
@@ -254,7 +260,9 @@ class Run:
         self.policy = make_exploration_policy(explore_policy, self.scheme, self.profile)
         self.terminal_at_end = int(self.agent_params.episode_end == "terminal")
         self._compiled = getattr(self.learner, "compiled", False)
-        if not (isinstance(rig, SimulatedRig) and self._compiled):
+        #: the Python side of a model-based update (plan, Dyna), None for the others
+        self.model: Any = make_model_episodes(variant, self)
+        if not (isinstance(rig, SimulatedRig) and self._compiled) or self.model is not None:
             loop = "python"  # a physical rig (or a Python learner) is driven step by step
         self.loop = loop
         self.record_trajectories = record_trajectories
@@ -288,9 +296,11 @@ class Run:
         kind_name = self.scheme.episode_kind(e)
         kind = EXPLORE if kind_name == "explore" else TRAIN
         n_steps = self.scheme.explore_steps if kind == EXPLORE else self.scheme.train_steps
-        rows = n_steps if self.record_trajectories else 0
+        rows = n_steps if self.record_trajectories or self.model is not None else 0
         traj = np.zeros((rows, len(TRAJECTORY_COLUMNS)))
         x0, v0 = self.rig.observe()
+        if self.model is not None:
+            self.model.start_episode(self, e, kind_name)
         if self.loop == "compiled":
             rig: SimulatedRig = self.rig  # type: ignore[assignment]
             ret, overrides, clips = episode_kernel(
@@ -305,8 +315,15 @@ class Run:
                 rig.rng,
                 traj,
             )
-        else:
+        elif self.model is None:
             ret, overrides, clips = self._python_episode(kind_name, n_steps, traj)
+        else:
+            try:
+                ret, overrides, clips = self._python_episode(kind_name, n_steps, traj)
+            except BaseException:
+                self.model.abandon()  # no identification outlives its episode
+                raise
+            self.model.end_episode(self, e, kind_name, traj)
         x1, v1 = self.rig.observe()
         rec = EpisodeRecord(
             e,
@@ -336,11 +353,21 @@ class Run:
         learner.start_episode(kind)
         total, overrides, clips = 0.0, 0, 0
         record = traj.shape[0] > 0
+        planned = None  # plan: the controller a training episode follows (docs/model_based.md)
+        if kind != "explore" and hasattr(self.model, "training_controller"):
+            planned = self.model.training_controller(obs)
         for t in range(n_steps):
             if self.should_stop is not None and self.should_stop():
                 raise EpisodeAborted(f"episode {self.episode} stopped at step {t}")
             override = 0
-            if kind != "explore":
+            if planned is not None:  # the plan acts; the learner learns off-policy, b(A|S) = 1
+                a = planned.act(obs)
+                x2, v2 = self.rig.step(a)
+                obs_next = np.array((x2, v2))
+                r = float(rk.reward(rp, x2))
+                terminal = self.terminal_at_end == 1 and t == n_steps - 1
+                learner.learn_off_policy(obs, a, 1.0, r, obs_next, terminal)
+            elif kind != "explore":
                 a, weight = learner.act(obs)
                 x2, v2 = self.rig.step(a)
                 obs_next = np.array((x2, v2))
@@ -384,15 +411,22 @@ class Run:
         """Everything needed to continue this run bit for bit (for checkpoints)."""
         rig_state = self.rig.get_state() if hasattr(self.rig, "get_state") else None
         learner = self.learner.get_state()
-        return {
+        state = {
             "episode": self.episode,
             "agent": learner["arrays"],
             "rng": learner["rng"],
             "rig": rig_state,
             "records": [r.row() for r in self.records],
         }
+        if self.model is not None:  # the transitions and the model (docs/model_based.md)
+            state["model"] = self.model.get_state()
+        return state
 
     def set_state(self, saved: dict[str, Any]) -> None:
+        if self.model is not None:
+            if saved.get("model") is None:
+                raise KeyError(f"the saved state has no {self.variant} model")
+            self.model.set_state(saved["model"])
         self.episode = int(saved["episode"])
         self.learner.set_state({"arrays": saved["agent"], "rng": saved["rng"]})
         if saved.get("rig") is not None and hasattr(self.rig, "set_state"):

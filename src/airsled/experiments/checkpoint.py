@@ -40,6 +40,10 @@ def _encode(state: dict[str, Any], meta: dict[str, Any]) -> bytes:
         "records": state["records"],
         "meta": meta,
     }
+    model = state.get("model")
+    if model is not None:  # a model-based update's transitions and model (docs/model_based.md)
+        arrays.update({f"model.{k}": v for k, v in model["arrays"].items()})
+        doc["model"] = model["doc"]
     arrays["json"] = np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
@@ -86,4 +90,11 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[
         "rig": {"state": arrays["rig.state"], "rng": doc["rig_rng"]} if doc["has_rig"] else None,
         "records": doc["records"],
     }
+    if doc.get("model") is not None:
+        state["model"] = {
+            "arrays": {
+                k.removeprefix("model."): v for k, v in arrays.items() if k.startswith("model.")
+            },
+            "doc": doc["model"],
+        }
     return state, doc["meta"]

@@ -34,7 +34,7 @@ from airsled.features import (
 from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.base import CompiledLearner, LearnerSpec
-from airsled.params import ALGORITHMS, AgentKernelParams
+from airsled.params import ALGORITHMS, VARIANTS, AgentKernelParams
 
 __all__ = ["ActorCriticArrays", "make"]
 
@@ -274,7 +274,10 @@ def ac_learn_replayed(params, arrays, transitions, actions, rows, n):
 # ------------------------------------------------------------------------ the factory
 def make(spec: LearnerSpec) -> CompiledLearner:
     """The actor-critic ``spec.algo`` (a2c, a2c-lambda or ppo) of ``spec``."""
-    params = spec.agent.kernel_params(spec.algo, spec.variant, spec.selection)
+    # the model-based updates (plan, Dyna) learn through the kernels of the paper's variants:
+    # their rates are those of AgentParams whatever the variant (the index is only recorded)
+    variant = spec.variant if spec.variant in VARIANTS else "base"
+    params = spec.agent.kernel_params(spec.algo, variant, spec.selection)
     arrays = new_arrays(
         spec.n_actions, spec.agent.fourier_order, spec.low, spec.high, spec.agent.init_weight
     )

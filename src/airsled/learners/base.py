@@ -144,6 +144,23 @@ class CompiledLearner:
             _f64(next_obs), bool(terminal),
         )  # fmt: skip
 
+    def learn_off_policy(
+        self,
+        obs: np.ndarray,
+        action: Any,
+        behaviour_prob: float,
+        reward: float,
+        next_obs: np.ndarray,
+        terminal: bool,
+    ) -> None:
+        """The learner's off-policy update on a step another policy chose with probability
+        ``behaviour_prob`` (a planned controller's: 1); learners that implement
+        ``learn_off_policy`` (the Off-PAC variant's kernel)."""
+        lk.record_learn_off_policy(
+            self.record, _f64(obs), int(action), float(behaviour_prob), float(reward),
+            _f64(next_obs), bool(terminal),
+        )  # fmt: skip
+
     def greedy(self, obs: np.ndarray) -> int:
         return int(lk.record_greedy(self.record, _f64(obs)))
 

@@ -67,6 +67,7 @@ __all__ = [
     "record_greedy",
     "record_learn",
     "record_learn_explore",
+    "record_learn_off_policy",
     "record_start_train",
     "same_observation",
     "start_train",
@@ -247,6 +248,14 @@ def record_learn_explore(rec, obs, action, behaviour_prob, reward, obs_next, ter
         rec.update, rec.memory, rec.params, rec.arrays, obs, action, behaviour_prob, reward,
         obs_next, terminal, rec.rng,
     )  # fmt: skip
+
+
+@kernel
+def record_learn_off_policy(rec, obs, action, behaviour_prob, reward, obs_next, terminal):
+    """An off-policy update on a step of another behaviour policy (*plan*'s training steps)."""
+    learn_off_policy(
+        rec.params, rec.arrays, obs, action, behaviour_prob, reward, obs_next, terminal
+    )
 
 
 @kernel

@@ -8,7 +8,9 @@ command line's choices, a config file's check) imports neither numba nor the lea
   variants (exploration-episode updates) and selections it supports, and optionally the
   dataclass of its own parameters (a config file's ``[learner.NAME]`` table).
 * An **exploration-episode update** (``--variant NAME``, paper §3.2): ``factory(spec) ->``
-  a named tuple whose type selects its kernels (``on_train_step``, ``on_explore_step``).
+  a named tuple whose type selects its kernels (``on_train_step``, ``on_explore_step``); a
+  model-based one (*plan*, *Dyna*) also names ``episodes``, ``factory(run) ->`` its Python side,
+  which the scheme calls at the episodes' boundaries (:mod:`airsled.learners.explore.model`).
 * An **exploration policy** (paper §3.1): ``factory(scheme, profile) ->`` a named tuple whose
   type selects its ``explore_action`` kernel.
 
@@ -40,6 +42,7 @@ __all__ = [
     "make_exploration_policy",
     "make_exploration_update",
     "make_learner",
+    "make_model_episodes",
     "register_exploration_policy",
     "register_exploration_update",
     "register_learner",
@@ -59,6 +62,9 @@ class Entry:
     factory: str  # "module:attribute"
     label: str  # the paper's name (tables, figures)
     source: str  # where it comes from (paper section, reference)
+    #: "module:attribute" of a model-based update's Python side, called with the Run (its runs
+    #: take the Python-driven loop); None for an update that is all compiled
+    episodes: str | None = None
 
 
 @dataclass(frozen=True)
@@ -102,13 +108,15 @@ class LearnerSpec:
 
 
 _AC = "airsled.learners.actor_critic:make"
+#: the actor-critics' exploration-episode updates: the paper's three and the model-based two
+_AC_VARIANTS = (*VARIANTS, "plan", "dyna")
 _SARSA = "airsled.learners.sarsa_lambda"
 
 #: The learners. The paper's three come first (tables keep this order).
 LEARNERS: dict[str, LearnerEntry] = {
-    "a2c": LearnerEntry(_AC, "A2C", "paper §2.1 eq. 1-4", VARIANTS),
-    "a2c-lambda": LearnerEntry(_AC, "A2C(λ)", "paper §2.1 eq. 5-8", VARIANTS),
-    "ppo": LearnerEntry(_AC, "PPO", "paper §2.1 eq. 5-9", VARIANTS),
+    "a2c": LearnerEntry(_AC, "A2C", "paper §2.1 eq. 1-4", _AC_VARIANTS),
+    "a2c-lambda": LearnerEntry(_AC, "A2C(λ)", "paper §2.1 eq. 5-8", _AC_VARIANTS),
+    "ppo": LearnerEntry(_AC, "PPO", "paper §2.1 eq. 5-9", _AC_VARIANTS),
     "sarsa-lambda": LearnerEntry(
         f"{_SARSA}:make",
         "Sarsa(λ)",
@@ -125,6 +133,19 @@ EXPLORATION_UPDATES: dict[str, Entry] = {
     "base": Entry("airsled.learners.explore.none:make", "base", "paper §3.1 (no update)"),
     "offpac": Entry("airsled.learners.explore.offpac:make", "Off-PAC", "paper §3.2"),
     "er": Entry("airsled.learners.explore.replay:make", "ER", "paper §3.2, Algorithm 1"),
+    # model-based (beyond the paper; docs/model_based.md)
+    "plan": Entry(
+        "airsled.learners.explore.plan:make",
+        "plan",
+        "docs/model_based.md: identified model, latency-aware DP (docs/control.md)",
+        episodes="airsled.learners.explore.plan:make_episodes",
+    ),
+    "dyna": Entry(
+        "airsled.learners.explore.dyna:make",
+        "Dyna",
+        "docs/model_based.md; Sutton & Barto 2018 §8.2",
+        episodes="airsled.learners.explore.dyna:make_episodes",
+    ),
 }
 
 #: The exploration policies (paper §3.1).
@@ -262,6 +283,14 @@ def make_exploration_update(name: str, spec: Any) -> Any:
     if name not in EXPLORATION_UPDATES:
         raise _unknown("variant", name, EXPLORATION_UPDATES)
     return _load(EXPLORATION_UPDATES[name].factory)(spec)
+
+
+def make_model_episodes(name: str, run: Any) -> Any:
+    """The Python side of the model-based update ``name`` for ``run`` (None for the others)."""
+    if name not in EXPLORATION_UPDATES:
+        raise _unknown("variant", name, EXPLORATION_UPDATES)
+    ref = EXPLORATION_UPDATES[name].episodes
+    return None if ref is None else _load(ref)(run)
 
 
 def make_exploration_policy(name: str, scheme: Any, profile: Any) -> Any:
