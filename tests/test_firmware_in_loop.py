@@ -14,6 +14,7 @@ host's threads and the rig's never share a GIL.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import select
 import shutil
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import serial
 
@@ -442,3 +444,30 @@ def test_the_stepped_firmware_and_the_stepped_virtual_rig_answer_a_host_alike(el
     fw, vr = seen["firmware"], seen["virtual rig"]
     assert max(fw) > 0.3 and max(vr) > 0.3
     assert max(fw) == pytest.approx(max(vr), abs=0.1)  # the same physics behind both
+
+
+@needs_simavr
+def test_the_plan_learner_trains_against_the_firmware(elf, harness_bin, tmp_path):
+    # model-based exploration (docs/model_based.md): identify, plan, follow, on the firmware
+    config = tmp_path / "plan.toml"
+    config.write_text(
+        'seeds = "0"\nalgo = "a2c"\nvariant = "plan"\nmodel = "realistic"\n\n'
+        "[scheme]\nn_episodes = 5\ntrain_steps = 100\nexplore_steps = 50\n"
+    )
+    out = tmp_path / "run"
+    env = firmware_env(harness_bin)
+    with rig_process(["airsled.hardware.firmware_rig", str(elf), "--speed", "0"], env) as path:
+        run = subprocess.run(
+            [
+                sys.executable, "-m", "airsled.cli", "train", "--rig", f"serial:{path}",
+                "--config", str(config), "--out", str(out),
+            ],
+            capture_output=True, text=True, env=env, timeout=300,
+        )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    plan = json.loads((out / "plans" / "a2c-plan-seed0.json").read_text())
+    assert [e["identified"] for e in plan["log"]] == [True, True], plan["log"]
+    assert plan["model"]["latency_steps"] == 1
+    episodes = pq.read_table(out / "episodes.parquet").to_pydict()
+    # episodes 2 and 4 follow the plan: far nearer the target than the untrained learner's 0
+    assert max(episodes["return"][2], episodes["return"][4]) > 0.5 * episodes["return"][0]

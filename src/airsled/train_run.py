@@ -257,6 +257,10 @@ def _train_in(req: TrainRequest, output: Any, size: Any, meta: dict[str, Any]) -
                 write_rig_timing(physical, work)
         finished = runs
         doc = rundir.write_results(work, config, runs, steps=step_logging(req))
+        for spec, run in runs.items():  # a model-based run that could not identify says so
+            model = getattr(run, "model", None)
+            for note in model.notes() if model is not None else ():
+                _say(f"{spec.label}: {note}")
         degraded = None
         if physical is not None:
             from airsled.hardware.serial_rig import flag_run_quality

@@ -29,6 +29,17 @@ CONTROL_STEPS = 400  # 20 s at 20 Hz, paper §5
 CONTROL_SEED = 0  # the rig-noise stream of every control test
 
 
+def planned_of(config: RunConfig, plan: dict[str, Any]) -> Any:
+    """The controller a *plan* run deploys: the latency-aware DP on its last identified model
+    (``plan`` from :func:`airsled.experiments.rundir.load_plan`); None when it identified
+    none (its learner is tested then). docs/model_based.md."""
+    if plan.get("model") is None:
+        return None
+    from airsled.learners.explore.plan import planned_controller
+
+    return planned_controller(config.rig.replace(**plan["model"]))
+
+
 def learner_of(config: RunConfig, spec: RunSpec, weights: dict[str, Any]) -> Any:
     """The learner of ``spec`` in a grid of ``config``, holding ``weights`` (those given of its
     weights: an actor's theta alone is enough for the greedy policy)."""
@@ -62,6 +73,17 @@ def control_test_policy(
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
+        if hasattr(policy, "reset") and hasattr(policy, "measurement"):  # a planned controller
+            from airsled.control.controller import control_run
+
+            total, xs, _ = control_run(policy.fresh(), profile, x0, CONTROL_SEED, steps)
+            result[f"x0={x0:.1f}"] = {
+                "reward": total,
+                "settling_time": settling_time(xs, profile.target, profile.dt),
+                "x": xs.tolist(),
+            }
+            combined += total
+            continue
         if hasattr(policy, "greedy"):
             total, traj = run_greedy(policy, profile, x0, steps, CONTROL_SEED)
         else:
@@ -90,12 +112,17 @@ def control_test_runs(
     weights: dict[RunSpec, dict[str, Any]],
     steps: int = CONTROL_STEPS,
     on_policy: Callable[[RunSpec], None] | None = None,
+    plans: dict[RunSpec, Any] | None = None,
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Per (algo, variant): every seed's control test and the best seed's. ``on_policy(spec)``
-    is called after each run's policy is tested (progress)."""
+    is called after each run's policy is tested (progress). ``plans``: the controller a *plan*
+    run deploys (:func:`planned_of`), tested instead of its learner where it is not None."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
-        res = control_test_policy(learner_of(config, spec, w), config.rig, steps=steps)
+        policy = (plans or {}).get(spec)
+        if policy is None:
+            policy = learner_of(config, spec, w)
+        res = control_test_policy(policy, config.rig, steps=steps)
         entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
         entry["seeds"][spec.seed] = res
         if on_policy is not None:
@@ -141,7 +168,12 @@ def control_test_dir(
         spec: rundir.load_weights(run_dir, spec, learner_of(config, spec, {}).weight_shapes())
         for spec in grid(config)
     }
-    results = control_test_runs(config, weights, steps, on_policy)
+    plans = {
+        spec: planned_of(config, rundir.load_plan(run_dir, spec))
+        for spec in grid(config)
+        if spec.variant == "plan"
+    }
+    results = control_test_runs(config, weights, steps, on_policy, plans)
     doc = {
         f"{a}/{v}": {
             "best_seed": e["best_seed"],

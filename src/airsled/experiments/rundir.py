@@ -4,6 +4,8 @@ DIR/config.toml          everything needed to rerun it (flags, every parameter, 
 DIR/episodes.parquet     one row per run × episode (tidy)
 DIR/metrics.json         per variant: test-episode curves, max avg. reward, TTBM, σ<4, CIs
 DIR/weights/ALGO-VARIANT-seedN.npz   learned theta (actor) and w (critic) of each run
+DIR/plans/ALGO-VARIANT-seedN.json    a model-based run's models, one per exploration episode, and
+                         the last one, which the control test plans on (docs/model_based.md)
 DIR/figures/*.png        Fig. 5-like learning curves (mean ± std; std with the σ = 4 line)
 DIR/checkpoints/*.ckpt   per-run checkpoints (resume)
 DIR/steps.parquet        every step of every episode (--steps; on by default on a rig), written
@@ -183,11 +185,54 @@ def write_results(
         buf = io.BytesIO()
         np.savez(buf, **run.weights())
         atomic_write_bytes(wdir / f"{spec.label}.npz", buf.getvalue())
+    for spec, run in runs.items():
+        if getattr(run, "model", None) is not None:
+            write_plan(out, spec, run.model)
     doc = compute_metrics(table)
     if diverged:
         doc["diverged"] = [d.to_dict() for d in diverged]
     atomic_write_text(out / "metrics.json", json.dumps(doc, indent=1))
     draw_figures(out, doc, title)
+    return doc
+
+
+PLANS_DIR = "plans"
+
+
+def write_plan(out: Path, spec: RunSpec, model: Any) -> None:
+    """``DIR/plans/LABEL.json``: what a model-based run identified (docs/model_based.md)."""
+    make_folder(out / PLANS_DIR)
+    doc = {
+        "variant": spec.variant,
+        "model": model.changes,  # the fields of config.toml's [rig] the last fit changed
+        "model_episode": model.model_episode,
+        "log": model.log,
+    }
+    atomic_write_text(out / PLANS_DIR / f"{spec.label}.json", json.dumps(doc, indent=1))
+
+
+def load_plan(out: Path, spec: RunSpec) -> dict[str, Any]:
+    """A model-based run's ``plans/LABEL.json`` (:func:`write_plan`), checked."""
+    path = out / PLANS_DIR / f"{spec.label}.json"
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunDirError(f"{path}: no plan for {spec.label}") from None
+    except (OSError, ValueError) as exc:
+        raise RunDirError(
+            f"{path}: damaged plan file ({exc}); restore it or retrain this run"
+        ) from None
+    import dataclasses
+
+    from airsled.params import RigProfile
+
+    names = {f.name for f in dataclasses.fields(RigProfile)}
+    model = doc.get("model") if isinstance(doc, dict) else None
+    if model is not None and not (
+        isinstance(model, dict)
+        and all(k in names and isinstance(v, int | float) for k, v in model.items())
+    ):
+        raise RunDirError(f"{path}: its model is not a table of rig profile numbers; restore it")
     return doc
 
 

@@ -218,6 +218,9 @@ class ModelBasedEpisodes:
                 )
             self.log.append(entry)
             self.use(run, episode, entry)
+            rearm = getattr(run.rig, "rearm", None)
+            if rearm is not None:  # a physical rig: the wait is a pause, not a loop over-run
+                rearm()
 
     def abandon(self) -> None:
         """Wait for a running identification (an episode that stopped part-way)."""
