@@ -41,7 +41,8 @@ def test_the_papers_nine_variants_are_registry_entries() -> None:
     assert learner_names()[:3] == ALGORITHMS
     assert variant_names()[:3] == VARIANTS
     for algo in ALGORITHMS:
-        assert registry.learner_entry(algo).variants == VARIANTS
+        # the paper's three first, then the model-based two (docs/model_based.md)
+        assert registry.learner_entry(algo).variants == (*VARIANTS, "plan", "dyna")
     assert metrics.variant_label("a2c-lambda", "offpac") == "A2C(λ) Off-PAC"
     assert metrics.variant_label("sarsa-lambda", "er") == "Sarsa(λ) ER"
 
@@ -61,8 +62,10 @@ def test_the_command_line_config_and_tables_read_the_registry() -> None:
 def test_an_unknown_name_is_one_clear_line() -> None:
     with pytest.raises(RegistryError, match="unknown algorithm 'dqn'; choose from a2c"):
         make_learner("dqn", low=[0.0], high=[1.0], n_actions=2, rng=np.random.default_rng())
-    with pytest.raises(RegistryError, match="unknown variant 'dyna'"):
-        registry.check_learner("a2c", "dyna", "stochastic")
+    with pytest.raises(RegistryError, match="unknown variant 'pilco'"):
+        registry.check_learner("a2c", "pilco", "stochastic")
+    with pytest.raises(RegistryError, match="sarsa-lambda has no variant 'dyna'"):
+        registry.check_learner("sarsa-lambda", "dyna", "stochastic")
     with pytest.raises(RegistryError, match="registered already"):
         registry.register_learner("a2c", registry.learner_entry("a2c"))
 

@@ -91,7 +91,11 @@ def value_table(
     v_grid = np.linspace(-v_range, v_range, nv)
     rewards, base, wx, wv = successor_tables(profile.kernel_params(), x_grid, v_grid)
     cur, nxt = np.zeros(nx * nv), np.zeros(nx * nv)
-    _value_iteration(rewards, base, wx, wv, nv, steps_to_go, cur, nxt)
+    # one backup per call: the kernel holds the GIL (its parallel loop must not run in two
+    # threads at once), and a plan made in a thread beside a rig's 20 Hz loop (the plan
+    # variant, docs/model_based.md) must let that loop in between backups (10-30 ms each)
+    for _ in range(steps_to_go):
+        _value_iteration(rewards, base, wx, wv, nv, 1, cur, nxt)
     grid = (0.0, float(x_grid[1] - x_grid[0]), nx, -v_range, float(v_grid[1] - v_grid[0]), nv)
     return nxt.reshape(1, -1), grid
 

@@ -351,6 +351,10 @@ PYTHON_STEPS_PER_S = 25_000.0
 _RECORD_BYTES_DISK = 240  # one episode record in a checkpoint (JSON), measured
 _RECORD_BYTES_MEMORY = 1_200  # an EpisodeRecord plus its row in the results table, about
 _STEP_BYTES = 72  # one trajectory step held in memory: nine float64 (scheme.TRAJECTORY_COLUMNS)
+#: seconds one exploration episode's identification and plan take on a simulated model-based
+#: run (plan, Dyna; docs/model_based.md measured 1-7 s on a busy 2-core machine): the fits of
+#: several runs share the cores badly, so they are counted one after another
+MODEL_SECONDS_PER_EXPLORATION = 5.0
 #: step logs larger than this are announced before the run starts, whatever its time
 STEP_LOG_NOTICE_BYTES = 100 * 1024**2
 
@@ -411,17 +415,30 @@ def estimate(
     checkpoint = state_bytes + _RECORD_BYTES_DISK * s.n_episodes + 2048
     per_run_disk = checkpoint + 8 * n_weights + 1024 + 60 * s.n_episodes
     from airsled.experiments.steplog import step_bytes
+    from airsled.learners.registry import EXPLORATION_UPDATES
 
+    # a model-based run keeps its transitions in memory and in its checkpoint, and takes the
+    # Python-driven loop with a fit and a plan per exploration episode
+    model_variants = [
+        v for v in config.variants if getattr(EXPLORATION_UPDATES.get(v), "episodes", None)
+    ]
+    model_runs = len(config.algos) * len(model_variants) * len(config.seeds)
+    model_bytes = model_runs * 2 * _STEP_BYTES * steps_per_run
     logs = step_bytes(total_steps) if steps else 0.0
-    disk = n_runs * per_run_disk + logs
-    memory = n_runs * (2 * state_bytes + _RECORD_BYTES_MEMORY * s.n_episodes) + (
-        trajectories * 3 * _STEP_BYTES * total_steps
+    disk = n_runs * per_run_disk + logs + model_bytes / 2
+    memory = (
+        n_runs * (2 * state_bytes + _RECORD_BYTES_MEMORY * s.n_episodes)
+        + (trajectories * 3 * _STEP_BYTES * total_steps)
+        + model_bytes
     )
     if physical:
         seconds = total_steps * r.dt
     else:
         rate = COMPILED_STEPS_PER_S if config.loop == "compiled" else PYTHON_STEPS_PER_S
-        seconds = total_steps / (rate * max(1, min(jobs, n_runs)))
+        free_runs = n_runs - model_runs
+        seconds = free_runs * steps_per_run / (rate * max(1, min(jobs, free_runs or 1)))
+        seconds += model_runs * steps_per_run / PYTHON_STEPS_PER_S
+        seconds += model_runs * n_explore * MODEL_SECONDS_PER_EXPLORATION
     return Estimate(n_runs, total_steps, float(disk), float(memory), float(seconds), logs)
 
 
