@@ -11,6 +11,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -21,7 +22,7 @@ import pytest
 from airsled.experiments.checkpoint import load_checkpoint, save_checkpoint
 from airsled.learners.registry import variant_names
 from airsled.params import RigProfile, SchemeParams
-from airsled.scheme import Run
+from airsled.scheme import EpisodeAborted, Run
 from clitools import VirtualRigProcess, cli_argv
 
 # short episodes that still identify a model (the first training episode has 160 steps)
@@ -115,6 +116,17 @@ TIMES = ("seconds", "waited_after_episode_s", "plan_seconds", "dyna_seconds")
 def _untimed(log: list[dict]) -> list[dict]:
     """A model log without its times (which differ from run to run; the models may not)."""
     return [{k: v for k, v in entry.items() if k not in TIMES} for entry in log]
+
+
+def test_an_exploration_episode_stopped_part_way_leaves_no_identification_running():
+    run = run_of("plan")
+    run.run_episode()
+    polls = iter(range(10**6))
+    run.should_stop = lambda: next(polls) >= 5  # Ctrl-C at step 5 of exploration episode 1
+    with pytest.raises(EpisodeAborted):
+        run.run_episode()
+    assert run.model._job is None and run.episode == 1 and run.model.log == []
+    assert not [t for t in threading.enumerate() if t.name.startswith("plan-")]
 
 
 def test_a_checkpoint_without_its_model_is_refused():

@@ -321,7 +321,7 @@ class Run:
             try:
                 ret, overrides, clips = self._python_episode(kind_name, n_steps, traj)
             except BaseException:
-                self.model.abandon()  # no identification outlives its episode
+                self.model.abandon(self)  # no identification outlives its episode
                 raise
             self.model.end_episode(self, e, kind_name, traj)
         x1, v1 = self.rig.observe()

@@ -24,6 +24,7 @@ is at the episodes' boundaries, so their runs take the scheme's Python-driven lo
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from dataclasses import dataclass, field
@@ -222,9 +223,12 @@ class ModelBasedEpisodes:
             if rearm is not None:  # a physical rig: the wait is a pause, not a loop over-run
                 rearm()
 
-    def abandon(self) -> None:
-        """Wait for a running identification (an episode that stopped part-way)."""
+    def abandon(self, run: Any) -> None:
+        """An episode stopped part-way (Ctrl-C, a rig fault): make the rig safe at once, then
+        wait for a running identification, so that none outlives its episode."""
         if self._job is not None and self._job.thread is not None:
+            with contextlib.suppress(Exception):  # the rig may be gone; its failsafe acts then
+                run.rig.safe()
             self._job.thread.join()
         self._job = None
 
