@@ -21,6 +21,8 @@ same control test.
     python benchmarks/bench_model_based.py                          # plan, dyna: 10 seeds, 10 ep.
     python benchmarks/bench_model_based.py --variants base,offpac,er --episodes 101
     python benchmarks/bench_model_based.py --models realistic --configured ideal
+    python benchmarks/bench_model_based.py --models realistic --variants base,offpac,er \
+        --episodes 101 --selection deterministic --alpha 1e-3    # the rig study's settings
 
 ``--configured``: the profile the run is configured with, which the fit starts from and takes
 every value it does not fit from (on a physical rig: the default or ``airsled calibrate``'s).
@@ -60,6 +62,8 @@ def main() -> None:
     ap.add_argument("--models", default="ideal,realistic")
     ap.add_argument("--algo", default="a2c")
     ap.add_argument("--configured", default="true", choices=("true", "off10", "ideal"))
+    ap.add_argument("--selection", default="stochastic", choices=("stochastic", "deterministic"))
+    ap.add_argument("--alpha", type=float, help="α (default Table 1's 0.01; the rig study: 1e-3)")
     ap.add_argument("--baselines", action="store_true", help="PID, LQR on each plan run's model")
     ap.add_argument("--json", help="also write every run's figures to this JSON file")
     a = ap.parse_args()
@@ -69,10 +73,11 @@ def main() -> None:
     from airsled.control import plan_controller
     from airsled.experiments.control import CONTROL_SEED, control_test_policy
     from airsled.metrics import bootstrap_statistic
-    from airsled.params import RigProfile, SchemeParams
+    from airsled.params import AgentParams, RigProfile, SchemeParams
     from airsled.scheme import Run
 
     scheme = SchemeParams(n_episodes=a.episodes)
+    agent = AgentParams() if a.alpha is None else AgentParams(alpha=a.alpha)
     seeds = seeds_of(a.seeds)
     if any(v in ("plan", "dyna") for v in a.variants.split(",")):  # warm: numba's compile once
         Run(a.algo, "plan", scheme=SchemeParams(n_episodes=3), profile=RigProfile()).run()
@@ -80,7 +85,8 @@ def main() -> None:
                  "configured": a.configured}  # fmt: skip
     lines = [
         f"{a.algo}, {a.episodes} episodes, training seeds {a.seeds}; control test on noise seed "
-        f"{CONTROL_SEED}; configured profile: {a.configured}",
+        f"{CONTROL_SEED}; configured profile: {a.configured}; {a.selection} selection, "
+        f"α = {agent.alpha:g}",
         "",
         f"| model | variant | median [95 % CI] | min | max | reached {WITHIN} × ceiling "
         "(runs; median episodes) | identify s (median / max) | plan s (median / max) | "
@@ -119,7 +125,7 @@ def main() -> None:
             baselines: dict[str, list[float]] = {"PID": [], "LQR": []}
             for seed in seeds:
                 t0 = time.perf_counter()
-                run = Run(a.algo, variant, "stochastic", seed, scheme=scheme, profile=profile)
+                run = Run(a.algo, variant, a.selection, seed, agent, scheme, profile)
                 if run.model is not None:
                     run.model.base_profile = configured  # as a rig run configured with it has
 
