@@ -144,7 +144,7 @@ def main() -> None:
                 reached.append(next((n for n, c in curve if c >= target), None))
                 for e in run.model.log if run.model is not None else ():
                     identify.append(e["seconds"].get("identify", float("nan")))
-                    if "derive" in e["seconds"]:
+                    if variant == "plan" and "derive" in e["seconds"]:
                         plan.append(e["seconds"]["derive"])
                     total.append(e["seconds"].get("total", float("nan")))
                 entry = {"seed": seed, "combined": final, "curve": curve, "wall_s": wall}

@@ -106,15 +106,6 @@ class RunConfig:
                     registry.check_learner(algo, variant, self.selection)
                 except registry.RegistryError as exc:
                     raise ConfigError(str(exc)) from None
-
-    def learner_params(self, algo: str) -> Any:
-        """``algo``'s own parameters: those given, else its params class's defaults (None for
-        a learner that has none, such as the actor-critics, which read ``agent``)."""
-        given = dict(self.learner)
-        if algo in given:
-            return given[algo]
-        cls = registry.learner_params(algo)
-        return cls() if cls is not None else None
         if self.loop not in LOOPS:
             raise ConfigError(f"unknown loop {self.loop!r}; choose from {', '.join(LOOPS)}")
         if not self.seeds:
@@ -125,6 +116,15 @@ class RunConfig:
             check_together(self.scheme, self.rig)
         except ParameterError as exc:
             raise ConfigError(f"[scheme] {exc}") from None
+
+    def learner_params(self, algo: str) -> Any:
+        """``algo``'s own parameters: those given, else its params class's defaults (None for
+        a learner that has none, such as the actor-critics, which read ``agent``)."""
+        given = dict(self.learner)
+        if algo in given:
+            return given[algo]
+        cls = registry.learner_params(algo)
+        return cls() if cls is not None else None
 
     def to_dict(self) -> dict[str, Any]:
         return {
