@@ -90,8 +90,8 @@ def main() -> None:
         "",
         f"| model | variant | median [95 % CI] | min | max | reached {WITHIN} × ceiling "
         "(runs; median episodes) | identify s (median / max) | plan s (median / max) | "
-        "identify + plan s (max) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "identify + plan s | process CPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def row(model: str, name: str, values: list[float], reached: list | None, times=None) -> None:
@@ -101,11 +101,11 @@ def main() -> None:
         when = f"{len(got)} of {len(v)}; {statistics.median(got):g}" if got else f"0 of {len(v)}"
         if reached is None:  # a controller tuned once: no learning curve
             when = "–"
-        identify, plan, total = times or ([], [], [])
+        identify, plan, total, cpu = times or ([], [], [], [])
         lines.append(
             f"| {model} | {name} | **{med:.3f}** [{lo:.3f}, {hi:.3f}] | {v.min():.3f} | "
             f"{v.max():.3f} | {when} | {two(identify)} | {two(plan)} | "
-            f"{max(total) if total else float('nan'):.2f} |"
+            f"{two(total)} | {two(cpu)} |"
         )
         doc["rows"][f"{model}/{name}"] = {"median": med, "ci": [lo, hi], "values": values,
                                           "reached": reached}  # fmt: skip
@@ -121,7 +121,7 @@ def main() -> None:
             "ideal": RigProfile(),
         }[a.configured]
         for variant in a.variants.split(","):
-            combined, reached, identify, plan, total, runs = [], [], [], [], [], []
+            combined, reached, identify, plan, total, cpu, runs = [], [], [], [], [], [], []
             baselines: dict[str, list[float]] = {"PID": [], "LQR": []}
             for seed in seeds:
                 t0 = time.perf_counter()
@@ -147,6 +147,7 @@ def main() -> None:
                     if variant == "plan" and "derive" in e["seconds"]:
                         plan.append(e["seconds"]["derive"])
                     total.append(e["seconds"].get("total", float("nan")))
+                    cpu.append(e["seconds"].get("process_cpu", float("nan")))
                 entry = {"seed": seed, "combined": final, "curve": curve, "wall_s": wall}
                 if run.model is not None:
                     entry["log"] = run.model.log
@@ -157,7 +158,7 @@ def main() -> None:
                         entry[name] = baselines[name][-1]
                 runs.append(entry)
                 print(f"{model} {variant} seed {seed}: {final:.3f} ({wall:.1f} s)", flush=True)
-            row(model, variant, combined, reached, (identify, plan, total))
+            row(model, variant, combined, reached, (identify, plan, total, cpu))
             doc["rows"][f"{model}/{variant}"]["runs"] = runs
             for name, values in baselines.items():
                 if values:

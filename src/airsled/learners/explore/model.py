@@ -148,7 +148,7 @@ class ModelBasedEpisodes:
         from airsled.identify import IdentifyError, identify_profile
         from airsled.params import ParameterError
 
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         try:
             if not columns:
                 raise IdentifyError("no transitions yet")
@@ -169,6 +169,8 @@ class ModelBasedEpisodes:
                 return
             job.seconds["derive"] = time.perf_counter() - t1
         job.seconds["total"] = time.perf_counter() - t0
+        # the process's CPU seconds meanwhile (its other threads' too: on a rig, the loop's)
+        job.seconds["process_cpu"] = time.process_time() - cpu0
 
     # ---------------------------------------------------------------- the scheme's calls
     def start_episode(self, run: Any, episode: int, kind: str) -> None:
