@@ -73,6 +73,7 @@ def main() -> None:
     from airsled.control import plan_controller
     from airsled.experiments.control import CONTROL_SEED, control_test_policy
     from airsled.metrics import bootstrap_statistic
+    from airsled.model_based.plan import DeployedPlan
     from airsled.params import AgentParams, RigProfile, SchemeParams
     from airsled.scheme import Run
 
@@ -130,7 +131,8 @@ def main() -> None:
                     run.model.base_profile = configured  # as a rig run configured with it has
 
                 def deployed(run: Run = run, profile: RigProfile = profile) -> float:
-                    policy = getattr(run.model, "controller", None) or run.learner
+                    controller = getattr(run.model, "controller", None)
+                    policy = DeployedPlan(controller) if controller is not None else run.learner
                     return float(control_test_policy(policy, profile)["combined"])
 
                 curve = []
@@ -153,7 +155,7 @@ def main() -> None:
                     entry["log"] = run.model.log
                 if a.baselines and variant == "plan" and run.model.profile is not None:
                     for kind, name in (("pid", "PID"), ("lqr", "LQR")):
-                        c = plan_controller(run.model.profile, kind)
+                        c = DeployedPlan(plan_controller(run.model.profile, kind))
                         baselines[name].append(control_test_policy(c, profile)["combined"])
                         entry[name] = baselines[name][-1]
                 runs.append(entry)

@@ -66,6 +66,8 @@ MAY_IMPORT: dict[str, set[str]] = {
     "control": CORE | FILES | {"experiments"},
     # a rig profile fitted to a run's step logs (airsled identify): a tool beside the studies
     "identify": CORE | FILES | TOOLS | {"airsled", "experiments"},
+    # plan and Dyna's Python side (docs/model_based.md): the registry names it, the scheme calls it
+    "model_based": CORE | {"control", "identify"},
     # the scheme on any Gymnasium env: a wrapper of the env, learners behind the contract
     "pseudo_episodic": CORE | {"learners"},
     "studies": CORE

@@ -19,7 +19,7 @@ from airsled.config import RunConfig
 from airsled.experiments import rundir
 from airsled.experiments.runner import RunSpec, grid
 from airsled.io import atomic_write_text
-from airsled.learners.registry import make_learner
+from airsled.learners.registry import EXPLORATION_UPDATES, make_deployed, make_learner
 from airsled.metrics import settling_time, variant_label
 from airsled.params import RigProfile
 from airsled.scheme import observation_box, run_control_test, run_greedy
@@ -27,17 +27,6 @@ from airsled.scheme import observation_box, run_control_test, run_greedy
 CONTROL_STARTS = (0.2, 1.0)  # m, paper §5 (Fig. 6: ± 0.4 m from the target)
 CONTROL_STEPS = 400  # 20 s at 20 Hz, paper §5
 CONTROL_SEED = 0  # the rig-noise stream of every control test
-
-
-def planned_of(config: RunConfig, plan: dict[str, Any]) -> Any:
-    """The controller a *plan* run deploys: the latency-aware DP on its last identified model
-    (``plan`` from :func:`airsled.experiments.rundir.load_plan`); None when it identified
-    none (its learner is tested then). docs/model_based.md."""
-    if plan.get("model") is None:
-        return None
-    from airsled.learners.explore.plan import planned_controller
-
-    return planned_controller(config.rig.replace(**plan["model"]))
 
 
 def learner_of(config: RunConfig, spec: RunSpec, weights: dict[str, Any]) -> Any:
@@ -73,10 +62,8 @@ def control_test_policy(
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
-        if hasattr(policy, "reset") and hasattr(policy, "measurement"):  # a planned controller
-            from airsled.control.controller import control_run
-
-            total, xs, _ = control_run(policy.fresh(), profile, x0, CONTROL_SEED, steps)
+        if hasattr(policy, "rollout"):  # a model-based run's deployed controller
+            total, xs = policy.rollout(profile, x0, CONTROL_SEED, steps)
             result[f"x0={x0:.1f}"] = {
                 "reward": total,
                 "settling_time": settling_time(xs, profile.target, profile.dt),
@@ -115,8 +102,9 @@ def control_test_runs(
     plans: dict[RunSpec, Any] | None = None,
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Per (algo, variant): every seed's control test and the best seed's. ``on_policy(spec)``
-    is called after each run's policy is tested (progress). ``plans``: the controller a *plan*
-    run deploys (:func:`planned_of`), tested instead of its learner where it is not None."""
+    is called after each run's policy is tested (progress). ``plans``: what a model-based run
+    deploys (its registry entry's ``deployed``: *plan*'s controller), tested instead of its
+    learner where it is not None."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
         policy = (plans or {}).get(spec)
@@ -169,9 +157,9 @@ def control_test_dir(
         for spec in grid(config)
     }
     plans = {
-        spec: planned_of(config, rundir.load_plan(run_dir, spec))
+        spec: make_deployed(spec.variant, config.rig, rundir.load_plan(run_dir, spec))
         for spec in grid(config)
-        if spec.variant == "plan"
+        if getattr(EXPLORATION_UPDATES.get(spec.variant), "deployed", None)
     }
     results = control_test_runs(config, weights, steps, on_policy, plans)
     doc = {

@@ -10,7 +10,8 @@ command line's choices, a config file's check) imports neither numba nor the lea
 * An **exploration-episode update** (``--variant NAME``, paper §3.2): ``factory(spec) ->``
   a named tuple whose type selects its kernels (``on_train_step``, ``on_explore_step``); a
   model-based one (*plan*, *Dyna*) also names ``episodes``, ``factory(run) ->`` its Python side,
-  which the scheme calls at the episodes' boundaries (:mod:`airsled.learners.explore.model`).
+  which the scheme calls at the episodes' boundaries (:mod:`airsled.model_based`), and
+  ``deployed``, what its run deploys on the control test.
 * An **exploration policy** (paper §3.1): ``factory(scheme, profile) ->`` a named tuple whose
   type selects its ``explore_action`` kernel.
 
@@ -42,6 +43,7 @@ __all__ = [
     "make_exploration_policy",
     "make_exploration_update",
     "make_learner",
+    "make_deployed",
     "make_model_episodes",
     "register_exploration_policy",
     "register_exploration_update",
@@ -65,6 +67,9 @@ class Entry:
     #: "module:attribute" of a model-based update's Python side, called with the Run (its runs
     #: take the Python-driven loop); None for an update that is all compiled
     episodes: str | None = None
+    #: "module:attribute" of what a model-based run deploys on the control test instead of its
+    #: learner, called with (the run's profile, its plans/RUN.json); None: the learner
+    deployed: str | None = None
 
 
 @dataclass(frozen=True)
@@ -135,16 +140,17 @@ EXPLORATION_UPDATES: dict[str, Entry] = {
     "er": Entry("airsled.learners.explore.replay:make", "ER", "paper §3.2, Algorithm 1"),
     # model-based (beyond the paper; docs/model_based.md)
     "plan": Entry(
-        "airsled.learners.explore.plan:make",
+        "airsled.learners.explore.model:make",
         "plan",
         "docs/model_based.md: identified model, latency-aware DP (docs/control.md)",
-        episodes="airsled.learners.explore.plan:make_episodes",
+        episodes="airsled.model_based.plan:make_episodes",
+        deployed="airsled.model_based.plan:deployed",
     ),
     "dyna": Entry(
-        "airsled.learners.explore.dyna:make",
+        "airsled.learners.explore.model:make",
         "Dyna",
         "docs/model_based.md; Sutton & Barto 2018 §8.2",
-        episodes="airsled.learners.explore.dyna:make_episodes",
+        episodes="airsled.model_based.dyna:make_episodes",
     ),
 }
 
@@ -291,6 +297,15 @@ def make_model_episodes(name: str, run: Any) -> Any:
         raise _unknown("variant", name, EXPLORATION_UPDATES)
     ref = EXPLORATION_UPDATES[name].episodes
     return None if ref is None else _load(ref)(run)
+
+
+def make_deployed(name: str, profile: Any, plan: dict[str, Any]) -> Any:
+    """What a run of the update ``name`` deploys on the control test instead of its learner,
+    from its ``plans/RUN.json`` (None: the learner)."""
+    entry = EXPLORATION_UPDATES.get(name)
+    if entry is None or entry.deployed is None:
+        return None
+    return _load(entry.deployed)(profile, plan)
 
 
 def make_exploration_policy(name: str, scheme: Any, profile: Any) -> Any:

@@ -1,7 +1,7 @@
 """*Dyna*: the learner also trains on transitions the identified rig model generates
 (Sutton 1990, Dyna; Sutton & Barto 2018 §8.2; docs/model_based.md).
 
-Each exploration episode identifies the rig model from the run's own transitions (:mod:`.model`,
+Each exploration episode identifies the rig model from the run's own transitions (:mod:`.episodes`,
 in a thread beside the episode). When the episode ends, the learner runs :data:`DYNA_STEPS`
 steps of its own policy on a simulated rig of that model, placed at the real rig's last
 measured state, and makes its ordinary training update at each (``act`` and ``learn``: A2C
@@ -19,10 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from airsled.learners.explore.model import ModelBasedEpisodes, NoStepUpdate
-from airsled.learners.explore.model import make as make  # the compiled part: no step update
+from airsled.model_based.episodes import ModelBasedEpisodes
 
-__all__ = ["DYNA_STEPS", "DYNA_STREAM", "DynaEpisodes", "NoStepUpdate", "make", "make_episodes"]
+__all__ = ["DYNA_STEPS", "DYNA_STREAM", "DynaEpisodes", "make_episodes"]
 
 #: steps, project choice: as many updates per exploration episode as ER's replay makes on the
 #: paper's scheme (10 draws × 200 steps, paper §3.2), 100 s of simulated rig time

@@ -2,7 +2,7 @@
 and plans a controller on it; the next training episode follows the plan (docs/model_based.md).
 
 The model is :func:`airsled.identify.identify_profile` on every transition before the
-exploration episode (:mod:`.model`); the controller is the latency-aware DP of
+exploration episode (:mod:`.episodes`); the controller is the latency-aware DP of
 :func:`airsled.control.plan_controller` (``"dp"``: the Bellman recursion of docs/optimal.md on
 the model's mean step, its lookahead at the state one step on where the model has latency),
 acting on what the rig measures through the Kalman estimator on the same model
@@ -18,17 +18,17 @@ episodes follow the learner and it learns on-policy, as in the base variant.
 
 What is deployed. The control test (paper §5, Fig. 6) of a *plan* run runs the controller
 planned on the run's last model (``plans/RUN.json`` of the run directory holds it), reset at
-rest; a run that never identified a model is tested on its learner's greedy policy.
+rest (:func:`deployed`, which the registry entry names); a run that never identified a model is
+tested on its learner's greedy policy.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from airsled.learners.explore.model import ModelBasedEpisodes, NoStepUpdate
-from airsled.learners.explore.model import make as make  # the compiled part: no step update
+from airsled.model_based.episodes import ModelBasedEpisodes
 
-__all__ = ["PlanEpisodes", "NoStepUpdate", "make", "make_episodes", "planned_controller"]
+__all__ = ["DeployedPlan", "PlanEpisodes", "deployed", "make_episodes", "planned_controller"]
 
 
 def planned_controller(profile: Any) -> Any:
@@ -82,3 +82,26 @@ class PlanEpisodes(ModelBasedEpisodes):
 
 def make_episodes(run: Any) -> PlanEpisodes:
     return PlanEpisodes(run)
+
+
+class DeployedPlan:
+    """What a *plan* run deploys on the control test: its controller, reset at rest."""
+
+    def __init__(self, controller: Any) -> None:
+        self.controller = controller
+
+    def rollout(self, profile: Any, x0: float, seed: int, steps: int) -> tuple[float, Any]:
+        """One start of the control test (paper §5, Fig. 6): (summed reward, measured x)."""
+        from airsled.control.controller import control_run
+
+        total, xs, _ = control_run(self.controller.fresh(), profile, x0, seed, steps)
+        return total, xs
+
+
+def deployed(profile: Any, plan: dict[str, Any]) -> DeployedPlan | None:
+    """The policy a *plan* run deploys, from its ``plans/RUN.json`` (``plan``) on the run's
+    configured ``profile``: the controller planned on its last model; None when it identified
+    none (its learner is tested then)."""
+    if plan.get("model") is None:
+        return None
+    return DeployedPlan(planned_controller(profile.replace(**plan["model"])))
