@@ -19,7 +19,7 @@ from airsled.config import RunConfig
 from airsled.experiments import rundir
 from airsled.experiments.runner import RunSpec, grid
 from airsled.io import atomic_write_text
-from airsled.learners.registry import make_learner
+from airsled.learners.registry import EXPLORATION_UPDATES, make_deployed, make_learner
 from airsled.metrics import settling_time, variant_label
 from airsled.params import RigProfile
 from airsled.scheme import observation_box, run_control_test, run_greedy
@@ -62,6 +62,15 @@ def control_test_policy(
     result: dict[str, Any] = {}
     combined = 0.0
     for x0 in CONTROL_STARTS:
+        if hasattr(policy, "rollout"):  # a model-based run's deployed controller
+            total, xs = policy.rollout(profile, x0, CONTROL_SEED, steps)
+            result[f"x0={x0:.1f}"] = {
+                "reward": total,
+                "settling_time": settling_time(xs, profile.target, profile.dt),
+                "x": xs.tolist(),
+            }
+            combined += total
+            continue
         if hasattr(policy, "greedy"):
             total, traj = run_greedy(policy, profile, x0, steps, CONTROL_SEED)
         else:
@@ -90,12 +99,18 @@ def control_test_runs(
     weights: dict[RunSpec, dict[str, Any]],
     steps: int = CONTROL_STEPS,
     on_policy: Callable[[RunSpec], None] | None = None,
+    plans: dict[RunSpec, Any] | None = None,
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Per (algo, variant): every seed's control test and the best seed's. ``on_policy(spec)``
-    is called after each run's policy is tested (progress)."""
+    is called after each run's policy is tested (progress). ``plans``: what a model-based run
+    deploys (its registry entry's ``deployed``: *plan*'s controller), tested instead of its
+    learner where it is not None."""
     out: dict[tuple[str, str], dict[str, Any]] = {}
     for spec, w in weights.items():
-        res = control_test_policy(learner_of(config, spec, w), config.rig, steps=steps)
+        policy = (plans or {}).get(spec)
+        if policy is None:
+            policy = learner_of(config, spec, w)
+        res = control_test_policy(policy, config.rig, steps=steps)
         entry = out.setdefault((spec.algo, spec.variant), {"seeds": {}})
         entry["seeds"][spec.seed] = res
         if on_policy is not None:
@@ -141,7 +156,12 @@ def control_test_dir(
         spec: rundir.load_weights(run_dir, spec, learner_of(config, spec, {}).weight_shapes())
         for spec in grid(config)
     }
-    results = control_test_runs(config, weights, steps, on_policy)
+    plans = {
+        spec: make_deployed(spec.variant, config.rig, rundir.load_plan(run_dir, spec))
+        for spec in grid(config)
+        if getattr(EXPLORATION_UPDATES.get(spec.variant), "deployed", None)
+    }
+    results = control_test_runs(config, weights, steps, on_policy, plans)
     doc = {
         f"{a}/{v}": {
             "best_seed": e["best_seed"],

@@ -68,6 +68,7 @@ __all__ = [
     "record_greedy",
     "record_learn",
     "record_learn_explore",
+    "record_learn_off_policy",
     "record_start_train",
     "same_observation",
     "start_train",
@@ -291,6 +292,22 @@ def record_learn_explore(
         rec.update, rec.memory, rec.params, rec.arrays, obs, action, behaviour_prob, reward,
         obs_next, terminal, rec.rng,
     )  # fmt: skip
+
+
+@kernel
+def record_learn_off_policy(
+    rec: LearnerRecord,
+    obs: ObsArray,
+    action: int,
+    behaviour_prob: float,
+    reward: float,
+    obs_next: ObsArray,
+    terminal: bool,
+) -> None:
+    """An off-policy update on a step of another behaviour policy (*plan*'s training steps)."""
+    learn_off_policy(
+        rec.params, rec.arrays, obs, action, behaviour_prob, reward, obs_next, terminal
+    )
 
 
 @kernel

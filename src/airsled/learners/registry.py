@@ -8,7 +8,10 @@ command line's choices, a config file's check) imports neither numba nor the lea
   variants (exploration-episode updates) and selections it supports, and optionally the
   dataclass of its own parameters (a config file's ``[learner.NAME]`` table).
 * An **exploration-episode update** (``--variant NAME``, paper §3.2): ``factory(spec) ->``
-  a named tuple whose type selects its kernels (``on_train_step``, ``on_explore_step``).
+  a named tuple whose type selects its kernels (``on_train_step``, ``on_explore_step``); a
+  model-based one (*plan*, *Dyna*) also names ``episodes``, ``factory(run) ->`` its Python side,
+  which the scheme calls at the episodes' boundaries (:mod:`airsled.model_based`), and
+  ``deployed``, what its run deploys on the control test.
 * An **exploration policy** (paper §3.1): ``factory(scheme, profile) ->`` a named tuple whose
   type selects its ``explore_action`` kernel.
 
@@ -44,6 +47,8 @@ __all__ = [
     "make_exploration_policy",
     "make_exploration_update",
     "make_learner",
+    "make_deployed",
+    "make_model_episodes",
     "register_exploration_policy",
     "register_exploration_update",
     "register_learner",
@@ -63,6 +68,12 @@ class Entry:
     factory: str  # "module:attribute"
     label: str  # the paper's name (tables, figures)
     source: str  # where it comes from (paper section, reference)
+    #: "module:attribute" of a model-based update's Python side, called with the Run (its runs
+    #: take the Python-driven loop); None for an update that is all compiled
+    episodes: str | None = None
+    #: "module:attribute" of what a model-based run deploys on the control test instead of its
+    #: learner, called with (the run's profile, its plans/RUN.json); None: the learner
+    deployed: str | None = None
 
 
 @dataclass(frozen=True)
@@ -106,13 +117,15 @@ class LearnerSpec:
 
 
 _AC = "airsled.learners.actor_critic:make"
+#: the actor-critics' exploration-episode updates: the paper's three and the model-based two
+_AC_VARIANTS = (*VARIANTS, "plan", "dyna")
 _SARSA = "airsled.learners.sarsa_lambda"
 
 #: The learners. The paper's three come first (tables keep this order).
 LEARNERS: dict[str, LearnerEntry] = {
-    "a2c": LearnerEntry(_AC, "A2C", "paper §2.1 eq. 1-4", VARIANTS),
-    "a2c-lambda": LearnerEntry(_AC, "A2C(λ)", "paper §2.1 eq. 5-8", VARIANTS),
-    "ppo": LearnerEntry(_AC, "PPO", "paper §2.1 eq. 5-9", VARIANTS),
+    "a2c": LearnerEntry(_AC, "A2C", "paper §2.1 eq. 1-4", _AC_VARIANTS),
+    "a2c-lambda": LearnerEntry(_AC, "A2C(λ)", "paper §2.1 eq. 5-8", _AC_VARIANTS),
+    "ppo": LearnerEntry(_AC, "PPO", "paper §2.1 eq. 5-9", _AC_VARIANTS),
     "sarsa-lambda": LearnerEntry(
         f"{_SARSA}:make",
         "Sarsa(λ)",
@@ -129,6 +142,20 @@ EXPLORATION_UPDATES: dict[str, Entry] = {
     "base": Entry("airsled.learners.explore.none:make", "base", "paper §3.1 (no update)"),
     "offpac": Entry("airsled.learners.explore.offpac:make", "Off-PAC", "paper §3.2"),
     "er": Entry("airsled.learners.explore.replay:make", "ER", "paper §3.2, Algorithm 1"),
+    # model-based (beyond the paper; docs/model_based.md)
+    "plan": Entry(
+        "airsled.learners.explore.model:make",
+        "plan",
+        "docs/model_based.md: identified model, latency-aware DP (docs/control.md)",
+        episodes="airsled.model_based.plan:make_episodes",
+        deployed="airsled.model_based.plan:deployed",
+    ),
+    "dyna": Entry(
+        "airsled.learners.explore.model:make",
+        "Dyna",
+        "docs/model_based.md; Sutton & Barto 2018 §8.2",
+        episodes="airsled.model_based.dyna:make_episodes",
+    ),
 }
 
 #: The exploration policies (paper §3.1).
@@ -268,6 +295,23 @@ def make_exploration_update(name: str, spec: LearnerSpec) -> tuple[object, ...]:
         raise _unknown("variant", name, EXPLORATION_UPDATES)
     update: tuple[object, ...] = _load(EXPLORATION_UPDATES[name].factory)(spec)
     return update
+
+
+def make_model_episodes(name: str, run: Any) -> Any:
+    """The Python side of the model-based update ``name`` for ``run`` (None for the others)."""
+    if name not in EXPLORATION_UPDATES:
+        raise _unknown("variant", name, EXPLORATION_UPDATES)
+    ref = EXPLORATION_UPDATES[name].episodes
+    return None if ref is None else _load(ref)(run)
+
+
+def make_deployed(name: str, profile: Any, plan: dict[str, Any]) -> Any:
+    """What a run of the update ``name`` deploys on the control test instead of its learner,
+    from its ``plans/RUN.json`` (None: the learner)."""
+    entry = EXPLORATION_UPDATES.get(name)
+    if entry is None or entry.deployed is None:
+        return None
+    return _load(entry.deployed)(profile, plan)
 
 
 def make_exploration_policy(
