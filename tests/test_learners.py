@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
+import airsled
 from airsled import metrics
 from airsled.config import ConfigError, RunConfig, parse_choices
 from airsled.features import MAX_FEATURES, box_basis, fourier_basis
@@ -187,7 +188,8 @@ def test_on_airsled_v0_it_is_the_learner_the_scheme_trains() -> None:
     rewards and exploration, gives the scheme's weights to the bit."""
     run = Run("ppo", "er", "deterministic", seed=2, scheme=SHORT, record_trajectories=True)
     run.run()
-    env = gym.make("airsled:airsled/AirSled-v0")
+    airsled.register_envs()  # airsled is imported already: gym.make("airsled:…") cannot register
+    env = gym.make("airsled/AirSled-v0")
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(2).spawn(2)[0]))
     learner = make_linear_learner(
         env.observation_space, env.action_space, "ppo", "er", "deterministic", rng=rng,

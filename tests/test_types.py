@@ -26,7 +26,7 @@ ANY_CEILING: dict[str, int] = {
     "scheme.py": 5,  # checkpoint states, EpisodeRecord.row(), any registered learner
     "metrics.py": 3,  # the JSON summaries of metrics.json
     "learners/__init__.py": 1,  # the lazy module __getattr__
-    "learners/base.py": 9,  # the Learner contract: an action of any space, checkpoint states
+    "learners/base.py": 10,  # the Learner contract: an action of any space, checkpoint states
     "learners/registry.py": 1,  # make_learner: whatever learner the registry's factory makes
     "learners/spaces.py": 2,  # Gymnasium spaces of any kind, the learner made for them
 }

@@ -22,6 +22,7 @@ it builds a run. docs/extending.md walks through adding each.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -297,21 +298,25 @@ def make_exploration_update(name: str, spec: LearnerSpec) -> tuple[object, ...]:
     return update
 
 
-def make_model_episodes(name: str, run: Any) -> Any:
+def make_model_episodes(name: str, run: object) -> object | None:
     """The Python side of the model-based update ``name`` for ``run`` (None for the others)."""
     if name not in EXPLORATION_UPDATES:
         raise _unknown("variant", name, EXPLORATION_UPDATES)
     ref = EXPLORATION_UPDATES[name].episodes
-    return None if ref is None else _load(ref)(run)
+    if ref is None:
+        return None
+    episodes: object = _load(ref)(run)
+    return episodes
 
 
-def make_deployed(name: str, profile: Any, plan: dict[str, Any]) -> Any:
+def make_deployed(name: str, profile: RigProfile, plan: Mapping[str, object]) -> object | None:
     """What a run of the update ``name`` deploys on the control test instead of its learner,
     from its ``plans/RUN.json`` (None: the learner)."""
     entry = EXPLORATION_UPDATES.get(name)
     if entry is None or entry.deployed is None:
         return None
-    return _load(entry.deployed)(profile, plan)
+    deployed: object | None = _load(entry.deployed)(profile, plan)
+    return deployed
 
 
 def make_exploration_policy(
