@@ -127,6 +127,16 @@ def test_the_top_level_help_lists_every_command(tmp_path: Path, args: list[str])
         assert f" {name} " in proc.stdout, name
 
 
+@pytest.mark.parametrize("args", [["--help"], ["train", "--help"], ["calibrate", "--help"]])
+def test_help_is_plain_text_and_imports_no_rich(tmp_path: Path, args: list[str]) -> None:
+    """The help is click's plain text: typer's rich help (panels, markdown) and rich's console
+    cost 0.1 s of start-up (docs/performance.md, "Command-line start-up")."""
+    code, modules, err = imported(tmp_path, *args)
+    assert code == 0, err
+    assert "typer.rich_utils" not in modules
+    assert not {m for m in modules if m.split(".")[0] == "rich"}
+
+
 @pytest.mark.parametrize("command", all_commands(), ids=" ".join)
 def test_command_help_imports_nothing_heavy(tmp_path: Path, command: list[str]) -> None:
     code, modules, err = imported(tmp_path, *command, "--help")

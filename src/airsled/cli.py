@@ -16,14 +16,8 @@ from typing import Annotated
 
 import typer
 
-from airsled.cli_common import (
-    UserError,
-    check_text_arguments,
-    err,
-    fail,
-    out,
-    tolerate_closed_stdout,
-)
+from airsled import cli_common
+from airsled.cli_common import UserError, check_text_arguments, fail, tolerate_closed_stdout
 from airsled.cli_options import (
     AlgoOption,
     EpisodesOption,
@@ -38,6 +32,7 @@ HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}
 
 app = typer.Typer(
     add_completion=False,
+    rich_markup_mode=None,  # plain help: typer's rich help alone costs 0.1 s of start-up
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     context_settings=HELP_OPTIONS,
@@ -50,7 +45,7 @@ def _version(value: bool) -> None:
     if value:
         from airsled import __version__
 
-        out.print(f"airsled {__version__}", markup=False)
+        cli_common.out.print(f"airsled {__version__}", markup=False)
         raise typer.Exit()
 
 
@@ -86,7 +81,7 @@ def modernise(argv: list[str]) -> list[str]:
             if arg == old or (arg.startswith(old) and not old.startswith("--")):
                 rest = arg[len(old) :].lstrip("=")
                 new[i : i + 1] = [now, rest] if rest else [now]
-                err.print(
+                cli_common.err.print(
                     f"airsled: warning: {old} is deprecated and will stop working in the next "
                     f"release; write {now}",
                     soft_wrap=True,
@@ -177,9 +172,7 @@ def train(
     alpha: Annotated[float | None, typer.Option(help="Common learning rate α.")] = None,
     config_file: Annotated[
         Path | None,
-        typer.Option(
-            "--config", help="TOML file: the flags' keys plus \\[agent], \\[scheme], \\[rig]."
-        ),
+        typer.Option("--config", help="TOML file: the flags' keys plus [agent], [scheme], [rig]."),
     ] = None,
     rig_profile: RigProfileOption = None,
     rig: Annotated[
@@ -285,8 +278,8 @@ def train(
     _check_rig_spec(rig)
     if live and (rig is None or rig == "sim"):
         fail("--live shows a rig run: give --rig serial:PORT (a physical rig or a virtual-rig)")
-    if live and not err.is_terminal:
-        err.print(
+    if live and not cli_common.err.is_terminal:
+        cli_common.err.print(
             "airsled: --live needs a terminal (stderr is not one); running without the live view",
             soft_wrap=True,
             markup=False,
@@ -318,9 +311,9 @@ def train(
         )
     )
     print_table(result.doc)
-    out.print(f"wrote {result.target} in {result.seconds:.1f} s")
+    cli_common.out.print(f"wrote {result.target} in {result.seconds:.1f} s")
     if result.degraded:
-        err.print(f"airsled: rig error: {result.degraded}", soft_wrap=True, markup=False)
+        cli_common.err.print(f"airsled: rig error: {result.degraded}", soft_wrap=True, markup=False)
         raise typer.Exit(3)
 
 
@@ -339,14 +332,14 @@ def report(
     with outdir.writing(run_dir, outdir.TRAIN, doing="airsled report", what="run directory"):
         doc, paths, rebuilt = rundir.redraw(run_dir)
     if rebuilt:
-        err.print(
+        cli_common.err.print(
             f"airsled: {run_dir / 'metrics.json'} was {rebuilt}; rebuilt it from episodes.parquet",
             soft_wrap=True,
             markup=False,
         )
     print_table(doc, paper=paper)
     for p in paths:
-        out.print(f"figure: {p}")
+        cli_common.out.print(f"figure: {p}")
 
 
 # ----------------------------------------------------------------------------- control test
@@ -373,7 +366,9 @@ def control_test(
     try:
         with (
             outdir.writing(run_dir, outdir.TRAIN, doing="airsled control-test"),
-            progress_bar(err) as progress,  # a bar over the policies (a large grid takes a while)
+            progress_bar(
+                cli_common.err
+            ) as progress,  # a bar over the policies (a large grid takes a while)
         ):
             task = progress.add_task("control tests", total=n_policies)
             result = control_test_dir(
@@ -381,8 +376,8 @@ def control_test(
             )
     except OSError as exc:
         fail(f"{exc.filename or run_dir}: cannot write ({exc.strerror})")
-    out.print(result["table"])
-    out.print(f"figure: {result['figure']}")
+    cli_common.out.print(result["table"])
+    cli_common.out.print(f"figure: {result['figure']}")
 
 
 # ----------------------------------------------------------------------------- params
@@ -415,9 +410,9 @@ def params(
                     f"{r['source']} | {r['doc']} |"
                 )
         else:
-            out.print(f"\n[bold]{escape(title)}[/bold]")
+            cli_common.out.print(f"\n[bold]{escape(title)}[/bold]")
             for r in rows:
-                out.print(
+                cli_common.out.print(
                     f"  {r['name']:<22} {r['default']!r:<20} {r['unit']:<12} {r['range']:<16} "
                     f"{r['source']}",
                     markup=False,
@@ -509,7 +504,7 @@ def _run(argv: list[str]) -> None:
         if isinstance(code, int) and code != 0:
             sys.exit(code)
     except UserError as exc:
-        err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
+        cli_common.err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
         sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
@@ -520,25 +515,27 @@ def _run(argv: list[str]) -> None:
         where = f"{exc.filename}: " if exc.filename else ""
         device = type(exc).__module__.split(".")[0] == "serial"  # pyserial's errors are OSErrors
         kind = "rig error" if device else "error"
-        err.print(f"airsled: {kind}: {where}{exc.strerror or exc}", soft_wrap=True, markup=False)
+        cli_common.err.print(
+            f"airsled: {kind}: {where}{exc.strerror or exc}", soft_wrap=True, markup=False
+        )
         sys.exit(3 if device else 2)
     except typer.Abort:
-        err.print("airsled: aborted")
+        cli_common.err.print("airsled: aborted")
         sys.exit(130)
     except Exception as exc:
         if _is_one_of(exc, _USER_ERRORS):
-            err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
+            cli_common.err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
             sys.exit(2)
         if _is_one_of(exc, _BUSY_ERRORS):
-            err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
+            cli_common.err.print(f"airsled: error: {exc}", soft_wrap=True, markup=False)
             sys.exit(3)
         if _is_one_of(exc, _RIG_ERRORS):
-            err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
+            cli_common.err.print(f"airsled: rig error: {exc}", soft_wrap=True, markup=False)
             sys.exit(3)
         # a NUL byte in a path: os.stat and open refuse it (typer checks an existing path's
         # argument with os.stat before any command code runs)
         if isinstance(exc, ValueError) and "null byte" in str(exc):
-            err.print(
+            cli_common.err.print(
                 "airsled: error: an argument contains a NUL byte (\\x00), which no file name "
                 "can hold; remove it",
                 soft_wrap=True,
@@ -547,7 +544,9 @@ def _run(argv: list[str]) -> None:
             sys.exit(2)
         # click's (or typer's vendored click's) usage errors: bad option names, types, counts
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
-            err.print(f"airsled: error: {exc.format_message()}", soft_wrap=True, markup=False)
+            cli_common.err.print(
+                f"airsled: error: {exc.format_message()}", soft_wrap=True, markup=False
+            )
             sys.exit(2)
         raise
 

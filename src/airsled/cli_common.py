@@ -4,7 +4,7 @@ and the two guards ``main()`` puts around every command: arguments that are not 
 refused before anything runs (:func:`check_text_arguments`), and a reader that closes stdout
 early (``airsled params | head -1``) is no failure of the command (:func:`tolerate_closed_stdout`).
 
-Only rich's console is imported here, so that any command's module can use it cheaply.
+Nothing but the standard library is imported here until a console is first used.
 """
 
 from __future__ import annotations
@@ -13,9 +13,10 @@ import errno
 import os
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from rich.console import Console
+if TYPE_CHECKING:
+    from rich.console import Console
 
 __all__ = [
     "UserError",
@@ -27,17 +28,32 @@ __all__ = [
     "tolerate_closed_stdout",
 ]
 
-
-class _Console(Console):
-    def on_broken_pipe(self) -> None:
-        """rich's own answer to a closed pipe is exit code 1 (and stdout to /dev/null, whichever
-        console it was); stdout's closed pipe never gets here (:func:`tolerate_closed_stdout`),
-        and stderr's reaches ``main()`` as the error it is."""
-        raise BrokenPipeError(errno.EPIPE, "the reader of stderr went away")
+#: the command line's two consoles, stderr's and stdout's. They are made on first use (rich's
+#: console costs about 27 ms of start-up, which ``--help`` does not need): see __getattr__.
+err: Console
+out: Console
 
 
-err = _Console(stderr=True, highlight=False)
-out = _Console(highlight=False)
+def _make_consoles() -> None:
+    from rich.console import Console
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:
+            """rich's own answer to a closed pipe is exit code 1 (and stdout to /dev/null,
+            whichever console it was); stdout's closed pipe never gets here
+            (:func:`tolerate_closed_stdout`), and stderr's reaches ``main()`` as the error it
+            is."""
+            raise BrokenPipeError(errno.EPIPE, "the reader of stderr went away")
+
+    globals().update(err=_Console(stderr=True, highlight=False), out=_Console(highlight=False))
+
+
+def __getattr__(name: str) -> Any:
+    """``err`` and ``out``, made when first asked for (PEP 562)."""
+    if name in ("err", "out"):
+        _make_consoles()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class UserError(Exception):

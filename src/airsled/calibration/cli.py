@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
 
 from airsled.calibration.formats import (
     FORCES_HEADER,
@@ -46,6 +45,7 @@ app = typer.Typer(
     "docs/calibration.md).",
     no_args_is_help=True,
     add_completion=False,
+    rich_markup_mode=None,  # plain help, as the main command's (airsled.cli)
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -238,9 +238,9 @@ def thrust_command(
 ) -> None:
     """Fit the thrust curve a(m) = a_max (1 − exp(−m/τ)) and the triangular force noise."""
     from airsled.calibration.thrust import fit_thrust, plot_thrust, read_forces, thrust_table
+    from airsled.cli_common import out as console
     from airsled.config import ConfigError, save_profile
 
-    console = Console(highlight=False)
     try:
         _check_output(out, "profile")
         if figure is not None:
@@ -338,10 +338,10 @@ def sensor_command(
         read_sensor_readings,
         sensor_table,
     )
+    from airsled.cli_common import out as console
     from airsled.config import ConfigError, save_profile
     from airsled.io import atomic_write_text
 
-    console = Console(highlight=False)
     header = header if header is not None else out.parent / HEADER_NAME
     try:
         _check_output(out, "profile")

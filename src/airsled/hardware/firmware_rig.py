@@ -659,7 +659,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise typer.Exit(2) from None
 
     functools.update_wrapper(command, firmware_rig_command)
-    app = typer.Typer(add_completion=False)
+    app = typer.Typer(add_completion=False, rich_markup_mode=None)  # plain help, as airsled.cli
     app.command()(command)
     app(
         args=None if argv is None else list(argv),

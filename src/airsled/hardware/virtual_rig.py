@@ -34,7 +34,7 @@ __all__ = [
 def main(argv: Sequence[str] | None = None) -> None:
     """python -m airsled.hardware.virtual_rig [OPTIONS]: the same command as airsled
     virtual-rig (see :func:`virtual_rig_command`)."""
-    app = typer.Typer(add_completion=False)
+    app = typer.Typer(add_completion=False, rich_markup_mode=None)  # plain help, as airsled.cli
     app.command()(virtual_rig_command)
     app(
         args=None if argv is None else list(argv),
