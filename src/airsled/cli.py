@@ -347,7 +347,9 @@ def report(
 MAX_CONTROL_STEPS = 1_000_000
 
 
-@app.command("control-test")
+@app.command(
+    "control-test", short_help="Run the paper's control test (Fig. 6) on learned policies."
+)
 def control_test(
     run_dir: Annotated[Path, typer.Argument(help="A directory written by airsled train.")],
     steps: Annotated[int, typer.Option(help="Steps per start (paper: 400 = 20 s).")] = 400,
