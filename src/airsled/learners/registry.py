@@ -145,14 +145,14 @@ EXPLORATION_UPDATES: dict[str, Entry] = {
     "er": Entry("airsled.learners.explore.replay:make", "ER", "paper §3.2, Algorithm 1"),
     # model-based (beyond the paper; docs/model_based.md)
     "plan": Entry(
-        "airsled.learners.explore.model:make",
+        "airsled.learners.explore.none:make",
         "plan",
         "docs/model_based.md: identified model, latency-aware DP (docs/control.md)",
         episodes="airsled.model_based.plan:make_episodes",
         deployed="airsled.model_based.plan:deployed",
     ),
     "dyna": Entry(
-        "airsled.learners.explore.model:make",
+        "airsled.learners.explore.none:make",
         "Dyna",
         "docs/model_based.md; Sutton & Barto 2018 §8.2",
         episodes="airsled.model_based.dyna:make_episodes",

@@ -18,8 +18,8 @@ When the data cannot identify a model yet (too few or too short episodes; the pa
 says so in its log (``identified: false`` and the reason): *plan* then follows the learner,
 *Dyna* makes no simulated updates.
 
-The compiled half of these updates does nothing at a step
-(:mod:`airsled.learners.explore.model`): their work is here, at the episodes' boundaries, so
+At a step these updates do nothing: their compiled half is the base variant's
+(:mod:`airsled.learners.explore.none`), and their work is here, at the episodes' boundaries, so
 their runs take the scheme's Python-driven loop.
 """
 

@@ -1,5 +1,7 @@
 """The base variant: exploration episodes only re-seed the start state; nothing is learned from
-them (paper §3.1)."""
+them (paper §3.1). It is also the compiled half of the model-based updates, *plan* and *Dyna*,
+which do nothing at a step: their work is at the episodes' boundaries, in Python
+(:mod:`airsled.model_based`, named by the registry entry's ``episodes``)."""
 
 from __future__ import annotations
 
