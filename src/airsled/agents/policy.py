@@ -28,12 +28,33 @@ IN_ORDER_MAX = 256
 @kernel
 def dot(a: FloatArray, b: FloatArray) -> float:
     """a . b: in order for up to IN_ORDER_MAX entries, else in four interleaved partial sums."""
+    if b.shape[0] <= IN_ORDER_MAX:
+        return _dot_in_order(a, b)
+    return _dot_interleaved(a, b)
+
+
+@kernel
+def row_dot(m: FloatArray, r: int, b: FloatArray) -> float:
+    """m[r] . b, summed as :func:`dot` sums (without making a view of the row)."""
+    if b.shape[0] <= IN_ORDER_MAX:
+        return _row_dot_in_order(m, r, b)
+    return _row_dot_interleaved(m, r, b)
+
+
+# The two ways of summing are kernels of their own: with both loops in one function LLVM
+# compiles the interleaved one about four times slower (4,096 features: 5.1 µs a dot against
+# 1.3 µs apart; benchmarks/bench_linear_gym.py), and the in-order one a little slower too.
+@kernel
+def _dot_in_order(a: FloatArray, b: FloatArray) -> float:
+    acc = 0.0
+    for i in range(b.shape[0]):
+        acc += a[i] * b[i]
+    return acc
+
+
+@kernel
+def _dot_interleaved(a: FloatArray, b: FloatArray) -> float:
     n = b.shape[0]
-    if n <= IN_ORDER_MAX:
-        acc = 0.0
-        for i in range(n):
-            acc += a[i] * b[i]
-        return acc
     s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
     m = n - n % 4
     for i in range(0, m, 4):
@@ -47,14 +68,16 @@ def dot(a: FloatArray, b: FloatArray) -> float:
 
 
 @kernel
-def row_dot(m: FloatArray, r: int, b: FloatArray) -> float:
-    """m[r] . b, summed as :func:`dot` sums (without making a view of the row)."""
+def _row_dot_in_order(m: FloatArray, r: int, b: FloatArray) -> float:
+    acc = 0.0
+    for i in range(b.shape[0]):
+        acc += m[r, i] * b[i]
+    return acc
+
+
+@kernel
+def _row_dot_interleaved(m: FloatArray, r: int, b: FloatArray) -> float:
     n = b.shape[0]
-    if n <= IN_ORDER_MAX:
-        acc = 0.0
-        for i in range(n):
-            acc += m[r, i] * b[i]
-        return acc
     s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
     k = n - n % 4
     for i in range(0, k, 4):
@@ -79,12 +102,7 @@ def softmax_policy(theta: FloatArray, phi: FloatArray, probs: FloatArray) -> Non
     n_actions, n_feat = theta.shape
     hmax = -math.inf
     for b in range(n_actions):
-        if n_feat <= IN_ORDER_MAX:
-            h = 0.0
-            for i in range(n_feat):
-                h += theta[b, i] * phi[i]
-        else:
-            h = row_dot(theta, b, phi)
+        h = row_dot(theta, b, phi)
         probs[b] = h
         if h > hmax:
             hmax = h

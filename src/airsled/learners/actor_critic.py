@@ -67,14 +67,37 @@ class ActorCriticArrays(NamedTuple):
     next_of: np.ndarray  # the observation whose phi the scratch phi_next holds (NaN: none)
     row_obs: np.ndarray  # scratch: a replayed S
     row_obs_next: np.ndarray  # scratch: a replayed S'
+    row_phi: np.ndarray  # ER: phi of replayed observations, by memory row (replay_cache_rows)
+    row_phi_of: np.ndarray  # and the observation each row of row_phi is phi of (NaN: none)
 
 
 #: what a checkpoint keeps (the rest is derived or scratch)
 PERSISTENT = ("theta", "w", "z_theta", "z_w")
 
+#: The most bytes of features ER keeps of its memory's observations (a project limit, not the
+#: paper's): the Acrobot-v1 basis, 4,096 features of each of the 2,000 stored transitions of
+#: the default memory (SchemeParams: 5 episodes of 400 steps), is 62.5 MiB and fits; the air
+#: sled's 16 features of 2,000 transitions are 250 KiB.
+REPLAY_CACHE_BYTES = 64 * 2**20
+
+
+def replay_cache_rows(spec: LearnerSpec) -> int:
+    """The rows of ER's feature cache: one per transition of the memory, as many as
+    :data:`REPLAY_CACHE_BYTES` holds (0 for the variants that replay nothing)."""
+    if spec.variant != "er":
+        return 0
+    capacity = spec.scheme.replay_episodes * spec.scheme.train_steps
+    row_bytes = 8 * n_features(spec.agent.fourier_order, spec.obs_dim)
+    return int(min(capacity, REPLAY_CACHE_BYTES // row_bytes))
+
 
 def new_arrays(
-    n_actions: int, order: int, low: np.ndarray, high: np.ndarray, init: float = 0.0
+    n_actions: int,
+    order: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    init: float = 0.0,
+    cache_rows: int = 0,
 ) -> ActorCriticArrays:
     d = len(low)
     f = n_features(order, d)
@@ -95,6 +118,8 @@ def new_arrays(
         next_of=np.full(d, np.nan),
         row_obs=np.zeros(d),
         row_obs_next=np.zeros(d),
+        row_phi=np.zeros((cache_rows, f)),
+        row_phi_of=np.full((cache_rows, d), np.nan),
     )
 
 
@@ -250,6 +275,55 @@ def off_policy_step(
     )  # fmt: skip
 
 
+@kernel
+def same_bits(a: FloatArray, i: int, a_at: int, b: FloatArray, k: int, b_at: int, d: int) -> bool:
+    """Whether ``a[i, a_at:a_at + d]`` and ``b[k, b_at:b_at + d]`` are the same observation bit
+    for bit (signed zeros told apart; NaN, the empty tag, equals nothing)."""
+    for m in range(d):
+        x = a[i, a_at + m]
+        y = b[k, b_at + m]
+        if x != y or math.copysign(1.0, x) != math.copysign(1.0, y):
+            return False
+    return True
+
+
+@kernel(inline="always")
+def stored_features(
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    transitions: FloatArray,
+    k: int,
+    offset: int,
+    obs: FloatArray,
+    out: FloatArray,
+) -> None:
+    """phi of the stored observation ``transitions[k, offset:offset + d]`` into ``out``
+    (``obs``: scratch for it)."""
+    for j in range(obs.shape[0]):
+        obs[j] = transitions[k, offset + j]
+    learner_features(params, low, span, obs, out)
+
+
+@kernel(inline="always")
+def remember_features(
+    params: AgentKernelParams,
+    low: tuple[float, ...],
+    span: tuple[float, ...],
+    transitions: FloatArray,
+    k: int,
+    offset: int,
+    obs: FloatArray,
+    row_phi: FloatArray,
+    row_phi_of: FloatArray,
+    j: int,
+) -> None:
+    """phi of ``transitions[k, offset:offset + d]`` into the cache's row ``j``, tagged."""
+    stored_features(params, low, span, transitions, k, offset, obs, row_phi[j])
+    for i in range(obs.shape[0]):
+        row_phi_of[j, i] = obs[i]
+
+
 @kernel(inline="always")
 def replayed_steps(
     params: AgentKernelParams,
@@ -266,30 +340,59 @@ def replayed_steps(
     next_of: FloatArray,
     s: FloatArray,
     s_next: FloatArray,
+    row_phi: FloatArray,
+    row_phi_of: FloatArray,
     transitions: FloatArray,
     actions: IntArray,
     rows: IntArray,
     n: int,
 ) -> None:
     """ER's update on each replayed quadruple (Algorithm 1): ratio 1, theta (and w with
-    replay_critic) at ER's rates. ``s``, ``s_next``: scratch for the rows' S and S'."""
+    replay_critic) at ER's rates. ``s``, ``s_next``: scratch for the rows' S and S'.
+
+    phi of a stored S is computed once and kept in the cache row of its memory row
+    (``row_phi``, tagged in ``row_phi_of`` with the observation it is phi of, so that a row
+    the memory overwrote is computed afresh); S' is the next row's S when the two training
+    steps followed each other, and shares its cache row. The same function of the same
+    observation: the same numbers as computing phi at every draw, to the last bit."""
     acted_on[0] = math.nan
     next_of[0] = math.nan
     d = s.shape[0]
+    capacity = transitions.shape[0]
+    cached = row_phi.shape[0]
     for i in range(n):
         k = rows[i]
-        for j in range(d):
-            s[j] = transitions[k, j]
-            s_next[j] = transitions[k, d + j]
-        learner_features(params, low, span, s, phi)
-        learner_features(params, low, span, s_next, phi_next)
-        softmax_policy(theta, phi, probs)
-        g = phi
+        if cached == 0:
+            stored_features(params, low, span, transitions, k, 0, s, phi)
+            stored_features(params, low, span, transitions, k, d, s_next, phi_next)
+            f_s = phi
+            f_next = phi_next
+        else:
+            j = k % cached
+            if not same_bits(row_phi_of, j, 0, transitions, k, 0, d):
+                remember_features(params, low, span, transitions, k, 0, s, row_phi, row_phi_of, j)
+            f_s = row_phi[j]
+            k1 = (k + 1) % capacity
+            j1 = k1 % cached
+            if j1 != j and same_bits(row_phi_of, j1, 0, transitions, k, d, d):
+                f_next = row_phi[j1]
+            elif j1 != j and same_bits(
+                transitions, k1, 0, transitions, k, d, d
+            ):  # the next row's S
+                remember_features(
+                    params, low, span, transitions, k, d, s_next, row_phi, row_phi_of, j1
+                )
+                f_next = row_phi[j1]
+            else:
+                stored_features(params, low, span, transitions, k, d, s_next, phi_next)
+                f_next = phi_next
+        softmax_policy(theta, f_s, probs)
+        g = f_s
         if params.fourier_steps == 1:
-            divide_by_norms(phi, norms, grad)
+            divide_by_norms(f_s, norms, grad)
             g = grad
         replay_step(
-            theta, w, phi, phi_next, transitions[k, 2 * d], actions[k], probs, params.alpha_er,
+            theta, w, f_s, f_next, transitions[k, 2 * d], actions[k], probs, params.alpha_er,
             params.gamma, params.replay_critic, params.alpha_er_critic, g,
         )  # fmt: skip
 
@@ -374,7 +477,8 @@ def ac_learn_replayed(
     a = arrays
     replayed_steps(
         params, a.low, a.span, a.theta, a.w, a.norms, a.phi, a.phi_next, a.probs_scratch,
-        a.grad, a.acted_on, a.next_of, a.row_obs, a.row_obs_next, transitions, actions, rows, n,
+        a.grad, a.acted_on, a.next_of, a.row_obs, a.row_obs_next, a.row_phi, a.row_phi_of,
+        transitions, actions, rows, n,
     )  # fmt: skip
 
 
@@ -386,6 +490,11 @@ def make(spec: LearnerSpec) -> CompiledLearner:
     variant = spec.variant if spec.variant in VARIANTS else "base"
     params = spec.agent.kernel_params(spec.algo, variant, spec.selection)
     arrays = new_arrays(
-        spec.n_actions, spec.agent.fourier_order, spec.low, spec.high, spec.agent.init_weight
+        spec.n_actions,
+        spec.agent.fourier_order,
+        spec.low,
+        spec.high,
+        spec.agent.init_weight,
+        replay_cache_rows(spec),
     )
     return CompiledLearner(spec, params, arrays, PERSISTENT, weights=("theta", "w"))
