@@ -302,3 +302,77 @@ def test_exploration_policy_is_forced_exactly_in_the_safety_zone(x, v, half, see
         assert override == 0
         assert a in (LOW_HALF if half == LOW else HIGH_HALF)
         assert b == pytest.approx(1 / 6, rel=RTOL)
+
+
+# --------------------------------------------------------------------------------------
+# ER's feature cache: phi of a stored observation is computed once, with the same numbers
+# --------------------------------------------------------------------------------------
+#: the cache's bytes (None: as it comes) and the rows that gives a memory of 100 transitions
+CACHES = {"none": (0, 0), "7 rows, shared": (7 * 16 * 8, 7), "a row a transition": (None, 100)}
+
+
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_er_gives_the_same_run_whatever_its_feature_cache_holds(algo, monkeypatch) -> None:
+    """The replayed quadruples' features come from a cache of the memory's rows (tagged with the
+    observation each is phi of): a run is the same to the last bit with no cache, with a cache
+    smaller than the memory (rows evict each other) and with one row per transition, while the
+    ring overwrites its oldest quadruples."""
+    from airsled.learners import actor_critic
+    from airsled.scheme import Run
+
+    scheme = SchemeParams(n_episodes=15, train_steps=50, explore_steps=40, replay_episodes=2)
+    agent = AgentParams(step_scaling="fourier")
+    runs = {}
+    for name, (cache_bytes, rows) in CACHES.items():
+        if cache_bytes is not None:
+            monkeypatch.setattr(actor_critic, "REPLAY_CACHE_BYTES", cache_bytes)
+        else:
+            monkeypatch.undo()
+        run = Run(algo, "er", seed=4, agent=agent, scheme=scheme).run()
+        assert run.learner.memory.meta[0] == 100 and len(run.learner.arrays.row_phi) == rows
+        runs[name] = run
+    assert (runs["none"].learner.arrays.theta != 0).any()
+    for name, run in runs.items():
+        assert [r.ret for r in run.records] == [r.ret for r in runs["none"].records], name
+        np.testing.assert_array_equal(run.learner.arrays.theta, runs["none"].learner.arrays.theta)
+
+
+def test_er_cache_follows_a_memory_loaded_from_a_checkpoint(monkeypatch) -> None:
+    """A memory loaded into a learner (set_state) holds other observations than its cache was
+    filled from: the replays use phi of the loaded ones, as a learner without a cache does
+    (here on a 3-dimensional box, the d-dimensional basis)."""
+    from airsled.learners import actor_critic
+
+    low, high = np.array([-1.0, 0.0, -2.0]), np.array([1.0, 1.0, 2.0])
+    scheme = SchemeParams(train_steps=20, replay_episodes=1)
+
+    def learner(seed: int):
+        return make_learner(
+            "a2c", "er", low=low, high=high, n_actions=3, rng=np.random.default_rng(seed),
+            agent=AgentParams(fourier_order=2), scheme=scheme,
+        )  # fmt: skip
+
+    def fill(lr, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        s = rng.uniform(low, high)
+        for _ in range(25):  # consecutive steps: S' is the next quadruple's S
+            s2 = rng.uniform(low, high)
+            a, weight = lr.act(s)
+            lr.learn(s, a, weight, -float(s2[0] ** 2), s2, False)
+            s = s2
+
+    cached, other = learner(0), learner(1)
+    assert cached.arrays.row_phi.shape == (20, 27)
+    fill(cached, 10)
+    cached.learn_explore(low, 0, 1 / 3, 0.0, low, False)  # the cache now holds its own rows
+    fill(other, 11)
+    state = other.get_state()
+    monkeypatch.setattr(actor_critic, "REPLAY_CACHE_BYTES", 0)
+    uncached = learner(2)
+    assert uncached.arrays.row_phi.shape == (0, 27)
+    for lr in (cached, uncached):
+        lr.set_state(state)
+        for _ in range(3):
+            lr.learn_explore(low, 0, 1 / 3, 0.0, low, False)
+    np.testing.assert_array_equal(cached.arrays.theta, uncached.arrays.theta)
+    assert np.isfinite(cached.arrays.theta).all() and (cached.arrays.theta != 0).any()
