@@ -213,6 +213,29 @@ def test_the_rule_says_not_learned_when_even_the_oracle_does_not_improve() -> No
     assert learned["verdict"] == "closes most" and learned["headline"] == "scheme"
 
 
+def test_a_linear_run_whose_weights_went_non_finite_is_a_divergence(monkeypatch) -> None:
+    """NaN weights still act (the greedy action of NaN preferences is the first) and their
+    returns stay finite: the weights, not the returns, tell that the run diverged."""
+    import numpy as np
+
+    from airsled.learners import base
+    from airsled.studies.generalize.study import diverged
+
+    spec = RunSpec("MountainCar-v0", "linear-a2c", "scheme", 0, 400, 200, 1, 100, 50, 2, None)
+    clean = train_one(spec)
+    assert clean["weights_finite"] is True and not diverged(clean)
+
+    weights = base.CompiledLearner.weights
+    monkeypatch.setattr(
+        base.CompiledLearner,
+        "weights",
+        lambda self: {k: np.full_like(v, np.nan) for k, v in weights(self).items()},
+    )
+    broken = train_one(spec)
+    assert all(math.isfinite(v) for v in broken["eval_returns"])
+    assert broken["weights_finite"] is False and diverged(broken)
+
+
 # ----------------------------------------------------------------------------- bad input
 ENVS = """
 import gymnasium as gym

@@ -173,8 +173,8 @@ def generalize_command(
     out.print(f"wrote {out_dir / 'STUDY.md'} in {time.perf_counter() - t0:.1f} s")
     if doc["diverged"]:
         err.print(
-            f"airsled: {len(doc['diverged'])} run(s) diverged (non-finite returns); STUDY.md "
-            "lists them",
+            f"airsled: {len(doc['diverged'])} run(s) diverged (non-finite returns or weights); "
+            "STUDY.md lists them",
             soft_wrap=True,
             markup=False,
         )

@@ -177,7 +177,7 @@ def write_report(out: Path, doc: dict[str, Any]) -> Path:
     ]
     if doc["diverged"]:
         lines += [
-            f"**{len(doc['diverged'])} run(s) diverged** (non-finite returns): "
+            f"**{len(doc['diverged'])} run(s) diverged** (non-finite returns or weights): "
             + ", ".join("/".join(k) for k in doc["diverged"]),
             "",
         ]

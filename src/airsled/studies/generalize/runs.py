@@ -244,7 +244,9 @@ def _linear_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, An
         on_step=on_step,
     )
     evaluator.finish(learner.greedy, env.total_steps)
-    return {}
+    # a weight that went NaN or infinite still acts (the greedy action of NaN preferences is
+    # the first), and its returns stay finite: the weights say whether the run diverged
+    return {"weights_finite": all(bool(np.isfinite(w).all()) for w in learner.weights().values())}
 
 
 def train_one(spec: RunSpec) -> dict[str, Any]:

@@ -398,7 +398,11 @@ def summarise(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 # ----------------------------------------------------------------------------- the run
 def diverged(result: dict[str, Any]) -> bool:
+    """Whether a run diverged: a non-finite return, or (the linear learners) a non-finite
+    weight, which acts on as if it learned nothing while its returns stay finite."""
     values = [result["auc"], result["continuing_avg_reward"], *result["eval_returns"]]
+    if result.get("weights_finite") is False:
+        return True
     return not all(math.isfinite(float(v)) for v in values)
 
 
