@@ -35,6 +35,7 @@ from airsled.jit import kernel
 from airsled.learners import kernels as lk
 from airsled.learners.explore.halves import HIGH, LOW
 from airsled.learners.registry import (
+    ModelEpisodes,
     make_exploration_policy,
     make_learner,
     make_model_episodes,
@@ -300,7 +301,7 @@ class Run:
         self.terminal_at_end = int(self.agent_params.episode_end == "terminal")
         self._compiled = getattr(self.learner, "compiled", False)
         #: the Python side of a model-based update (plan, Dyna), None for the others
-        self.model: Any = make_model_episodes(variant, self)
+        self.model: ModelEpisodes | None = make_model_episodes(variant, self)
         if not (isinstance(rig, SimulatedRig) and self._compiled) or self.model is not None:
             loop = "python"  # a physical rig (or a Python learner) is driven step by step
         self.loop = loop
@@ -393,8 +394,9 @@ class Run:
         total, overrides, clips = 0.0, 0, 0
         record = traj.shape[0] > 0
         planned = None  # plan: the controller a training episode follows (docs/model_based.md)
-        if kind != "explore" and hasattr(self.model, "training_controller"):
-            planned = self.model.training_controller(obs)
+        plans = getattr(self.model, "training_controller", None)  # a ModelEpisodes that plans
+        if kind != "explore" and plans is not None:
+            planned = plans(obs)
         for t in range(n_steps):
             if self.should_stop is not None and self.should_stop():
                 raise EpisodeAborted(f"episode {self.episode} stopped at step {t}")

@@ -24,7 +24,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from airsled.params import SELECTIONS, VARIANTS, AgentParams, FloatArray, RigProfile, SchemeParams
 
@@ -39,6 +39,7 @@ __all__ = [
     "Entry",
     "LearnerEntry",
     "LearnerSpec",
+    "ModelEpisodes",
     "RegistryError",
     "check_learner",
     "learner_entry",
@@ -137,6 +138,30 @@ LEARNERS: dict[str, LearnerEntry] = {
         variant_labels={"offpac": "Sarsa(λ) off-policy"},
     ),
 }
+
+
+class ModelEpisodes(Protocol):
+    """The Python side of a model-based exploration-episode update (*plan*, *Dyna*:
+    docs/model_based.md), which the scheme calls at the episodes' boundaries; the registry
+    entry's ``episodes`` makes it (``factory(run) ->``). ``run`` is the scheme's
+    :class:`airsled.scheme.Run`. One that also has ``training_controller(obs)`` gives the
+    controller the next training episode follows (*plan*)."""
+
+    def start_episode(self, run: object, episode: int, kind: str) -> None:
+        """Before episode ``episode`` of ``kind``: an exploration episode starts its model's
+        identification here, beside the episode."""
+
+    def end_episode(self, run: object, episode: int, kind: str, trajectory: np.ndarray) -> None:
+        """After it, with its steps' rows: keeps the transitions, adopts a finished model."""
+
+    def abandon(self, run: object) -> None:
+        """The episode did not finish (an error, a stop): no identification outlives it."""
+
+    def get_state(self) -> dict[str, object]:
+        """The transitions and the model, for a checkpoint that resumes bit for bit."""
+
+    def set_state(self, state: dict[str, object]) -> None: ...
+
 
 #: The exploration-episode updates (the paper's variants, §3.2).
 EXPLORATION_UPDATES: dict[str, Entry] = {
@@ -298,14 +323,14 @@ def make_exploration_update(name: str, spec: LearnerSpec) -> tuple[object, ...]:
     return update
 
 
-def make_model_episodes(name: str, run: object) -> object | None:
+def make_model_episodes(name: str, run: object) -> ModelEpisodes | None:
     """The Python side of the model-based update ``name`` for ``run`` (None for the others)."""
     if name not in EXPLORATION_UPDATES:
         raise _unknown("variant", name, EXPLORATION_UPDATES)
     ref = EXPLORATION_UPDATES[name].episodes
     if ref is None:
         return None
-    episodes: object = _load(ref)(run)
+    episodes: ModelEpisodes = _load(ref)(run)
     return episodes
 
 
