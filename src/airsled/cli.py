@@ -108,6 +108,7 @@ _SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("airsled.calibration.cli", "app"),
     "generalize": ("airsled.studies.generalize.command", "generalize_command"),
     "identify": ("airsled.identify.command", "identify_command"),
+    "model-based": ("airsled.studies.model_based.command", "model_based_command"),
 }
 
 
