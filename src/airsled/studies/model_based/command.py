@@ -69,8 +69,15 @@ def model_based_command(
     ] = 0.25,
     baselines: Annotated[
         bool,
-        typer.Option(help="Tune PID and LQR on each plan run's last model (docs/control.md)."),
+        typer.Option(
+            help="Tune PID and LQR on each plan run's last model, ideal and realistic "
+            "(docs/control.md)."
+        ),
     ] = True,
+    ripple_offpac: Annotated[
+        bool,
+        typer.Option(help="Also run Off-PAC of each learner on the ripple case (longer)."),
+    ] = False,
     jobs: JobsOption = 0,
     overwrite: OverwriteOption = False,
 ) -> None:
@@ -99,6 +106,7 @@ def model_based_command(
             ripple_amplitude=ripple_amplitude,
             ripple_wavelength=ripple_wavelength,
             baselines=baselines,
+            ripple_offpac=ripple_offpac,
         )
     except so.StudyError as exc:
         fail(str(exc))

@@ -65,6 +65,10 @@ MODEL_FREE = tuple(
     (algo, variant) for algo in ("a2c", "a2c-lambda", "ppo") for variant in ("base", "offpac", "er")
 )
 MODEL_BASED = (("a2c", "plan"), ("a2c", "dyna"))
+#: the ripple case's model-free variants: base and ER of each learner (Off-PAC, the worst of
+#: the three on the ideal model after 101 episodes for every learner, docs/model_based.md, is
+#: left out to keep the study within its time; ``--ripple-offpac`` adds it)
+RIPPLE_MODEL_FREE = tuple((a, v) for a, v in MODEL_FREE if v != "offpac")
 PLAN_EPISODES = 10  # episodes per plan / Dyna run (docs/model_based.md's targets: 10)
 QUICK_PLAN_EPISODES = 4  # --quick: two exploration episodes, so two fits
 MIN_PLAN_EPISODES = 2  # a training episode, then the exploration episode that fits a model
@@ -74,8 +78,11 @@ MIN_PLAN_EPISODES = 2  # a training episode, then the exploration episode that f
 #: model-free episode driven step by step (the ripple rig); one fit and plan (or Dyna's 2000
 #: simulated steps) per exploration episode; the PID and LQR tuning of a plan run.
 CPU_S_COMPILED_EPISODE = 0.002
-CPU_S_PYTHON_EPISODE = 0.025
-CPU_S_FIT = {"ideal": 2.4, "realistic": 3.0, "ripple": 3.0}
+CPU_S_PYTHON_EPISODE = 0.0225
+CPU_S_FIT = {
+    "plan": {"ideal": 3.0, "realistic": 3.5, "ripple": 5.0},
+    "dyna": {"ideal": 0.6, "realistic": 3.0, "ripple": 2.8},
+}
 CPU_S_BASELINES = 3.5
 CPU_S_START = 0.3
 
@@ -130,6 +137,7 @@ class ModelBasedOptions(StudyOptions):
     ripple_amplitude: float = STUDY_RIPPLE.amplitude
     ripple_wavelength: float = STUDY_RIPPLE.wavelength
     baselines: bool = True
+    ripple_offpac: bool = False
 
     name: ClassVar[str] = "model-based"
     min_seeds: ClassVar[int] = 2
@@ -186,6 +194,8 @@ class ModelBasedOptions(StudyOptions):
             args += ["--ripple-wavelength", f"{self.ripple_wavelength:g}"]
         if not self.baselines:
             args.append("--no-baselines")
+        if self.ripple_offpac:
+            args.append("--ripple-offpac")
         return args
 
 
@@ -212,7 +222,9 @@ class RunSpec:
 
 
 def plan_runs(options: ModelBasedOptions) -> list[RunSpec]:
-    """Every run of the study, the long ones (plan, Dyna) first so that the pool ends evenly."""
+    """Every run of the study, the long ones (plan, Dyna) first so that the pool ends evenly.
+    PID and LQR are tuned on the plan runs of the ideal and realistic models (the ripple case's
+    plan runs are tested alone)."""
     cases = make_cases(options.ripple)
     seeds = options.run_seeds
     specs = []
@@ -223,12 +235,15 @@ def plan_runs(options: ModelBasedOptions) -> list[RunSpec]:
                 specs.append(
                     RunSpec(
                         case, algo, variant, seed, options.n_plan_episodes, "stochastic", None,
-                        options.baselines and variant == "plan",
+                        options.baselines and variant == "plan" and not case.ripple.on,
                     )
                 )  # fmt: skip
     for name in options.cases:
         case = cases[name]
-        for algo, variant in MODEL_FREE:
+        model_free = (
+            RIPPLE_MODEL_FREE if case.ripple.on and not options.ripple_offpac else MODEL_FREE
+        )
+        for algo, variant in model_free:
             for seed in seeds:
                 specs.append(
                     RunSpec(
@@ -245,7 +260,7 @@ def estimate_cpu_s(specs: Sequence[RunSpec]) -> float:
     for s in specs:
         total += CPU_S_START
         if s.model_based:
-            total += CPU_S_FIT[s.case.name] * (s.episodes // 2) + 0.3 * s.episodes
+            total += CPU_S_FIT[s.variant][s.case.name] * (s.episodes // 2) + 0.3 * s.episodes
             total += CPU_S_BASELINES if s.baselines else 0.0
         elif s.case.ripple.on:
             total += CPU_S_PYTHON_EPISODE * s.episodes
