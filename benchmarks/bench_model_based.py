@@ -24,6 +24,10 @@ same control test.
     python benchmarks/bench_model_based.py --models realistic --variants base,offpac,er \
         --episodes 101 --selection deterministic --alpha 1e-3    # the rig study's settings
 
+The medians over 30 seeds beside the paper's variants, with learning curves and the track's
+ripple, are ``airsled model-based``'s (docs/model_based/STUDY.md); this benchmark keeps the
+configured-profile cases below and the timings.
+
 ``--configured``: the profile the run is configured with, which the fit starts from and takes
 every value it does not fit from (on a physical rig: the default or ``airsled calibrate``'s).
 ``true`` (default): the simulated rig's own. ``off10``: thrust a_max +10 %, gravity -10 %
@@ -38,10 +42,8 @@ import json
 import statistics
 import time
 
-#: the control test's ceilings (combined reward): the ideal model's optimum (docs/optimal.md)
-#: and the realistic model's latency-aware DP on its true model (docs/control.md)
-CEILING = {"ideal": -5.165, "realistic": -5.99}
-WITHIN = 1.2  # "reached": a combined reward of at least 1.2 × the ceiling
+# the control test's ceilings and the "reached" rule: the study's (docs/model_based.md)
+from airsled.studies.model_based.study import CEILING, WITHIN  # noqa: E402
 
 
 def seeds_of(text: str) -> list[int]:

@@ -73,7 +73,8 @@ MAY_IMPORT: dict[str, set[str]] = {
     "studies": CORE
     | FILES
     | TOOLS
-    | {"airsled", "experiments", "control", "identify", "pseudo_episodic"},
+    # model_based: the model-based study tests what a plan run deploys (docs/model_based.md)
+    | {"airsled", "experiments", "control", "identify", "pseudo_episodic", "model_based"},
     "tune": CORE | FILES | TOOLS | {"airsled", "experiments"},
     "cli": CORE | FILES | TOOLS | {"airsled", "experiments", "hardware", "cli"},
 }
