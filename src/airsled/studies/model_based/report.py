@@ -237,6 +237,34 @@ def _findings(doc: Mapping[str, Any], cases: Mapping[str, Case]) -> list[str]:
     return out
 
 
+def _run_seconds(summary: Mapping[str, Mapping[str, Any]]) -> str:
+    parts = []
+    for name, rows in summary.items():
+        for key in ("a2c-plan", "a2c-dyna", "a2c-base"):
+            if key in rows:
+                parts.append(f"{name} {_label(key).replace('*', '')} {rows[key]['wall_s']:.2f}")
+    return "; ".join(parts)
+
+
+def _flatness(summary: Mapping[str, Mapping[str, Any]]) -> str:
+    """How much *plan*'s and *Dyna*'s median curves move after their first model."""
+    out = []
+    for key in ("a2c-plan", "a2c-dyna"):
+        moves = []
+        for name, rows in summary.items():
+            if key not in rows:
+                continue
+            medians = rows[key]["curve"]["median"][1:]  # from the first model on
+            if len(medians) > 1:
+                moves.append(f"{name} {max(medians) - min(medians):.3g}")
+        if moves:
+            out.append(
+                f"{_label(key).split(' (')[0]}'s median moves after its first model by at "
+                f"most {', '.join(moves)} (the range of its medians from episode 2 on)"
+            )
+    return ("; ".join(out) + ".") if out else ""
+
+
 def _fitted(results: Sequence[Mapping[str, Any]], case: str, realistic: bool) -> str:
     import statistics
 
@@ -295,9 +323,8 @@ def render(
         lines += [
             f"Why {plan_ep} episodes for *plan* and *Dyna*: each exploration episode fits and "
             "plans a model (the seconds are in the tables), which makes a model-based run "
-            "some hundred times longer than a compiled model-free one; *plan*'s curve is flat "
-            "from its first model on (the figure), *Dyna*'s is not, so *Dyna* after "
-            f"{plan_ep} episodes is not *Dyna* converged.",
+            "far longer than a compiled model-free one (median seconds per run: "
+            f"{_run_seconds(summary)}). {_flatness(summary)}",
             "",
         ]
     lines += ["## What it says", "", *_findings(doc, cases), ""]
