@@ -94,7 +94,7 @@ def plot_curves(
     from airsled.io import make_folder, save_figure
 
     names = [c for c in cases if c in summary]
-    fig = Figure(figsize=(5.2 * len(names), 5.0), layout="constrained")
+    fig = Figure(figsize=(5.2 * len(names), 5.6), layout="constrained")
     axes = fig.subplots(1, len(names), squeeze=False, sharey=True)[0]
     for ax, name in zip(axes, names, strict=True):
         rows = summary[name]
@@ -114,14 +114,16 @@ def plot_curves(
             ax.fill_between(c["episodes"], c["low"], c["high"], color=color, alpha=0.12, lw=0)
         case = cases[name]
         ax.axhline(WITHIN * case.ceiling, color="gray", ls="--", lw=1.0,
-                   label=f"{WITHIN} × ceiling ({WITHIN * case.ceiling:.2f})")  # fmt: skip
+                   label=f"{WITHIN} × the panel's ceiling")  # fmt: skip
         ax.set_yscale("symlog", linthresh=10.0)
         ax.set_title(_TITLES.get(name, name), fontsize=10.5)
         ax.set_xlabel("Episodes run")
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=9)
     axes[0].set_ylabel("Control test, median over seeds (combined reward)")
-    axes[-1].legend(loc="lower right", fontsize=7.5, framealpha=0.85, ncol=2)
+    fullest = max(axes, key=lambda ax: len(ax.get_legend_handles_labels()[1]))
+    handles, labels = fullest.get_legend_handles_labels()  # every variant of any panel
+    fig.legend(handles, labels, loc="outside lower center", fontsize=8, ncol=7, frameon=False)
     make_folder(path.parent)
     return save_figure(fig, path, dpi=130, format="png")
 
