@@ -157,6 +157,10 @@ class ModelEpisodes(Protocol):
     def abandon(self, run: object) -> None:
         """The episode did not finish (an error, a stop): no identification outlives it."""
 
+    def notes(self) -> list[str]:
+        """What ``airsled train`` tells the user of the run's models at its end (one line
+        each; e.g. the exploration episodes in which no model could be identified)."""
+
     def get_state(self) -> dict[str, object]:
         """The transitions and the model, for a checkpoint that resumes bit for bit."""
 

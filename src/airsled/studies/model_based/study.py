@@ -329,7 +329,9 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         "final": curve[-1][1],
         "reached": next((n for n, c in curve if c >= target), None),
     }
-    if run.model is not None:
+    from airsled.model_based.episodes import ModelBasedEpisodes
+
+    if isinstance(run.model, ModelBasedEpisodes):  # plan, Dyna: their models' log
         log = run.model.log
         record["fit_s"] = [e["seconds"].get("total", math.nan) for e in log]
         record["identified"] = [bool(e.get("identified", False)) for e in log]
