@@ -42,6 +42,7 @@ __all__ = [
     "StudyOptions",
     "deprecated",
     "parse_seed_list",
+    "seeds_or_count",
     "parse_settings",
     "parse_value",
 ]
@@ -87,6 +88,19 @@ def parse_seed_list(
         return parse_seeds(text), None
     except ConfigError as exc:
         raise StudyError(f"{flag}: {exc}") from None
+
+
+def seeds_or_count(
+    text: str | None, n_seeds: int | None, flag: str = "--seeds", count_flag: str = "--n-seeds"
+) -> tuple[tuple[int, ...] | None, int | None]:
+    """A study command's ``--seeds TEXT`` and ``--n-seeds N`` as (seeds, count), at most one
+    of them given (:func:`parse_seed_list` reads the text, an old bare count included)."""
+    seeds, count = parse_seed_list(text, flag, count_flag)
+    if count is not None and n_seeds is not None:
+        raise StudyError(
+            f"{flag} {count} (a number of seeds) and {count_flag} {n_seeds}: give one of them"
+        )
+    return seeds, count if count is not None else n_seeds
 
 
 def parse_value(text: str) -> Any:

@@ -80,13 +80,11 @@ def generalize_command(
     from airsled.studies.generalize.options import GeneralizeOptions
 
     t0 = time.perf_counter()
-    seed_list, count = so.parse_seed_list(seeds)
-    if count is not None and n_seeds is not None:
-        fail(f"--seeds {count} (a number of seeds) and --n-seeds {n_seeds}: give one of them")
+    seed_list, count = so.seeds_or_count(seeds, n_seeds)
     options = GeneralizeOptions(
         quick=quick,
         seeds=seed_list,
-        n_seeds=count if count is not None else n_seeds,
+        n_seeds=count,
         jobs=jobs,
         overwrite=overwrite,
         envs=tuple(env or ()),

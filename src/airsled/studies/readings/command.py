@@ -94,22 +94,20 @@ def readings_command(
     overwrite: OverwriteOption = False,
 ) -> None:
     """Run the paper's studies under each reading of its ambiguities; write DIR/READINGS.md."""
-    from airsled.cli_common import fail, out
+    from airsled.cli_common import out
     from airsled.config import load_profile
     from airsled.experiments.outdir import check_new
     from airsled.studies import options as so
     from airsled.studies.readings import study as rd
 
     t0 = time.perf_counter()
-    seed_list, count = so.parse_seed_list(seeds)
-    if count is not None and n_seeds is not None:
-        fail(f"--seeds {count} (a number of seeds) and --n-seeds {n_seeds}: give one of them")
+    seed_list, count = so.seeds_or_count(seeds, n_seeds)
     if rig_profile is not None:
         load_profile(rig_profile)  # a bad profile fails before anything runs
     options = rd.ReadingsOptions(
         quick=quick,
         seeds=seed_list,
-        n_seeds=count if count is not None else n_seeds,
+        n_seeds=count,
         episodes=episodes,
         jobs=jobs,
         only=tuple(only or ()),

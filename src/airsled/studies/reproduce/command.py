@@ -142,13 +142,11 @@ def reproduce(
     if powered_seeds is not None:
         so.deprecated("--powered-seeds", f"--n-powered-seeds {powered_seeds}")
         n_powered_seeds = powered_seeds if n_powered_seeds is None else n_powered_seeds
-    seed_list, count = so.parse_seed_list(seeds)
-    if count is not None and n_seeds is not None:
-        fail(f"--seeds {count} (a number of seeds) and --n-seeds {n_seeds}: give one of them")
+    seed_list, count = so.seeds_or_count(seeds, n_seeds)
     options = rp.Options(
         quick=quick,
         seeds=seed_list,
-        n_seeds=count if count is not None else n_seeds,
+        n_seeds=count,
         episodes=episodes,
         jobs=jobs,
         rig_profile=rig_profile,

@@ -114,27 +114,20 @@ def rig_fit_command(
     Writes DIR/RIGFIT.md and DIR/paper-rig-fitted.toml (FITTED TO THE PAPER'S PUBLISHED
     RESULTS, NOT MEASURED), which --rig-profile accepts.
     """
-    from airsled.cli_common import fail
     from airsled.experiments.outdir import check_new
     from airsled.experiments.runner import Interrupted
     from airsled.studies import options as so
     from airsled.studies.rigfit.fit import fmt_values, rmse
     from airsled.studies.rigfit.study import LABEL, PROFILE_NAME, Options, prepare
 
-    seed_list, count = so.parse_seed_list(seeds)
-    fit_list, fit_count = so.parse_seed_list(fit_seeds, "--fit-seeds", "--n-fit-seeds")
-    for given, flag, other in (
-        (count, "--seeds", n_seeds),
-        (fit_count, "--fit-seeds", n_fit_seeds),
-    ):
-        if given is not None and other is not None:
-            fail(f"{flag} {given} (a number of seeds) and --n{flag[1:]} {other}: give one of them")
+    seed_list, count = so.seeds_or_count(seeds, n_seeds)
+    fit_list, fit_count = so.seeds_or_count(fit_seeds, n_fit_seeds, "--fit-seeds", "--n-fit-seeds")
     options = Options(
         quick=quick,
         seeds=seed_list,
-        n_seeds=count if count is not None else n_seeds,
+        n_seeds=count,
         fit_seeds=fit_list,
-        n_fit_seeds=fit_count if fit_count is not None else n_fit_seeds,
+        n_fit_seeds=fit_count,
         episodes=episodes,
         jobs=jobs,
         rig_profile=rig_profile,
