@@ -236,6 +236,29 @@ def test_a_linear_run_whose_weights_went_non_finite_is_a_divergence(monkeypatch)
     assert broken["weights_finite"] is False and diverged(broken)
 
 
+def test_table_1s_step_sizes_are_scaled_to_the_basis_size_and_unchanged_on_two_dimensions():
+    from airsled.params import AgentParams
+    from airsled.studies.generalize.learners import linear_params
+
+    assert linear_params(2) == AgentParams()  # AirSled-v0, MountainCar-v0: 16 features
+    six = linear_params(6)  # Acrobot-v1: 4,096 features
+    assert six.alpha == AgentParams().alpha * 16 / 4096
+    assert six.critic_alpha == AgentParams().critic_alpha * 16 / 4096
+    assert linear_params(6, "none") == AgentParams()
+
+
+def test_acrobot_runs_with_the_scaled_step_sizes_do_not_diverge() -> None:
+    """With Table 1's α as given, A2C's weights on Acrobot-v1's 4,096 features went NaN
+    (docs/generalize.md, "Step sizes on a larger basis"); seed 1 did within 1,000 steps."""
+    from airsled.studies.generalize.study import diverged
+
+    args = ("Acrobot-v1", "linear-a2c", "scheme-updates", 1, 1000, 500, 1, 500, 250, 2, None)
+    scaled = train_one(RunSpec(*args, (("alpha_scaling", "features"),)))
+    assert scaled["weights_finite"] is True and not diverged(scaled)
+    as_given = train_one(RunSpec(*args, (("alpha_scaling", "none"),)))
+    assert as_given["weights_finite"] is False and diverged(as_given)
+
+
 # ----------------------------------------------------------------------------- bad input
 ENVS = """
 import gymnasium as gym
@@ -319,6 +342,7 @@ def test_an_env_id_that_does_not_exist_is_refused(capsys, tmp_path: Path) -> Non
         (["--env", "Pendulum-v1", "--learner", "linear-a2c"], "Discrete action space"),
         (["--env", "CartPole-v1", "--learner", "linear-ppo"], "unbounded"),
         (["--seeds", "9-0"], "--seeds"),
+        (["--alpha-scaling", "sqrt"], "--alpha-scaling must be one of features, none"),
         (["--seeds", "0"], "at least 2 seeds"),
         (["--n-seeds", "1"], "--n-seeds must be >= 2"),
         (["--seeds", "0-3", "--n-seeds", "3"], "not both"),

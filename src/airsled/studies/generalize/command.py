@@ -61,6 +61,13 @@ def generalize_command(
         int | None,
         typer.Option(help="Evaluate the deployed policy every K steps (default: per env)."),
     ] = None,
+    alpha_scaling: Annotated[
+        str,
+        typer.Option(
+            help="The linear learners' step sizes on a basis of n features: features (Table "
+            "1's times 16/n, the default) or none (as given; docs/generalize.md)."
+        ),
+    ] = "features",
     jobs: JobsOption = 0,
     ray: Annotated[
         str | None,
@@ -91,6 +98,7 @@ def generalize_command(
         learners=tuple(learner or ()),
         budget=budget,
         eval_every=eval_every,
+        alpha_scaling=alpha_scaling,
         ray=ray,
     )
     outdir.check_new(

@@ -22,7 +22,44 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["LEARNERS", "LearnerEntry", "register_learner"]
+from airsled.studies.generalize.options import ALPHA_SCALING, ALPHA_SCALINGS
+
+__all__ = [
+    "ALPHA_SCALING",
+    "ALPHA_SCALINGS",
+    "LEARNERS",
+    "REFERENCE_FEATURES",
+    "LearnerEntry",
+    "linear_params",
+    "register_learner",
+]
+
+#: Table 1's step sizes are the air sled's: a 3rd-order Fourier basis on its 2 observation
+#: dimensions, (3 + 1)^2 = 16 features (paper §2.1, Table 1). The paper has no other basis.
+REFERENCE_FEATURES = 16
+#: How the study applies Table 1's step sizes to a basis of n features (a reading; the paper
+#: has one basis): "features", every rate (α, and the critic's fixed rate; α_OP and α_ER are
+#: factors of α) times 16 / n, so that a step moves the preferences by as much as on the air
+#: sled's basis (a cosine feature's mean square is 1/2, so a step's size grows with n);
+#: "none", Table 1's as given. The default is "features": with "none", 30 of the 40 Acrobot-v1
+#: runs (6 dimensions, 4,096 features) diverged to NaN weights, with "features" none of the 40
+#: (docs/generalize.md, "Step sizes on a larger basis"). On 2-D observations (AirSled-v0,
+#: MountainCar-v0) the factor is 1 and the runs are unchanged to the last bit.
+
+
+def linear_params(obs_dim: int, scaling: str = ALPHA_SCALING) -> Any:
+    """The paper's learner parameters (AgentParams, Table 1) for the study's linear learners
+    on ``obs_dim`` observation dimensions, under the step-size reading ``scaling``."""
+    from airsled.features import n_features
+    from airsled.params import AgentParams
+
+    base = AgentParams()
+    if scaling not in ALPHA_SCALINGS:
+        raise ValueError(f"alpha scaling must be one of {ALPHA_SCALINGS}, got {scaling!r}")
+    factor = REFERENCE_FEATURES / n_features(base.fourier_order, obs_dim)
+    if scaling == "none" or factor == 1.0:
+        return base
+    return AgentParams(alpha=base.alpha * factor, critic_alpha=base.critic_alpha * factor)
 
 
 def _is_box(space: Any, *, one_d: bool = True) -> bool:

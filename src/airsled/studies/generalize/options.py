@@ -13,11 +13,16 @@ from typing import ClassVar
 
 from airsled.studies.options import StudyError, StudyOptions
 
-__all__ = ["CONDITIONS", "FULL_SEEDS", "GeneralizeOptions"]
+__all__ = ["ALPHA_SCALING", "ALPHA_SCALINGS", "CONDITIONS", "FULL_SEEDS", "GeneralizeOptions"]
 
 #: the four conditions of the study, at an equal budget of steps (docs/generalize.md)
 CONDITIONS = ("oracle", "reset-free", "scheme", "scheme-updates")
 FULL_SEEDS = tuple(range(10))  # ten seeds per cell (docs/generalize.md)
+#: How the linear learners take Table 1's step sizes to a basis of n features (a reading;
+#: :func:`airsled.studies.generalize.learners.linear_params`, docs/generalize.md "Step sizes
+#: on a larger basis"): "features" scales them by 16 / n, "none" keeps them as given.
+ALPHA_SCALINGS = ("features", "none")
+ALPHA_SCALING = "features"  # the default, by the evidence in docs/generalize.md
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,7 @@ class GeneralizeOptions(StudyOptions):
     budget: int | None = None
     eval_every: int | None = None
     ray: str | None = None
+    alpha_scaling: str = ALPHA_SCALING
 
     name: ClassVar[str] = "generalize"
     min_seeds: ClassVar[int] = 2  # a bootstrap CI over seeds
@@ -42,6 +48,11 @@ class GeneralizeOptions(StudyOptions):
         for flag, value in (("--budget", self.budget), ("--eval-every", self.eval_every)):
             if value is not None and value < 1:
                 raise StudyError(f"{flag} must be >= 1 step, got {value}")
+        if self.alpha_scaling not in ALPHA_SCALINGS:
+            raise StudyError(
+                f"--alpha-scaling must be one of {', '.join(ALPHA_SCALINGS)}, got "
+                f"{self.alpha_scaling!r}"
+            )
 
     @property
     def run_seeds(self) -> tuple[int, ...]:
@@ -58,4 +69,6 @@ class GeneralizeOptions(StudyOptions):
                 args += [flag, str(value)]
         if self.ray:
             args += ["--ray", self.ray]
+        if self.alpha_scaling != ALPHA_SCALING:
+            args += ["--alpha-scaling", self.alpha_scaling]
         return args

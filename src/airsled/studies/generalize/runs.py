@@ -215,7 +215,7 @@ def _linear_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, An
 
     from airsled.params import AgentParams
     from airsled.pseudo_episodic.loop import train_learner
-    from airsled.studies.generalize.learners import LEARNERS
+    from airsled.studies.generalize.learners import ALPHA_SCALING, LEARNERS, linear_params
 
     # the paper's learners on any env (the learners' own package; LEARNERS checks it is there)
     make_linear_learner = importlib.import_module("airsled.learners").make_linear_learner
@@ -226,6 +226,10 @@ def _linear_train(spec: RunSpec, env: Any, evaluator: Evaluator) -> dict[str, An
         env.action_space,
         entry.algorithm,
         variant,
+        params=linear_params(
+            int(np.prod(env.observation_space.shape)),
+            dict(spec.hyper).get("alpha_scaling", ALPHA_SCALING),
+        ),
         rng=np.random.default_rng(spec.seed),
     )
 

@@ -165,6 +165,8 @@ def plan_study(options: GeneralizeOptions) -> Plan:
         every = min(every, budget)
         for name in planned.learners:
             hyper = task.sb3.get(name, {})
+            if LEARNERS[name].family == "linear":  # their step sizes' reading (docs/generalize.md)
+                hyper = {"alpha_scaling": options.alpha_scaling}
             for condition in conditions_of(name, options.conditions):
                 for seed in options.run_seeds:
                     specs.append(
