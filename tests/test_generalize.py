@@ -441,6 +441,12 @@ class FakeLinear:
     def greedy(self, obs) -> int:
         return 5
 
+    def weights(self) -> dict:
+        """The contract's learned weights (the study checks they are finite)."""
+        import numpy as np
+
+        return {"w": np.zeros(2)}
+
 
 def test_the_linear_learners_path_runs_the_contracts_learner(monkeypatch) -> None:
     """The study's linear learners come from airsled.learners.make_linear_learner: the base
