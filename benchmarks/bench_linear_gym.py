@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from airsled.learners import make_linear_learner
-from airsled.params import AgentParams
+from airsled.studies.generalize.learners import linear_params
 
 ENVS = ("MountainCar-v0", "Acrobot-v1")
 LEARNERS = (("a2c", "base"), ("ppo", "offpac"), ("sarsa-lambda", "base"), ("a2c", "er"))
@@ -61,7 +61,7 @@ def learner_rate(env_id: str, algo: str, variant: str, steps: int, explore: bool
         env.action_space,
         algo,
         variant,
-        params=AgentParams(),
+        params=linear_params(env.observation_space.shape[0]),
         rng=np.random.default_rng(0),
     )
     obs, _ = env.reset(seed=0)
@@ -91,7 +91,7 @@ def scheme_rate(env_id: str, algo: str, variant: str, steps: int) -> float:
         env.action_space,
         algo,
         variant,
-        params=AgentParams(),
+        params=linear_params(env.observation_space.shape[0]),
         rng=np.random.default_rng(0),
     )
     train_learner(learner, env, SCHEME_TRAIN + SCHEME_EXPLORE + 1, seed=0)  # compile or load

@@ -46,10 +46,11 @@ class Task:
     #: every-k-th training episode is a test episode (paper §3.3: 2 = episodes 0, 4, 8, ...)
     test_every: int = 2
     #: CPU seconds of one run of each learner at ``budget``, evaluation included: the mean
-    #: over the runs of the full study in docs/generalize/ for its learners, one-seed pilots
-    #: with oracle resets for the others (2026-12-18, the 2-core machine under load;
-    #: docs/performance.md, "The study's time"): what the estimate printed before a study
-    #: starts is made of
+    #: over the runs of the studies checked in under docs/ (docs/generalize/,
+    #: docs/generalize-airsled-sb3/, docs/generalize-acrobot/; 2026-12-18, the 2-core machine
+    #: under load), scaled by the budget where it has changed since, and one-seed pilots with
+    #: oracle resets where no study has run the learner (docs/performance.md, "The study's
+    #: time"): what the estimate printed before a study starts is made of
     cpu_s: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
@@ -79,12 +80,10 @@ TASKS: dict[str, Task] = {
         quick_budget=800,
         quick_eval_every=400,
         safety="end-zone",
-        # the paper's task with the paper's learners. PPO and DQN: selectable (--learner),
-        # not in the full grid, which is sized to its hour on two shared cores
-        # (docs/generalize.md, "The full grid"): SB3 is measured on Pendulum-v1
-        learners=LINEAR,
         quick_learners=("ppo", "dqn", *LINEAR),
-        cpu_s={"ppo": 26.8, "dqn": 19.7, **_linear_cpu(1.1)},
+        # the paper's task with the paper's learners, and SB3's two that take its spaces
+        learners=(*LINEAR, "ppo", "dqn"),
+        cpu_s={"ppo": 13.7, "dqn": 9.2, **_linear_cpu(1.1)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
             "ppo": {"n_steps": 512, "batch_size": 64, "gamma": 0.98, "learning_rate": 2e-3},
@@ -108,16 +107,15 @@ TASKS: dict[str, Task] = {
         train_steps=200,
         explore_steps=100,
         # the pilots' oracle went from -1351 to -152 by 3,600 steps and the scheme with
-        # exploration updates to -234 by 3,000; the full grid takes 2,000 steps, to fit its
-        # hour on two shared cores (docs/generalize.md): the rule says "not learned" if the
-        # oracle's deployed return does not rise within them
-        budget=2_000,
-        eval_every=200,
+        # exploration updates to -234 by 3,000 (docs/generalize.md, "Budgets"): 5,000 steps
+        # hold SAC's whole rise
+        budget=5_000,
+        eval_every=250,
         eval_episodes=4,
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
-        cpu_s={"sac": 16.3},
+        cpu_s={"sac": 40.8},  # 16.3 s at 2,000 steps (docs/generalize/), times 2.5
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
@@ -138,10 +136,12 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=800,
         quick_eval_every=400,
-        # DQN: selectable (--learner dqn), but not in the full grid: it needs about 10^5
-        # steps here and learned nothing at 15,000 or 30,000 in the pilots (docs/generalize.md)
-        learners=LINEAR,
+        # DQN needs about 10^5 steps here (the zoo trains 1.2e5) and learned nothing at 15,000
+        # or 30,000 in the pilots (docs/generalize.md, "Budgets"): at the grid's equal budget
+        # the rule can say "not learned" of it, and that is measured, not assumed
+        learners=(*LINEAR, "dqn"),
         cpu_s={"dqn": 28.7, **_linear_cpu(0.6)},
+        quick_learners=LINEAR,
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
             "dqn": {
@@ -169,12 +169,12 @@ TASKS: dict[str, Task] = {
         eval_episodes=3,
         quick_budget=1_000,
         quick_eval_every=500,
-        # DQN: as on MountainCar-v0, needs about 10^5 steps; not in the full grid. No linear
-        # learner learned in the pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at
-        # 60,000): the grid keeps the paper's A2C, so that "not learned" is measured here
-        learners=("linear-a2c",),
+        # DQN: as on MountainCar-v0, needs about 10^5 steps. No linear learner learned in the
+        # pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at 60,000): every learner that
+        # fits is in the grid all the same, so that "not learned" is measured, not assumed
+        learners=(*LINEAR, "dqn"),
         quick_learners=LINEAR,
-        cpu_s={"dqn": 43.2, **_linear_cpu(3.5)},
+        cpu_s={"dqn": 43.2, **_linear_cpu(3.0)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
             "dqn": {
