@@ -8,7 +8,6 @@ specs whatever order the runs finish in.
 
 from __future__ import annotations
 
-import os
 import socket
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -28,62 +27,14 @@ class RayMissing(ValueError):
     """``--ray`` without Ray installed: exit 2."""
 
 
-def _worker_init(parent: int | None = None) -> None:
-    # One thread per process for every numerical library: the runs are the parallelism.
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[name] = "1"
-    if parent is not None:
-        import threading
-
-        threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
-
-
-def _exit_with(parent: int) -> None:
-    """A worker whose command was killed exits within a second or two instead of finishing
-    its run alone (a run can take minutes)."""
-    import time
-
-    while os.getppid() == parent:
-        time.sleep(1.0)
-    os._exit(1)
-
-
 def run_local(
     specs: Sequence[RunSpec], jobs: int = 0, *, on_result: OnResult | None = None
 ) -> list[dict[str, Any]]:
-    """Run ``specs`` in ``jobs`` worker processes (0: one per core; 1: in this process)."""
-    import concurrent.futures as cf
-    import multiprocessing
+    """Run ``specs`` in ``jobs`` worker processes (0: one per core; 1: in this process);
+    :func:`airsled.experiments.processes.run_in_processes`."""
+    from airsled.experiments.processes import run_in_processes
 
-    n = jobs or os.cpu_count() or 1
-    n = max(1, min(n, len(specs)))
-    results: list[dict[str, Any] | None] = [None] * len(specs)
-    if n == 1:
-        _worker_init()
-        for i, spec in enumerate(specs):
-            results[i] = train_one(spec)
-            if on_result is not None:
-                on_result(results[i], sum(r is not None for r in results), len(specs))
-        return results  # type: ignore[return-value]
-    # spawn: a fresh interpreter per worker, so that no thread state of this process (numba,
-    # torch) is inherited across fork
-    context = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(
-        n, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
-    ) as pool:
-        futures = {pool.submit(train_one, spec): i for i, spec in enumerate(specs)}
-        try:
-            for done, future in enumerate(cf.as_completed(futures), start=1):
-                i = futures[future]
-                results[i] = future.result()
-                if on_result is not None:
-                    on_result(results[i], done, len(specs))
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-    return results  # type: ignore[return-value]
+    return run_in_processes(train_one, specs, jobs, on_result=on_result)
 
 
 def check_ray(address: str) -> Any:

@@ -357,42 +357,15 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
 OnResult = Callable[[dict[str, Any], int, int], None]
 
 
-def _worker_init() -> None:
-    # one thread per process for every numerical library: the runs are the parallelism
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[name] = "1"
-
-
 def run_study(
     specs: Sequence[RunSpec], jobs: int, *, on_result: OnResult | None = None
 ) -> list[dict[str, Any]]:
     """Every run of ``specs`` in ``jobs`` worker processes (1: in this process); the records in
-    the order of ``specs``, whatever order they finish in."""
-    import concurrent.futures as cf
-    import multiprocessing
+    the order of ``specs``, whatever order they finish in
+    (:func:`airsled.experiments.processes.run_in_processes`)."""
+    from airsled.experiments.processes import run_in_processes
 
-    n = max(1, min(jobs or os.cpu_count() or 1, len(specs)))
-    results: list[dict[str, Any] | None] = [None] * len(specs)
-    if n == 1:
-        for i, spec in enumerate(specs):
-            results[i] = run_one(spec)
-            if on_result is not None:
-                on_result(results[i], i + 1, len(specs))  # type: ignore[arg-type]
-        return results  # type: ignore[return-value]
-    # spawn: no thread of this process (numba's, the fit's) is inherited across a fork
-    context = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(n, mp_context=context, initializer=_worker_init) as pool:
-        futures = {pool.submit(run_one, spec): i for i, spec in enumerate(specs)}
-        try:
-            for done, future in enumerate(cf.as_completed(futures), start=1):
-                i = futures[future]
-                results[i] = future.result()
-                if on_result is not None:
-                    on_result(results[i], done, len(specs))  # type: ignore[arg-type]
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-    return results  # type: ignore[return-value]
+    return run_in_processes(run_one, specs, jobs, on_result=on_result)
 
 
 # --------------------------------------------------------------------------------------
