@@ -361,11 +361,16 @@ def test_the_estimate_scales_each_runs_measured_cpu_time_by_its_budget() -> None
     from airsled.studies.generalize.tasks import TASKS
 
     task = TASKS["MountainCar-v0"]
-    full = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), jobs=2))
-    half = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), jobs=2, budget=task.budget // 2))
+    linear = ("linear-a2c", "linear-a2c-lambda", "linear-ppo")
+    full = plan_study(GeneralizeOptions(envs=("MountainCar-v0",), learners=linear, jobs=2))
+    half = plan_study(
+        GeneralizeOptions(
+            envs=("MountainCar-v0",), learners=linear, jobs=2, budget=task.budget // 2
+        )
+    )
     runs = len(full.specs)
     assert runs == 3 * 4 * 10  # three linear learners, four conditions, ten seeds
-    assert estimate(full).cpu_s == pytest.approx(runs * task.cpu_s["linear-a2c"])
+    assert estimate(full).cpu_s == pytest.approx(4 * 10 * sum(task.cpu_s[n] for n in linear))
     assert estimate(half).cpu_s == pytest.approx(estimate(full).cpu_s / 2)
     assert estimate(full).wall_s == pytest.approx(estimate(full).cpu_s / 2)
 

@@ -46,11 +46,9 @@ class Task:
     #: every-k-th training episode is a test episode (paper §3.3: 2 = episodes 0, 4, 8, ...)
     test_every: int = 2
     #: CPU seconds of one run of each learner at ``budget``, evaluation included: the mean
-    #: over the runs of the studies checked in under docs/ (docs/generalize/,
-    #: docs/generalize-airsled-sb3/, docs/generalize-acrobot/; 2026-12-18, the 2-core machine
-    #: under load), scaled by the budget where it has changed since, and one-seed pilots with
-    #: oracle resets where no study has run the learner (docs/performance.md, "The study's
-    #: time"): what the estimate printed before a study starts is made of
+    #: over the runs of the full study in docs/generalize/ (2026-12-25, the 2-core machine,
+    #: both cores busy with the study; docs/performance.md, "The study's time"): what the
+    #: estimate printed before a study starts is made of
     cpu_s: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
@@ -63,10 +61,10 @@ _SMALL = {"net_arch": [64, 64]}
 LINEAR = ("linear-a2c", "linear-a2c-lambda", "linear-ppo")
 
 
-def _linear_cpu(seconds: float) -> dict[str, float]:
-    """The linear learners' pilot CPU seconds: the same for the three (one compiled step each,
-    the env's own step and the evaluation dominate)."""
-    return dict.fromkeys(LINEAR, seconds)
+def _linear_cpu(a2c: float, a2c_lambda: float, ppo: float) -> dict[str, float]:
+    """The three linear learners' CPU seconds per run (A2C's mean holds most of the kernels'
+    loading, since a process's first run loads them)."""
+    return dict(zip(LINEAR, (a2c, a2c_lambda, ppo), strict=True))
 
 
 TASKS: dict[str, Task] = {
@@ -83,7 +81,7 @@ TASKS: dict[str, Task] = {
         quick_learners=("ppo", "dqn", *LINEAR),
         # the paper's task with the paper's learners, and SB3's two that take its spaces
         learners=(*LINEAR, "ppo", "dqn"),
-        cpu_s={"ppo": 13.7, "dqn": 9.2, **_linear_cpu(1.1)},
+        cpu_s={"ppo": 10.5, "dqn": 7.6, **_linear_cpu(3.0, 0.58, 0.67)},
         sb3={
             # examples/sb3_ppo.py's settings for short runs
             "ppo": {"n_steps": 512, "batch_size": 64, "gamma": 0.98, "learning_rate": 2e-3},
@@ -115,7 +113,7 @@ TASKS: dict[str, Task] = {
         quick_budget=400,
         quick_eval_every=200,
         learners=("sac",),
-        cpu_s={"sac": 40.8},  # 16.3 s at 2,000 steps (docs/generalize/), times 2.5
+        cpu_s={"sac": 29.7},
         sb3={
             # zoo: SAC on Pendulum-v1 with learning rate 1e-3; smaller networks and batches
             "sac": {
@@ -140,7 +138,7 @@ TASKS: dict[str, Task] = {
         # or 30,000 in the pilots (docs/generalize.md, "Budgets"): at the grid's equal budget
         # the rule can say "not learned" of it, and that is measured, not assumed
         learners=(*LINEAR, "dqn"),
-        cpu_s={"dqn": 28.7, **_linear_cpu(0.6)},
+        cpu_s={"dqn": 10.6, **_linear_cpu(1.27, 0.30, 0.29)},
         quick_learners=LINEAR,
         sb3={
             # zoo: DQN on MountainCar-v0, with 64-unit layers
@@ -170,11 +168,11 @@ TASKS: dict[str, Task] = {
         quick_budget=1_000,
         quick_eval_every=500,
         # DQN: as on MountainCar-v0, needs about 10^5 steps. No linear learner learned in the
-        # pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at 60,000): every learner that
-        # fits is in the grid all the same, so that "not learned" is measured, not assumed
+        # pilots either (A2C, A2C(λ), PPO at 15,000 steps, A2C at 60,000): they are in the
+        # grid all the same, so that "not learned" is measured, not assumed
         learners=(*LINEAR, "dqn"),
         quick_learners=LINEAR,
-        cpu_s={"dqn": 43.2, **_linear_cpu(3.0)},
+        cpu_s={"dqn": 18.9, **_linear_cpu(3.03, 2.09, 3.05)},
         sb3={
             # zoo: DQN on Acrobot-v1, with 64-unit layers
             "dqn": {
