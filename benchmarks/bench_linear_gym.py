@@ -9,9 +9,10 @@ Target: env + learner at >= 50 % of the env's raw step rate on MountainCar-v0 an
 Each measure drives the same env through the same number of steps; the raw loop takes actions
 from a seeded generator, the learner loop takes the learner's and updates it at every step
 (``learn``; for the Off-PAC and ER variants also an exploration-step update through
-``learn_explore`` at every step, as an exploration episode would add). The raw and learner
-measures alternate within each repeat and each keeps its best, so that a load that comes and
-goes on a shared machine weighs on both alike.
+``learn_explore`` at every step, as an exploration episode would add), with the step sizes
+``airsled generalize`` gives them (``linear_params``: Table 1's scaled to the basis). The raw
+and learner measures alternate within each repeat and each keeps its best, so that a load
+that comes and goes on a shared machine weighs on both alike.
 
 The last measure per env is the learner as the pseudo-episodic scheme runs it
 (``airsled.pseudo_episodic.loop.train_learner`` on ``PseudoEpisodic(env, 200, 100)``, the ER
