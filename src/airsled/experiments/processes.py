@@ -57,9 +57,9 @@ def run_in_processes(
 ) -> list[R]:
     """``[fn(item) for item in items]`` in ``jobs`` worker processes (0: one per core; 1: in
     this process, one after another), in the order of ``items`` whatever order the runs finish
-    in. ``fn`` and the items must pickle (a module-level function). The first run that raises
-    stops the others (none still queued starts) and its exception is raised here, as is a
-    KeyboardInterrupt."""
+    in. ``fn`` and the items must pickle (a module-level function). When a run raises, the runs
+    still queued do not start, and its exception is raised here once those already running
+    have ended; so is a KeyboardInterrupt."""
     import concurrent.futures as cf
     import multiprocessing
 
